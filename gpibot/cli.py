@@ -1,0 +1,41 @@
+"""The `gpibot` command line: one click group, with each area's commands in its own module."""
+
+from __future__ import annotations
+
+import sys
+from typing import Any
+
+import click
+
+from gpibot import __version__
+from gpibot.errors import GpibotError
+
+
+class _Group(click.Group):
+    """A group that turns `GpibotError` into a one-line message and exit status 2."""
+
+    def invoke(self, ctx: click.Context) -> Any:
+        try:
+            return super().invoke(ctx)
+        except GpibotError as exc:
+            raise click.ClickException(str(exc)) from None
+
+
+@click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="gpibot")
+def cli() -> None:
+    """Close a camera feedback loop around a Parallax Boe-Bot with GPI observers."""
+
+
+@cli.group(cls=_Group)
+def sim() -> None:
+    """Simulations in simulated time, faster than real time."""
+
+
+def main() -> None:
+    """Console-script entry point."""
+    cli(prog_name="gpibot")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
