@@ -32,6 +32,10 @@ def sim() -> None:
     """Simulations in simulated time, faster than real time."""
 
 
+# Each area registers its commands here, one import and one add_command per command, so that
+# the areas stay in their own modules.
+
+
 def main() -> None:
     """Console-script entry point."""
     cli(prog_name="gpibot")
