@@ -183,9 +183,8 @@ def _scalar(tp: Any, value: Any, f: dataclasses.Field[Any], where: str, key: str
             raise ConfigError(f"{where}: {key}: expected a finite number, got {value!r}")
         value = tp(value)
         _check_range(value, meta, where, key)
-    elif tp is str:
-        if not isinstance(value, str):
-            raise ConfigError(f"{where}: {key}: expected a string, got {_describe(value)}")
+    elif tp is str and not isinstance(value, str):
+        raise ConfigError(f"{where}: {key}: expected a string, got {_describe(value)}")
     choices = meta.get("choices")
     if choices is not None and value not in choices:
         raise ConfigError(f"{where}: {key}: expected one of {', '.join(map(str, choices))}, "

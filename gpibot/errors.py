@@ -7,3 +7,11 @@ class GpibotError(Exception):
     The message must name what is wrong (the file, the field, the byte) and, where it can,
     what was expected. The CLI prints it without a traceback and exits with status 2.
     """
+
+
+class DesignError(GpibotError):
+    """A controller or observer design that cannot work (not Hurwitz, wrong order, ...)."""
+
+
+class SignalError(GpibotError):
+    """A bad value at run time: a non-positive time step, a NaN measurement, a wrong shape."""

@@ -1,0 +1,1 @@
+"""Models that the simulations drive. A model describes; running it is a separate function."""
