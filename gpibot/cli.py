@@ -34,6 +34,9 @@ def sim() -> None:
 
 # Each area registers its commands here, one import and one add_command per command, so that
 # the areas stay in their own modules.
+from gpibot.sims.generator_cli import generator  # noqa: E402
+
+sim.add_command(generator)
 
 
 def main() -> None:

@@ -88,28 +88,29 @@ def build(cls: type[T], data: Any, where: str = "config") -> T:
     return _build(cls, data, where, "")
 
 
-def replace_path(obj: T, dotted: str, raw: str, where: str = "--set") -> T:
+def replace_path(obj: T, dotted: str, raw: str, where: str = "--set", _done: str = "") -> T:
     """Return a copy of the config `obj` with the field at `dotted` set from the string `raw`.
 
     The string is parsed as YAML (so ``3``, ``0.5``, ``true`` and ``[1, 2]`` all work) and
     validated like a file value. Used for ``--set key=value`` overrides.
     """
     head, _, rest = dotted.partition(".")
+    key = _done + head
     names = {f.name: f for f in dataclasses.fields(obj)}  # type: ignore[arg-type]
     if head not in names:
-        raise ConfigError(f"{where}: {dotted}: unknown key {head!r}; known: {', '.join(names)}")
+        raise ConfigError(f"{where}: {key}: unknown key; expected one of: {', '.join(names)}")
     current = getattr(obj, head)
     if rest:
         if not dataclasses.is_dataclass(current):
-            raise ConfigError(f"{where}: {dotted}: {head!r} has no sub-keys")
-        new = replace_path(current, rest, raw, where)
+            raise ConfigError(f"{where}: {key}: has no sub-keys")
+        new = replace_path(current, rest, raw, where, key + ".")
     else:
         try:
             value = yaml.safe_load(raw)
         except yaml.YAMLError:
             value = raw
         hints = typing.get_type_hints(type(obj))
-        new = _convert(hints[head], value, names[head], where, dotted)
+        new = _convert(hints[head], value, names[head], where, key)
     return dataclasses.replace(obj, **{head: new})  # type: ignore[type-var]
 
 
@@ -177,10 +178,10 @@ def _scalar(tp: Any, value: Any, f: dataclasses.Field[Any], where: str, key: str
     if tp in (int, float):
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{where}: {key}: expected a number, got {_describe(value)}")
-        if tp is int and not float(value).is_integer():
-            raise ConfigError(f"{where}: {key}: expected a whole number, got {value!r}")
         if not math.isfinite(value):
             raise ConfigError(f"{where}: {key}: expected a finite number, got {value!r}")
+        if tp is int and not float(value).is_integer():
+            raise ConfigError(f"{where}: {key}: expected a whole number, got {value!r}")
         value = tp(value)
         _check_range(value, meta, where, key)
     elif tp is str and not isinstance(value, str):

@@ -172,6 +172,7 @@ class KappaSweep:
     kappa: np.ndarray
     stable: np.ndarray
     tracked: np.ndarray
+    max_error: np.ndarray
     stable_min: float
     stable_max_tried: float
     grid_b2: np.ndarray
@@ -190,10 +191,10 @@ def kappa_sweep(scenario: GeneratorScenario, kappa_max: float = 20.0, points: in
     kappa = np.geomspace(0.1, kappa_max, points)
     run = simulate(scenario, kappa)
     stable = run.stable()
-    tried = [(kappa, stable, run.tracked())]
+    tried = [(kappa, stable, run.tracked(), run.max_error_after_clutch())]
     if not stable.any():
-        return KappaSweep(kappa, stable, tried[0][2], float("nan"), kappa_max, np.array([]),
-                          np.array([]), np.array([]))
+        return KappaSweep(*tried[0], float("nan"), kappa_max, np.array([]), np.array([]),
+                          np.array([]))
     for _ in range(refine):
         first = int(np.argmax(stable))
         if first == 0:
@@ -201,15 +202,14 @@ def kappa_sweep(scenario: GeneratorScenario, kappa_max: float = 20.0, points: in
         kappa = np.linspace(kappa[first - 1], kappa[first], points)
         run = simulate(scenario, kappa)
         stable = run.stable()
-        tried.append((kappa, stable, run.tracked()))
-    all_k, all_s, all_t = (np.concatenate(a) for a in zip(*tried, strict=True))
-    order = np.argsort(all_k)
-    all_k, all_s, all_t = all_k[order], all_s[order], all_t[order]
+        tried.append((kappa, stable, run.tracked(), run.max_error_after_clutch()))
+    order = np.argsort(np.concatenate([k for k, *_ in tried]))
+    all_k, all_s, all_t, all_e = (np.concatenate(a)[order] for a in zip(*tried, strict=True))
     k_min = float(all_k[np.argmax(all_s)])
     b = np.geomspace(np.sqrt(k_min) / 1.6, np.sqrt(k_min) * 1.6, grid)
     gb2, gb3 = np.meshgrid(b, b, indexing="ij")
     grid_stable = simulate(scenario, gb2.ravel(), gb3.ravel()).stable().reshape(gb2.shape)
-    return KappaSweep(all_k, all_s, all_t, k_min, kappa_max, gb2, gb3, grid_stable)
+    return KappaSweep(all_k, all_s, all_t, all_e, k_min, kappa_max, gb2, gb3, grid_stable)
 
 
 def recovery_time(run: GeneratorRun, after: float, threshold: float = SETTLED_ERROR_RAD

@@ -1,0 +1,137 @@
+"""The tracking law (eq. 6, 10, 11), the clutch (eq. 12) and the Bezier profile (3.4.1)."""
+
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+from gpibot.control.bezier import SMOOTH_ORDER, RestToRest
+from gpibot.control.clutch import Clutch
+from gpibot.control.observers import GPIObserver
+from gpibot.control.polynomials import first_order, product
+from gpibot.control.tracking import TrackingLaw
+from gpibot.errors import DesignError
+
+CONTROL_POLY = product(first_order(1.0), first_order(2.0), first_order(3.0))
+OBSERVER_POLY = product(*(first_order(p) for p in (10.0, 11.0, 12.0, 13.0, 14.0, 15.0)))
+
+
+def test_tracking_error_polynomial_is_the_designed_one():
+    # With exact phase variables, v = y*''' - kappa . e and y''' = v give e''' = -kappa . e.
+    law = TrackingLaw(CONTROL_POLY)
+    A = np.zeros((3, 3))
+    for j in range(3):
+        e = np.eye(3)[j]
+        A[:, j] = [e[1], e[2], law(e, np.zeros(4))]  # column j: response to unit e^(j)
+    assert np.allclose(np.poly(A), CONTROL_POLY)
+
+
+def sampled_loop(dt: float) -> np.ndarray:
+    """The discrete map of plant y''' = v (ZOH), observer (n=3, p=3) and tracking law."""
+    obs = GPIObserver(3, 3, OBSERVER_POLY)
+    law = TrackingLaw(CONTROL_POLY)
+    Phi_o, Gam_o = obs._zoh(dt)
+    chain = np.eye(3, k=1)
+    aug = np.zeros((4, 4))
+    aug[:3, :3] = chain
+    aug[2, 3] = 1.0
+    E = expm(aug * dt)
+    Phi_p, Gam_p = E[:3, :3], E[:3, 3]
+    # v = -kappa . [y, y2_hat, y3_hat] - z1_hat, regulation to zero
+    K_p = np.array([-law.kappa[0], 0, 0])
+    K_o = np.array([0, -law.kappa[1], -law.kappa[2], -1.0, 0, 0])
+    top = np.hstack([Phi_p + np.outer(Gam_p, K_p), np.outer(Gam_p, K_o)])
+    C = np.array([1.0, 0, 0])
+    bottom = np.hstack([np.outer(Gam_o[:, 1], C) + np.outer(Gam_o[:, 0], K_p),
+                        Phi_o + np.outer(Gam_o[:, 0], K_o)])
+    return np.vstack([top, bottom])
+
+
+def controller_root_displacement(dt: float) -> float:
+    """Largest relative distance of a sampled loop's slow root from its designed root."""
+    got = np.log(np.linalg.eigvals(sampled_loop(dt)).astype(complex)) / dt
+    return max(np.min(np.abs(got - r)) / abs(r) for r in np.roots(CONTROL_POLY))
+
+
+def test_sampled_closed_loop_tends_to_the_designed_roots():
+    # The observer alone is exact at any dt (test_observers). The whole sampled loop is not:
+    # the observer holds each measurement over a step while the plant moves (a dt/2 delay),
+    # and the disturbance estimate absorbs that mismatch. The controller's roots converge on
+    # the design as dt^2; docs/control.md quotes the figures.
+    coarse, fine = controller_root_displacement(1e-3), controller_root_displacement(5e-4)
+    assert fine < 0.02
+    assert coarse / fine == pytest.approx(4.0, rel=0.2)
+
+
+def test_continuous_closed_loop_has_the_controller_and_observer_roots():
+    obs = GPIObserver(3, 3, OBSERVER_POLY)
+    law = TrackingLaw(CONTROL_POLY)
+    K_p = np.array([-law.kappa[0], 0, 0])
+    K_o = np.array([0, -law.kappa[1], -law.kappa[2], -1.0, 0, 0])
+    chain = np.eye(3, k=1)
+    b = np.array([0, 0, 1.0])
+    C = np.array([1.0, 0, 0])
+    top = np.hstack([chain + np.outer(b, K_p), np.outer(b, K_o)])
+    bottom = np.hstack([np.outer(obs.G[:, 1], C) + np.outer(obs.G[:, 0], K_p),
+                        obs.F + np.outer(obs.G[:, 0], K_o)])
+    A = np.vstack([top, bottom])
+    assert np.allclose(np.poly(A), np.polymul(CONTROL_POLY, OBSERVER_POLY), rtol=1e-8)
+
+
+def test_clutch_has_the_stated_shape():
+    clutch = Clutch(eps=3.0, q=8)
+    t = np.linspace(0, 4, 4001)
+    s = clutch(t)
+    assert s[0] == 0.0
+    assert clutch(3.0) == 1.0 and clutch(10.0) == 1.0
+    assert clutch(1.5) == pytest.approx(np.sin(np.pi / 4) ** 8)
+    assert np.all(np.diff(s) >= 0)
+    # sin^q rises like t^q: its first q-1 derivatives vanish at 0.
+    small = 1e-3
+    assert clutch(small) == pytest.approx((np.pi * small / 6.0) ** 8, rel=1e-5)
+    # flat arrival at eps: the slope tends to zero from the left
+    assert (clutch(3.0) - clutch(3.0 - 1e-4)) / 1e-4 < 1e-3
+
+
+@pytest.mark.parametrize(("eps", "q"), [(0.0, 8), (-1.0, 8), (3.0, 7), (3.0, 0), (3.0, 2.5)])
+def test_bad_clutch_is_refused(eps, q):
+    with pytest.raises(DesignError, match="clutch"):
+        Clutch(eps, q)
+
+
+def test_bezier_reaches_its_ends_with_vanishing_derivatives():
+    move = RestToRest(5.0, 10.0, 1.0, 0.6)
+    d = move.derivatives(np.array([5.0, 10.0]), SMOOTH_ORDER + 1)
+    assert d[0, 0] == 1.0
+    assert d[1, 0] == pytest.approx(0.6, abs=1e-12)
+    # Up to order 7 at both ends (the paper's "enough derivatives being zero").
+    inside = RestToRest(0.0, 1.0, 0.0, 1.0)
+    for k in range(1, SMOOTH_ORDER + 1):
+        for tau in (0.0, 1.0):
+            assert inside._derivs[k](tau) == pytest.approx(0.0, abs=1e-6)
+    assert inside._derivs[SMOOTH_ORDER + 1](0.0) != pytest.approx(0.0, abs=1.0)
+
+
+def test_bezier_derivatives_are_exact():
+    move = RestToRest(5.0, 10.0, 1.0, 0.6)
+    t = np.linspace(5.2, 9.8, 13)
+    h = 1e-4
+    d = move.derivatives(t, 4)
+    up, down = move.derivatives(t + h, 4), move.derivatives(t - h, 4)
+    for k in range(1, 5):
+        numeric = (up[:, k - 1] - down[:, k - 1]) / (2 * h)
+        scale = np.max(np.abs(d[:, k]))
+        assert np.allclose(d[:, k], numeric, rtol=1e-5, atol=1e-6 * scale)
+
+
+def test_bezier_is_monotone_and_constant_outside():
+    move = RestToRest(5.0, 10.0, 1.0, 0.6)
+    t = np.linspace(0, 15, 1501)
+    d = move.derivatives(t, 3)
+    assert np.all(np.diff(d[:, 0]) <= 1e-10)
+    outside = (t < 5) | (t > 10)
+    assert np.all(d[outside, 1:] == 0.0)
+
+
+def test_bad_bezier_interval_is_refused():
+    with pytest.raises(DesignError, match="t2 > t1"):
+        RestToRest(5.0, 5.0, 0.0, 1.0)
