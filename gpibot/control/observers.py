@@ -18,10 +18,26 @@ from eq. 14 by subtracting the integrator chain. They are bounded, exactly equiv
 injection error is ``d_1``.
 
 The error dynamics have characteristic polynomial ``s^N + l_{N-1} s^(N-1) + ... + l_0``
-(eq. 9, 16), the polynomial passed in. Stepping is exact for inputs held over the step
-(zero-order hold) for any `dt`; a missing measurement (``y=None``) predicts without
-correcting: the chain runs open-loop on `v` and the injection errors are frozen, which is the
-same as assuming the unseen measurement equalled its prediction.
+(eq. 9, 16), the polynomial passed in, and the discrete transition matrix has eigenvalues
+``exp(root dt)`` exactly, for any `dt`.
+
+Sampling. `step(dt, v, y)` advances from t to t + dt with the known input `v` held over the
+step (the actuator really holds it) and `y` the sample taken at t + dt. Between samples the
+measurement must be assumed to do something:
+
+- ``hold="foh"`` (default): it moves linearly from the previous sample to `y`. Exact for a
+  signal linear between samples, with an O(dt^2) error otherwise, and it uses each sample the
+  moment it arrives.
+- ``hold="zoh"``: the previous sample is held over the step, `y` is used from the next step
+  on. This is the classical zero-order hold; it delays the measurement by dt/2 on average plus
+  one step, which the high-gain observer turns into a large loss of margin at camera rates
+  (docs/control.md measures it: at 30 fps a loop that is stable with "foh" is unstable with
+  "zoh").
+
+A missing measurement (``y=None``) predicts without correcting: the chain runs open-loop on
+`v` and the injection errors are frozen, which is the same as assuming the unseen
+measurement equalled its prediction. The next sample is then interpolated from the
+prediction.
 
 Any leading batch shape is allowed, so many scenarios can run at once.
 """
@@ -31,7 +47,7 @@ from __future__ import annotations
 import numpy as np
 
 from gpibot.control.polynomials import hurwitz_gains
-from gpibot.control.zoh import ZeroOrderHold, check_dt
+from gpibot.control.zoh import ExactHold, check_dt
 from gpibot.errors import DesignError, SignalError
 
 
@@ -45,22 +61,29 @@ class GPIObserver:
     poly: the desired monic error polynomial of degree ``m + n + p``, highest power first.
     m: number of iterated integrations of the measurement, >= 0 (0 is eq. 7).
     batch: leading batch shape of the state; ``()`` for a single observer.
+    hold: how the measurement is assumed to move between samples, "foh" or "zoh".
     name: used in error messages ("observer of x1").
     """
 
     def __init__(self, n: int, p: int, poly: np.ndarray, m: int = 0,
-                 batch: tuple[int, ...] = (), name: str = "GPI observer") -> None:
+                 batch: tuple[int, ...] = (), hold: str = "foh",
+                 name: str = "GPI observer") -> None:
         if n < 1 or p < 0 or m < 0:
             raise DesignError(f"{name}: needs n >= 1, p >= 0 and m >= 0, got n={n}, p={p}, m={m}")
-        self.n, self.p, self.m, self.name = n, p, m, name
+        if hold not in ("foh", "zoh"):
+            raise DesignError(f"{name}: hold must be 'foh' or 'zoh', got {hold!r}")
+        self.n, self.p, self.m, self.hold, self.name = n, p, m, hold, name
         self.order = m + n + p
         self.poly = np.asarray(poly, dtype=float)
         self.gains = hurwitz_gains(self.poly, self.order, name)
         self.F, self.G = self._closed_loop()
         self.F_open, self.G_open = self._open_loop()
-        self._zoh = ZeroOrderHold(self.F, self.G)
-        self._zoh_open = ZeroOrderHold(self.F_open, self.G_open)
+        self._exact = ExactHold(self.F, self.G)
+        self._exact_open = ExactHold(self.F_open, self.G_open)
         self.state = np.zeros((*batch, self.order))
+        # The sample at the start of the next step; NaN where it is the observer's own
+        # prediction (after reset without a value, or after a missing measurement).
+        self._last = np.full(batch, np.nan)
 
     def _closed_loop(self) -> tuple[np.ndarray, np.ndarray]:
         """Continuous ``x' = F x + G [v, y]`` of the observer with its injection."""
@@ -90,9 +113,14 @@ class GPIObserver:
         return F, G
 
     def reset(self, y0: float | np.ndarray = 0.0) -> None:
-        """Start from ``y_1 = y0`` with every other state zero (no initial peaking in y)."""
+        """Start from ``y_1 = y0``, every other state zero, `y0` taken as the last sample."""
         self.state[...] = 0.0
         self.state[..., self.m] = y0
+        self._last = np.broadcast_to(np.asarray(y0, dtype=float), self._last.shape).copy()
+
+    def transition(self, dt: float) -> np.ndarray:
+        """The closed-loop transition matrix ``Phi = e^(F dt)`` for a step of `dt` s, (N, N)."""
+        return self._exact(dt)[0]
 
     @property
     def outputs(self) -> np.ndarray:
@@ -112,28 +140,34 @@ class GPIObserver:
 
     def step(self, dt: float, v: float | np.ndarray = 0.0,
              y: float | np.ndarray | None = None) -> np.ndarray:
-        """Advance the state by `dt` seconds with `v` and `y` held over the step.
+        """Advance the state by `dt` seconds: `v` held over the step, `y` sampled at its end.
 
         `y` None means the measurement is missing (a dropped frame): predict only. A NaN or
         infinite `y` is an error, so a bad pixel never becomes a wrong estimate silently.
-        Returns the new state.
+        Returns the new state, shape (..., N).
         """
         dt = check_dt(dt)
         v = np.asarray(v, dtype=float)
         if not np.all(np.isfinite(v)):
             raise SignalError(f"{self.name}: known input v must be finite, got {v}")
         if y is None:
-            Phi, Gamma = self._zoh_open(dt)
-            y_arr = np.zeros_like(v)
-        else:
-            y_arr = np.asarray(y, dtype=float)
-            if not np.all(np.isfinite(y_arr)):
-                raise SignalError(f"{self.name}: measurement must be finite, got {y}; "
-                                  "pass None for a missing measurement")
-            Phi, Gamma = self._zoh(dt)
-        v_b, y_b = np.broadcast_arrays(v, y_arr)
-        w = np.stack((v_b, y_b), axis=-1)
-        self.state = self.state @ Phi.T + w @ Gamma.T
+            Phi, Gamma, _ = self._exact_open(dt)
+            self.state = self.state @ Phi.T + np.multiply.outer(v, Gamma[:, 0])
+            self._last = np.full(self._last.shape, np.nan)
+            return self.state
+        y_new = np.asarray(y, dtype=float)
+        if not np.all(np.isfinite(y_new)):
+            raise SignalError(f"{self.name}: measurement must be finite, got {y}; "
+                              "pass None for a missing measurement")
+        Phi, Gamma, Ramp = self._exact(dt)
+        start = np.where(np.isnan(self._last), self.state[..., self.m], self._last)
+        v_b, start_b, new_b = np.broadcast_arrays(v, start, y_new)
+        next_state = self.state @ Phi.T + np.multiply.outer(v_b, Gamma[:, 0]) \
+            + np.multiply.outer(start_b, Gamma[:, 1])
+        if self.hold == "foh":
+            next_state += np.multiply.outer(new_b - start_b, Ramp[:, 1])
+        self.state = next_state
+        self._last = np.broadcast_to(y_new, self._last.shape).copy()
         return self.state
 
     def predict(self, dt: float, v: float | np.ndarray = 0.0) -> np.ndarray:

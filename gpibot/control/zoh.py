@@ -1,10 +1,15 @@
-"""Exact zero-order-hold discretisation of a linear system, for any step.
+"""Exact discretisation of a linear system over a step of any length.
 
-For ``x' = F x + G w`` with `w` held constant over a step of `dt` seconds,
-``x(t + dt) = Phi x(t) + Gamma w`` with ``Phi = e^(F dt)`` and
-``Gamma = integral_0^dt e^(F s) ds G``. Both come from one matrix exponential of the
-augmented matrix ``[[F, G], [0, 0]] dt`` (Van Loan), which stays exact when F has repeated
-or zero eigenvalues, as GPI observers designed with repeated poles do.
+For ``x' = F x + G w`` with the input moving linearly from ``w0`` to ``w1`` over a step of
+`dt` seconds (a first-order hold; ``w1 = w0`` is the zero-order hold),
+
+    x(t + dt) = Phi x(t) + Gamma w0 + Ramp (w1 - w0)
+
+with ``Phi = e^(F dt)``, ``Gamma = integral_0^dt e^(F s) ds G`` and
+``Ramp = (1/dt) integral_0^dt e^(F (dt - s)) s ds G``. All three come from one matrix
+exponential of the augmented matrix ``[[F, G, 0], [0, 0, I], [0, 0, 0]] dt`` (Van Loan), which
+stays exact when F has repeated or zero eigenvalues, as GPI observers designed with repeated
+poles do.
 """
 
 from __future__ import annotations
@@ -26,35 +31,37 @@ def check_dt(dt: float) -> float:
     return dt
 
 
-class ZeroOrderHold:
-    """ZOH discretisation of ``x' = F x + G w``, cached by step length.
+class ExactHold:
+    """Exact discretisation of ``x' = F x + G w``, cached by step length.
 
     Camera frames arrive with jitter, so every step may differ; the cache only saves work
     when steps repeat exactly (simulations, replays of fixed-rate logs). Shapes: F (N, N),
-    G (N, M).
+    G (N, M); `__call__` returns Phi (N, N), Gamma (N, M) and Ramp (N, M).
     """
 
     def __init__(self, F: np.ndarray, G: np.ndarray, cache_size: int = 64) -> None:
         self.F = np.array(F, dtype=float)
         self.G = np.array(G, dtype=float).reshape(len(self.F), -1)
         n, m = self.G.shape
-        self._aug = np.zeros((n + m, n + m))
+        self._aug = np.zeros((n + 2 * m, n + 2 * m))
         self._aug[:n, :n] = self.F
-        self._aug[:n, n:] = self.G
-        self._cache: OrderedDict[float, tuple[np.ndarray, np.ndarray]] = OrderedDict()
+        self._aug[:n, n:n + m] = self.G
+        self._aug[n:n + m, n + m:] = np.eye(m)
+        self._cache: OrderedDict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = \
+            OrderedDict()
         self._cache_size = cache_size
 
-    def __call__(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        """``(Phi, Gamma)`` for a step of `dt` seconds: shapes (N, N) and (N, M)."""
+    def __call__(self, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(Phi, Gamma, Ramp)`` for a step of `dt` seconds."""
         dt = check_dt(dt)
         hit = self._cache.get(dt)
         if hit is not None:
             self._cache.move_to_end(dt)
             return hit
-        n = len(self.F)
+        n, m = self.G.shape
         e = expm(self._aug * dt)
-        pair = (e[:n, :n], e[:n, n:])
-        self._cache[dt] = pair
+        triple = (e[:n, :n], e[:n, n:n + m], e[:n, n + m:] / dt)
+        self._cache[dt] = triple
         if len(self._cache) > self._cache_size:
             self._cache.popitem(last=False)
-        return pair
+        return triple

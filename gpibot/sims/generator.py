@@ -1,7 +1,7 @@
 """Section 3 of the paper: the GPI observer-based controller on the synchronous generator.
 
 The loop is sampled, as the host's loop will be: every `dt` seconds the load angle is
-measured, the observer (n = 3, p = 3, eq. 23) is advanced by its exact zero-order-hold
+measured, the observer (n = 3, p = 3, eq. 23) is advanced to that sample by its exact
 discretisation, and the clutched control law (eq. 24) is held until the next sample while the
 plant is integrated with Runge-Kutta. Every run is batched over gain-mismatch factors, so a
 robustness sweep costs about as much as one run.
@@ -41,6 +41,8 @@ class ObserverDesign:
 
     zeta: float = field(default=1.0, metadata=bounds(gt=0))
     wn: float = field(default=20.0, metadata=bounds(gt=0, doc="rad/s"))
+    hold: str = field(default="foh", metadata=bounds(
+        choices=("foh", "zoh"), doc="measurement between samples (see control/observers.py)"))
 
 
 @dataclass(frozen=True)
@@ -130,7 +132,7 @@ def simulate(scenario: GeneratorScenario, kappa_b2: np.ndarray | float = 1.0,
     plant = SynchronousGenerator(scenario.plant, fault=fault)
     o, c = scenario.observer, scenario.controller
     observer = GPIObserver(3, 3, product(*[second_order(o.zeta, o.wn)] * 3), batch=batch,
-                           name="generator observer")
+                           hold=o.hold, name="generator observer")
     law = TrackingLaw(product(second_order(c.zeta, c.wn), first_order(c.pole)),
                       name="generator controller")
     clutch = Clutch(scenario.clutch.eps, scenario.clutch.q)
@@ -146,9 +148,13 @@ def simulate(scenario: GeneratorScenario, kappa_b2: np.ndarray | float = 1.0,
     observer.reset(x[..., 0])
     out = {k: np.empty((steps, *batch)) for k in ("angle", "u", "xi_hat", "xi_true")}
     sub = dt / scenario.substeps
+    v = np.zeros(batch)
     with np.errstate(all="ignore"):
         for k in range(steps):
             y = x[..., 0]
+            if k:
+                # The sample taken now closes the observer's step from the previous one.
+                observer.step(dt, np.nan_to_num(v), np.nan_to_num(y))
             s = clutch(t[k])
             est = observer.outputs
             phase = np.stack((y, s * est[..., 1], s * est[..., 2]), axis=-1)
@@ -158,7 +164,6 @@ def simulate(scenario: GeneratorScenario, kappa_b2: np.ndarray | float = 1.0,
             out["u"][k] = u
             out["xi_hat"][k] = observer.disturbance[..., 0]
             out["xi_true"][k] = plant.lumped_disturbance(t[k], x, u)
-            observer.step(dt, np.nan_to_num(v), np.nan_to_num(y))
             for j in range(scenario.substeps):
                 x = rk4_step(plant.derivative, t[k] + j * sub, x, u, sub)
     return GeneratorRun(t=t, reference=ref[:, 0], clutch_eps=scenario.clutch.eps,

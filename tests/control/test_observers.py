@@ -42,7 +42,7 @@ def test_repeated_root_design_of_the_paper():
 def test_discrete_eigenvalues_are_the_exponentials_of_the_designed_roots(n, p, m, dt):
     poly = distinct_poly(n + p + m)
     obs = GPIObserver(n, p, poly, m)
-    Phi, _ = obs._zoh(dt)
+    Phi = obs.transition(dt)
     expected = np.exp(np.roots(poly) * dt)
     got = np.linalg.eigvals(Phi)
     for z in expected:
@@ -51,14 +51,20 @@ def test_discrete_eigenvalues_are_the_exponentials_of_the_designed_roots(n, p, m
 
 @pytest.mark.parametrize(("n", "p", "m"), SHAPES)
 @pytest.mark.parametrize("dt", [0.01, 1 / 30, 0.2])
-def test_exact_discretisation_matches_a_fine_integration(n, p, m, dt):
+@pytest.mark.parametrize("hold", ["foh", "zoh"])
+def test_exact_discretisation_matches_a_fine_integration(n, p, m, dt, hold):
     rng = np.random.default_rng(7)
-    obs = GPIObserver(n, p, distinct_poly(n + p + m), m)
+    obs = GPIObserver(n, p, distinct_poly(n + p + m), m, hold=hold)
     x0 = rng.normal(size=obs.order)
-    v, y = 0.7, -1.3
+    v, y0, y1 = 0.7, -1.3, 0.4
+    obs.reset(y0)
     obs.state = x0.copy()
-    obs.step(dt, v, y)
-    ref = solve_ivp(lambda _t, x: obs.derivative(x, v, y), (0, dt), x0, rtol=1e-12,
+    obs.step(dt, v, y1)
+
+    def measured(t):
+        return y0 + (y1 - y0) * t / dt if hold == "foh" else y0
+
+    ref = solve_ivp(lambda t, x: obs.derivative(x, v, measured(t)), (0, dt), x0, rtol=1e-12,
                     atol=1e-12, method="DOP853").y[:, -1]
     assert np.allclose(obs.state, ref, rtol=1e-9, atol=1e-10)
 
@@ -91,19 +97,32 @@ def test_continuous_observer_converges_on_a_polynomial_disturbance(m):
     assert np.allclose(x[m:], truth, atol=1e-6)
 
 
+def converged_lag(m: int, dt: float, hold: str) -> float:
+    """Position estimate minus truth after 6 s of sampling `cubic` every `dt` seconds."""
+    obs = GPIObserver(2, 2, product(second_order(1.0, 8.0), second_order(1.0, 10.0),
+                                    *([first_order(12.0)] if m else [])), m, hold=hold)
+    obs.reset(cubic(0.0))
+    steps = round(6.0 / dt)
+    for k in range(1, steps + 1):
+        obs.step(dt, 0.0, cubic(k * dt))
+    return float(obs.outputs[0] - cubic(steps * dt))
+
+
 @pytest.mark.parametrize("m", [0, 1])
 @pytest.mark.parametrize("dt", [0.004, 0.002, 0.001])
-def test_sampled_observer_lags_by_exactly_the_hold(m, dt):
-    # Held over each step, the measurement is on average dt/2 old: the zero-order hold's
-    # delay. The converged position estimate must lag by that and by nothing else.
-    obs = GPIObserver(2, 2, product(second_order(1.0, 8.0), second_order(1.0, 10.0),
-                                    *([first_order(12.0)] if m else [])), m)
-    steps = round(6.0 / dt)
-    for k in range(steps):
-        obs.step(dt, 0.0, cubic(k * dt))
-    t = steps * dt
-    velocity = -0.1 + t + 0.25 * t**2
-    assert obs.outputs[0] - cubic(t) == pytest.approx(-velocity * dt / 2, rel=0.03)
+def test_zero_order_hold_lags_by_half_a_sample(m, dt):
+    # Held over the step after it, a sample is on average dt/2 old while it drives the
+    # observer: the converged estimate lags by half a sample of motion, and by nothing else.
+    velocity = -0.1 + 6.0 + 0.25 * 36.0
+    assert converged_lag(m, dt, "zoh") == pytest.approx(-0.5 * velocity * dt, rel=0.03)
+
+
+@pytest.mark.parametrize("m", [0, 1])
+def test_first_order_hold_has_no_lag_to_first_order(m):
+    # Interpolating between samples leaves an O(dt^2) error: 4x smaller when dt halves.
+    coarse, fine = converged_lag(m, 0.004, "foh"), converged_lag(m, 0.002, "foh")
+    assert abs(coarse) < 0.05 * abs(converged_lag(m, 0.004, "zoh"))
+    assert coarse / fine == pytest.approx(4.0, rel=0.1)
 
 
 def test_batched_observers_step_independently():
@@ -147,3 +166,14 @@ def test_wrong_degree_is_refused():
 def test_impossible_structure_is_refused():
     with pytest.raises(DesignError, match="n >= 1"):
         GPIObserver(0, 2, distinct_poly(2))
+    with pytest.raises(DesignError, match="hold must be"):
+        GPIObserver(1, 2, distinct_poly(3), hold="linear")
+
+
+def test_a_sample_after_a_gap_is_interpolated_from_the_prediction():
+    obs = GPIObserver(1, 2, distinct_poly(3), hold="foh")
+    obs.reset(0.0)
+    obs.state[:] = [0.0, 1.0, 0.0]  # moving at 1 unit/s
+    obs.predict(0.1)
+    obs.step(0.1, 0.0, 0.2)  # exactly where a unit-speed motion would be
+    assert np.allclose(obs.state, [0.2, 1.0, 0.0], atol=1e-12)

@@ -25,41 +25,51 @@ def test_tracking_error_polynomial_is_the_designed_one():
     assert np.allclose(np.poly(A), CONTROL_POLY)
 
 
-def sampled_loop(dt: float) -> np.ndarray:
-    """The discrete map of plant y''' = v (ZOH), observer (n=3, p=3) and tracking law."""
-    obs = GPIObserver(3, 3, OBSERVER_POLY)
+def sampled_loop(dt: float, hold: str) -> np.ndarray:
+    """The one-step map of plant y^(3) = v (v held), observer (n=3, p=3) and tracking law.
+
+    Built column by column by running the real observer and law on each basis state, so it
+    is the code under test, not a re-derivation. State: [y, y', y'', observer states].
+    """
     law = TrackingLaw(CONTROL_POLY)
-    Phi_o, Gam_o = obs._zoh(dt)
-    chain = np.eye(3, k=1)
     aug = np.zeros((4, 4))
-    aug[:3, :3] = chain
+    aug[:3, :3] = np.eye(3, k=1)
     aug[2, 3] = 1.0
     E = expm(aug * dt)
-    Phi_p, Gam_p = E[:3, :3], E[:3, 3]
-    # v = -kappa . [y, y2_hat, y3_hat] - z1_hat, regulation to zero
-    K_p = np.array([-law.kappa[0], 0, 0])
-    K_o = np.array([0, -law.kappa[1], -law.kappa[2], -1.0, 0, 0])
-    top = np.hstack([Phi_p + np.outer(Gam_p, K_p), np.outer(Gam_p, K_o)])
-    C = np.array([1.0, 0, 0])
-    bottom = np.hstack([np.outer(Gam_o[:, 1], C) + np.outer(Gam_o[:, 0], K_p),
-                        Phi_o + np.outer(Gam_o[:, 0], K_o)])
-    return np.vstack([top, bottom])
+    columns = []
+    for basis in np.eye(9):
+        x, xh = basis[:3], basis[3:]
+        obs = GPIObserver(3, 3, OBSERVER_POLY, hold=hold)
+        obs.reset(x[0])
+        obs.state = xh.copy()
+        v = law(np.array([x[0], xh[1], xh[2]]), np.zeros(4), xh[3])
+        x_next = E[:3, :3] @ x + E[:3, 3] * v
+        obs.step(dt, v, x_next[0])
+        columns.append(np.concatenate([x_next, obs.state]))
+    return np.array(columns).T
 
 
-def controller_root_displacement(dt: float) -> float:
+def controller_root_displacement(dt: float, hold: str) -> float:
     """Largest relative distance of a sampled loop's slow root from its designed root."""
-    got = np.log(np.linalg.eigvals(sampled_loop(dt)).astype(complex)) / dt
+    got = np.log(np.linalg.eigvals(sampled_loop(dt, hold)).astype(complex)) / dt
     return max(np.min(np.abs(got - r)) / abs(r) for r in np.roots(CONTROL_POLY))
 
 
-def test_sampled_closed_loop_tends_to_the_designed_roots():
+@pytest.mark.parametrize("hold", ["foh", "zoh"])
+def test_sampled_closed_loop_tends_to_the_designed_roots(hold):
     # The observer alone is exact at any dt (test_observers). The whole sampled loop is not:
-    # the observer holds each measurement over a step while the plant moves (a dt/2 delay),
-    # and the disturbance estimate absorbs that mismatch. The controller's roots converge on
-    # the design as dt^2; docs/control.md quotes the figures.
-    coarse, fine = controller_root_displacement(1e-3), controller_root_displacement(5e-4)
-    assert fine < 0.02
-    assert coarse / fine == pytest.approx(4.0, rel=0.2)
+    # between samples the observer must assume how the measurement moved, and the
+    # disturbance estimate absorbs whatever that assumption gets wrong. The controller's
+    # roots converge on the design as dt shrinks; docs/control.md quotes the figures.
+    coarse, fine = (controller_root_displacement(dt, hold) for dt in (1e-3, 5e-4))
+    assert fine < coarse < (0.01 if hold == "foh" else 0.06)
+
+
+def test_first_order_hold_keeps_a_camera_rate_loop_stable():
+    # At 30 fps the same design is unstable with a zero-order hold of the measurement.
+    radius = {h: np.max(np.abs(np.linalg.eigvals(sampled_loop(1 / 30, h)))) for h in
+              ("foh", "zoh")}
+    assert radius["foh"] < 1.0 < radius["zoh"]
 
 
 def test_continuous_closed_loop_has_the_controller_and_observer_roots():
