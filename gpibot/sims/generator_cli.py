@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import json
-import math
 from pathlib import Path
 
 import click
 
 from gpibot import config
+from gpibot.jsonout import dumps
 from gpibot.sims.generator import GeneratorScenario, summary
 
 
@@ -42,13 +41,9 @@ def generator(config_path: Path | None, overrides: tuple[str, ...], no_sweep: bo
         plot(result["runs"], scenario, plot_path)
         report["plot"] = str(plot_path)
     if as_json:
-        click.echo(json.dumps(report, indent=2, allow_nan=False, default=_finite))
+        click.echo(dumps(report))
         return
     click.echo(_table(report))
-
-
-def _finite(value: object) -> object:
-    return None if isinstance(value, float) and not math.isfinite(value) else value
 
 
 def _table(r: dict) -> str:

@@ -84,6 +84,17 @@ def test_cli_json_has_the_promised_keys():
     assert {"max_deviation_rad", "recovery_s"} <= set(data["short_circuit"])
 
 
+def test_cli_json_of_a_diverged_run_is_still_json():
+    # A zero-order hold at 100 Hz loses this loop (docs/control.md); a recovery that never
+    # happens is infinite, and must print as null.
+    result = CliRunner().invoke(cli, ["sim", "generator", "--json", "--no-sweep", "--set",
+                                      "dt=0.01", "--set", "observer.hold=zoh"])
+    assert result.exit_code == 0, result.output
+    data = json.loads(result.output)
+    assert data["max_tracking_error_rad"] > data["bounded_error_rad"]
+    assert data["short_circuit"]["recovery_s"] is None
+
+
 def test_cli_plot_writes_a_png(tmp_path):
     out = tmp_path / "gen.png"
     result = CliRunner().invoke(cli, ["sim", "generator", "--no-sweep", "--plot", str(out),
