@@ -123,3 +123,12 @@ def test_cli_non_hurwitz_design_is_refused():
                                       "--set", "controller.pole=0"])
     assert result.exit_code != 0
     assert "controller.pole: expected a number > 0" in result.output
+
+
+def test_example_config_lists_the_defaults():
+    from pathlib import Path
+
+    from gpibot import config
+
+    path = Path(__file__).resolve().parents[2] / "configs" / "generator.yaml"
+    assert config.load(GeneratorScenario, path) == GeneratorScenario()
