@@ -37,6 +37,13 @@ def sim() -> None:
 from gpibot.sims.generator_cli import generator  # noqa: E402
 
 sim.add_command(generator)
+from gpibot.link.commands import fake_robot_command, link_group  # noqa: E402
+
+cli.add_command(link_group)
+cli.add_command(fake_robot_command)
+from gpibot.vision.commands import calibrate  # noqa: E402
+
+cli.add_command(calibrate)
 
 
 def main() -> None:

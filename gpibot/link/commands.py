@@ -1,0 +1,181 @@
+"""Command-line tools of the link: ``gpibot link check`` and ``gpibot fake-robot``."""
+
+from __future__ import annotations
+
+import json
+import signal
+import sys
+import threading
+import time
+from dataclasses import asdict
+from typing import Any
+
+import click
+
+from gpibot.config import ConfigError, build
+from gpibot.errors import GpibotError
+from gpibot.link import protocol as p
+from gpibot.link.core import LinkConfig
+from gpibot.link.fakebot import FakeBot, Faults, Firmware
+from gpibot.link.link import Link
+
+
+@click.group(name="link")
+def link_group() -> None:
+    """The serial / Bluetooth link to the robot."""
+
+
+@link_group.command(name="check")
+@click.argument("port")
+@click.option("--count", "-n", default=200, show_default=True, type=click.IntRange(1, 100_000),
+              help="command/reply round trips to run (the robot is commanded to stay stopped)")
+@click.option("--baud", default=p.BAUD, show_default=True, type=int)
+@click.option("--handshake-timeout", default=2.0, show_default=True, type=float,
+              help="seconds to wait for the firmware's version reply")
+@click.option("--max-loss", default=0.05, show_default=True, type=click.FloatRange(0, 1),
+              help="largest acceptable fraction of frames never acknowledged")
+@click.option("--max-p95-ms", default=60.0, show_default=True, type=float,
+              help="largest acceptable 95th-percentile round trip, ms")
+@click.option("--max-check-failures", default=0.02, show_default=True,
+              type=click.FloatRange(0, 1),
+              help="largest acceptable check failures (both ends) per frame sent")
+@click.option("--json", "as_json", is_flag=True, help="print one JSON object")
+def check_command(port: str, count: int, baud: int, handshake_timeout: float, max_loss: float,
+                  max_p95_ms: float, max_check_failures: float, as_json: bool) -> None:
+    """Handshake with the robot on PORT, run round trips, report; exit 1 if the link is unfit.
+
+    PORT is a device (/dev/ttyUSB0, /dev/rfcomm0, COM5) or a URL (socket://host:port,
+    fakebot://). The robot is commanded to stop throughout.
+    """
+    report = run_check(port, count=count, baud=baud, handshake_timeout_s=handshake_timeout,
+                       max_loss=max_loss, max_p95_ms=max_p95_ms,
+                       max_check_failures=max_check_failures)
+    if as_json:
+        click.echo(json.dumps(report, sort_keys=True))
+    else:
+        click.echo(_describe(report))
+    if not report["ok"]:
+        sys.exit(1)
+
+
+def run_check(port: str, *, count: int = 200, baud: int = p.BAUD,
+              handshake_timeout_s: float = 2.0, max_loss: float = 0.05,
+              max_p95_ms: float = 60.0, max_check_failures: float = 0.02) -> dict[str, Any]:
+    """Run the link self-test against `port`; return the report (see ``gpibot link check``)."""
+    try:
+        config = build(LinkConfig, {"url": port, "baud": baud,
+                                    "handshake_timeout_s": handshake_timeout_s}, "link check")
+    except ConfigError as exc:
+        raise GpibotError(str(exc)) from None
+    with Link.open(port, config) as link:
+        version = link.handshake()
+        link.reset_stats()
+        link.stop()
+        started = time.monotonic()
+        # Each frame is answered within a loop (~23 ms) or lost; allow a generous margin.
+        link.wait_acks(count, timeout_s=5.0 + 0.2 * count)
+        stats = link.stats
+        robot = link.robot
+        elapsed = time.monotonic() - started
+    sent = max(stats.frames_sent, 1)
+    rtt = stats.rtt_ms()
+    problems = []
+    if stats.frames_acked < count:
+        problems.append(f"only {stats.frames_acked} of {count} round trips completed")
+    loss = stats.frames_lost / sent
+    if loss > max_loss:
+        problems.append(f"{100 * loss:.1f}% of frames lost (limit {100 * max_loss:g}%)")
+    if rtt["p95"] is not None and rtt["p95"] > max_p95_ms:
+        problems.append(f"p95 round trip {rtt['p95']:.1f} ms (limit {max_p95_ms:g} ms)")
+    failures = stats.check_failures / sent
+    if failures > max_check_failures:
+        problems.append(f"{stats.check_failures} check failures in {sent} frames "
+                        f"(limit {100 * max_check_failures:g}%)")
+    return {
+        "ok": not problems,
+        "problems": problems,
+        "port": port,
+        "firmware_version": version,
+        "rtt_ms": rtt,
+        "frames_sent": stats.frames_sent,
+        "frames_acked": stats.frames_acked,
+        "frames_lost": stats.frames_lost,
+        "frames_late": stats.frames_late,
+        "check_failures": stats.check_failures,
+        "check_failures_host": stats.check_failures_host,
+        "check_failures_robot": stats.check_failures_robot,
+        "robot_timeouts": stats.robot_timeouts,
+        "robot_resets": stats.robot_resets,
+        "echoes": stats.echoes,
+        "frames_per_s": stats.frames_acked / elapsed if elapsed > 0 else None,
+        "robot_status": None if robot is None else robot.status,
+    }
+
+
+def _describe(r: dict[str, Any]) -> str:
+    rtt = r["rtt_ms"]
+    lines = [f"port {r['port']}: firmware protocol version {r['firmware_version']}",
+             f"round trips: {r['frames_acked']} acknowledged of {r['frames_sent']} sent, "
+             f"{r['frames_lost']} lost, {r['frames_late']} late"]
+    if rtt["p50"] is not None:
+        lines.append(f"rtt: p50 {rtt['p50']:.1f} ms, p95 {rtt['p95']:.1f} ms, "
+                     f"max {rtt['max']:.1f} ms")
+    lines.append(f"check failures: {r['check_failures_host']} at the host, "
+                 f"{r['check_failures_robot']} at the robot; robot timeouts "
+                 f"{r['robot_timeouts']}")
+    if r["echoes"]:
+        lines.append(f"echoed frames: {r['echoes']} (programming port)")
+    lines.append("link OK" if r["ok"] else "link UNFIT: " + "; ".join(r["problems"]))
+    return "\n".join(lines)
+
+
+@click.command(name="fake-robot")
+@click.option("--pty", "use_pty", is_flag=True, required=True,
+              help="serve on a pseudo-terminal; its path is the first line printed")
+@click.option("--link", "link_path", type=click.Path(dir_okay=False), default=None,
+              help="also make this symlink to the pty, kept across simulated disconnects")
+@click.option("--seed", default=0, show_default=True, type=int, help="fault injection seed")
+@click.option("--corrupt", default=0.0, type=click.FloatRange(0, 1),
+              help="probability per byte of a flipped bit, each direction")
+@click.option("--drop", default=0.0, type=click.FloatRange(0, 1),
+              help="probability per byte of losing it, each direction")
+@click.option("--delay-ms", default=0.0, type=click.FloatRange(0), help="extra one-way latency")
+@click.option("--disconnect-every", default=0.0, type=click.FloatRange(0),
+              help="drop the link every this many seconds (needs --link)")
+@click.option("--disconnect-for", default=0.5, show_default=True, type=click.FloatRange(0),
+              help="seconds a simulated disconnect lasts")
+@click.option("--trim-left", default=0, type=click.IntRange(-50, 50))
+@click.option("--trim-right", default=0, type=click.IntRange(-50, 50))
+@click.option("--echo", is_flag=True, help="echo the host's bytes, like the programming port")
+def fake_robot_command(use_pty: bool, link_path: str | None, seed: int, corrupt: float,
+                       drop: float, delay_ms: float, disconnect_every: float,
+                       disconnect_for: float, trim_left: int, trim_right: int,
+                       echo: bool) -> None:
+    """Run the firmware-faithful fake robot in real time until killed (SIGINT, SIGTERM)."""
+    from gpibot.link.ptyserver import PtyServer
+
+    if disconnect_every and not link_path:
+        raise GpibotError("--disconnect-every needs --link PATH: each reconnect makes a new "
+                          "pty, and the host must find it under a stable name")
+    faults = Faults(seed=seed, corrupt=corrupt, drop=drop, delay_s=delay_ms / 1000,
+                    disconnect_every_s=disconnect_every, disconnect_for_s=disconnect_for)
+    firmware = Firmware(trim_left=trim_left, trim_right=trim_right, echo=echo)
+    bot = FakeBot(firmware=firmware, faults=faults, start=time.monotonic(), record=10_000)
+    server = PtyServer(bot, link=link_path)
+    previous = signal.signal(signal.SIGTERM, lambda *_: server.stop_event.set())
+    thread = threading.Thread(target=server.serve, name="fake-robot", daemon=True)
+    try:
+        click.echo(server.path)
+        sys.stdout.flush()
+        thread.start()
+        while thread.is_alive():
+            thread.join(timeout=0.2)
+    except KeyboardInterrupt:
+        server.stop_event.set()
+        thread.join(timeout=2.0)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        server.close()
+    counts = asdict(bot.counters)
+    counts["disconnects"] = server.disconnects
+    click.echo("fake robot: " + ", ".join(f"{k} {v}" for k, v in counts.items()), err=True)

@@ -1,0 +1,302 @@
+"""The host's side of the protocol, without I/O: pacing, sequence numbers, acks, statistics.
+
+`LinkCore` is a sans-I/O state machine. It is told what bytes arrived and when
+(`receive`), and asked what to send now (`poll`); it never reads a clock or touches a
+port. `gpibot.link.link.Link` drives it from a thread over a real port;
+`gpibot.link.sim.SimLink` drives it against a `FakeBot` in simulated time. Both therefore
+behave identically, and the tests of one are tests of the other.
+
+Pacing (docs/protocol.md, section 4): the Stamp's reply is its "ready"; the core answers
+every reply at once with the latest command under a fresh sequence number, and also sends
+when `LinkConfig.resend_s` passes without sending.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import OrderedDict, deque
+from dataclasses import dataclass, field
+from typing import Any
+
+from gpibot.config import bounds
+from gpibot.link import protocol as p
+
+
+@dataclass(frozen=True)
+class LinkConfig:
+    """How the host talks to the robot. Times in seconds."""
+
+    url: str = field(default="fakebot://", metadata=bounds(
+        doc="serial device (/dev/ttyUSB0, /dev/rfcomm0, COM5) or URL (socket://, fakebot://)"))
+    baud: int = field(default=p.BAUD, metadata=bounds(gt=0))
+    turnaround_s: float = field(default=0.001, metadata=bounds(
+        ge=0, doc="answer a reply no sooner than this: the Stamp enters SERIN ~0.25 ms after "
+                  "its last reply byte, and bytes sent before that are lost"))
+    resend_s: float = field(default=0.05, metadata=bounds(
+        gt=0, doc="send anyway after this long without sending (the Stamp's reply was lost)"))
+    late_s: float = field(default=0.05, metadata=bounds(gt=0, doc="acks slower than this are late"))
+    lost_s: float = field(default=0.25, metadata=bounds(
+        gt=0, doc="a frame not acknowledged this long after sending is lost"))
+    command_timeout_s: float = field(default=0.5, metadata=bounds(
+        gt=0, doc="send stop if the program does not call send() for this long"))
+    handshake_timeout_s: float = field(default=2.0, metadata=bounds(gt=0))
+    reconnect_s: float = field(default=0.5, metadata=bounds(gt=0, doc="between reopen attempts"))
+    close_timeout_s: float = field(default=0.3, metadata=bounds(
+        ge=0, doc="on close, keep sending stop until acknowledged, at most this long"))
+    dtr: bool = field(default=False, metadata=bounds(
+        doc="assert DTR and RTS; false because DTR resets a Stamp on its programming port"))
+
+
+@dataclass(frozen=True)
+class Ack:
+    """A command the Stamp reported applied. Times are host clock times (s)."""
+
+    seq: int
+    frame_id: Any
+    left: int
+    right: int
+    t_sent: float
+    t_ack: float
+    status: p.Status
+
+    @property
+    def rtt_s(self) -> float:
+        return self.t_ack - self.t_sent
+
+
+@dataclass
+class LinkStats:
+    """Counters since the link opened (or `reset_stats`). `rtt_s` keeps the last 10,000."""
+
+    frames_sent: int = 0
+    frames_acked: int = 0
+    frames_lost: int = 0
+    frames_late: int = 0
+    check_failures_host: int = 0
+    check_failures_robot: int = 0
+    robot_timeouts: int = 0
+    robot_stale: int = 0
+    robot_resets: int = 0
+    robot_stops: int = 0
+    host_stops: int = 0
+    echoes: int = 0
+    reconnects: int = 0
+    rtt_s: deque[float] = field(default_factory=lambda: deque(maxlen=10_000))
+
+    @property
+    def check_failures(self) -> int:
+        """Frames rejected by their check, on the host and on the robot."""
+        return self.check_failures_host + self.check_failures_robot
+
+    def rtt_ms(self) -> dict[str, float | None]:
+        """Round-trip percentiles in ms: p50, p95, max (None before the first ack)."""
+        if not self.rtt_s:
+            return {"p50": None, "p95": None, "max": None}
+        ordered = sorted(self.rtt_s)
+        return {"p50": 1000 * percentile(ordered, 50), "p95": 1000 * percentile(ordered, 95),
+                "max": 1000 * ordered[-1]}
+
+    def copy(self) -> LinkStats:
+        out = LinkStats(**{k: v for k, v in vars(self).items() if k != "rtt_s"})
+        out.rtt_s.extend(self.rtt_s)
+        return out
+
+    def as_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {k: v for k, v in vars(self).items() if k != "rtt_s"}
+        out["check_failures"] = self.check_failures
+        out["rtt_ms"] = self.rtt_ms()
+        return out
+
+
+def percentile(ordered: list[float], q: float) -> float:
+    """The `q`-th percentile of sorted data, linearly interpolated (numpy's default)."""
+    pos = (len(ordered) - 1) * q / 100
+    lo = math.floor(pos)
+    hi = min(lo + 1, len(ordered) - 1)
+    return ordered[lo] + (ordered[hi] - ordered[lo]) * (pos - lo)
+
+
+@dataclass(frozen=True)
+class _Sent:
+    t: float
+    frame_id: Any
+    left: int
+    right: int
+    hello: bool
+
+
+class LinkCore:
+    """Host protocol state. Call `receive` with arrived bytes and `poll` to get bytes to send."""
+
+    def __init__(self, config: LinkConfig | None = None, *, seq: int = 0) -> None:
+        self.config = config or LinkConfig()
+        self.stats = LinkStats()
+        self.decoder = p.Decoder()
+        self.version: int | None = None
+        self.robot: p.Status | None = None
+        self.acks: deque[Ack] = deque(maxlen=1000)
+        self._seq = seq & p.SEQ_MASK
+        self._sent: OrderedDict[int, _Sent] = OrderedDict()
+        self._mode = "idle"  # idle: silent; hello: handshaking; run: driving
+        self._stop_first = False
+        self._answer_at = math.inf
+        self._last_tx = -math.inf
+        self._cmd: tuple[int, int, Any] = (p.PULSE_STOP, p.PULSE_STOP, None)
+        self._cmd_t = -math.inf
+        self._decoded_failures = 0
+
+    @property
+    def mode(self) -> str:
+        return self._mode
+
+    def command(self, left: int, right: int, frame_id: Any, t: float) -> None:
+        """Make (left, right) pulse widths, PULSOUT units 650..850, the latest command."""
+        for name, pulse in (("left", left), ("right", right)):
+            if not (isinstance(pulse, int) and p.PULSE_MIN <= pulse <= p.PULSE_MAX):
+                raise ValueError(f"{name} pulse must be a whole number of PULSOUT units in "
+                                 f"{p.PULSE_MIN}..{p.PULSE_MAX}, got {pulse!r}")
+        self._cmd = (left, right, frame_id)
+        self._cmd_t = t
+
+    def stop(self, t: float) -> None:
+        """Command stop (750, 750) from now on."""
+        self.command(p.PULSE_STOP, p.PULSE_STOP, None, t)
+
+    def handshake(self, t: float) -> None:
+        """Start (or restart) the HELLO handshake; `version` is set when the V reply arrives."""
+        self.version = None
+        self._mode = "hello"
+        self._answer_at = t
+
+    def connection_lost(self, t: float) -> None:
+        """The port went away: forget the partial input and the frames in flight."""
+        self.decoder.reset()
+        self.stats.frames_lost += len(self._sent)
+        self._sent.clear()
+        self._mode = "idle"
+
+    def connection_restored(self, t: float) -> None:
+        """The port is back: send stop first, then HELLO; drive again on the next command."""
+        self.stats.reconnects += 1
+        self.stop(t)
+        self._stop_first = True
+        self.handshake(t)
+
+    def receive(self, data: bytes, t: float) -> list[p.Frame]:
+        """Bytes that arrived at time `t` (s). Returns the frames decoded from them."""
+        frames = self.decoder.feed(data)
+        self.stats.check_failures_host += self.decoder.check_failures - self._decoded_failures
+        self._decoded_failures = self.decoder.check_failures
+        for frame in frames:
+            if isinstance(frame, p.Command):
+                self.stats.echoes += 1  # programming port: our own bytes come back
+            elif isinstance(frame, p.Version):
+                self._on_version(frame, t)
+            else:
+                self._on_status(frame, t)
+        return frames
+
+    def poll(self, t: float) -> bytes:
+        """The bytes to write at time `t` (s), or b"" if nothing is due."""
+        self._expire(t)
+        if self._mode == "idle":
+            return b""
+        if t < self._answer_at and t - self._last_tx < self.config.resend_s:
+            return b""
+        self._answer_at = math.inf
+        self._last_tx = t
+        out = b""
+        if self._stop_first:
+            self._stop_first = False
+            out += self._transmit(p.PULSE_STOP, p.PULSE_STOP, None, t, hello=False)
+        if self._mode == "hello":
+            return out + self._transmit(p.PULSE_STOP, p.PULSE_STOP, None, t, hello=True)
+        left, right, frame_id = self._cmd
+        if t - self._cmd_t > self.config.command_timeout_s and (left, right) != (
+                p.PULSE_STOP, p.PULSE_STOP):
+            self.stats.host_stops += 1
+            self.stop(t)
+            left, right, frame_id = self._cmd
+        return out + self._transmit(left, right, frame_id, t, hello=False)
+
+    def next_deadline(self) -> float:
+        """The latest time (s) at which `poll` should next be called."""
+        if self._mode == "idle":
+            return math.inf
+        return min(self._answer_at, self._last_tx + self.config.resend_s)
+
+    def reset_stats(self) -> None:
+        self.stats = LinkStats()
+
+    # -------------------------------------------------------------------------------------
+
+    def _transmit(self, left: int, right: int, frame_id: Any, t: float, *, hello: bool) -> bytes:
+        self._seq = p.next_seq(self._seq)
+        stale = self._sent.pop(self._seq, None)
+        if stale is not None:
+            self.stats.frames_lost += 1
+        self._sent[self._seq] = _Sent(t, frame_id, left, right, hello)
+        self.stats.frames_sent += 1
+        flags = p.FLAG_HELLO if hello else 0
+        return p.encode_command(p.Command(self._seq, left, right, flags))
+
+    def _expire(self, t: float) -> None:
+        while self._sent:
+            seq, sent = next(iter(self._sent.items()))
+            if t - sent.t <= self.config.lost_s:
+                break
+            del self._sent[seq]
+            self.stats.frames_lost += 1
+
+    def _acknowledge(self, seq: int, t: float) -> _Sent | None:
+        sent = self._sent.get(seq)
+        if sent is None:
+            return None
+        # The Stamp applies frames in order, so everything sent before this one is gone.
+        while True:
+            first = next(iter(self._sent))
+            del self._sent[first]
+            if first == seq:
+                break
+            self.stats.frames_lost += 1
+        self.stats.frames_acked += 1
+        rtt = t - sent.t
+        self.stats.rtt_s.append(rtt)
+        if rtt > self.config.late_s:
+            self.stats.frames_late += 1
+        return sent
+
+    def _ready(self, t: float) -> None:
+        """The Stamp has just replied, so it is about to listen: answer it."""
+        self._answer_at = min(self._answer_at, t + self.config.turnaround_s)
+
+    def _on_version(self, frame: p.Version, t: float) -> None:
+        self._ready(t)
+        sent = self._sent.get(frame.seq)
+        if sent is None or not sent.hello:
+            return
+        self._acknowledge(frame.seq, t)
+        self.version = frame.version
+        if self._mode == "hello":
+            self._mode = "run"
+
+    def _on_status(self, frame: p.Status, t: float) -> None:
+        self._ready(t)
+        s = self.stats
+        previous = self.robot
+        self.robot = frame
+        if frame.outcome == p.OUT_BAD_CHECK:
+            s.check_failures_robot += 1
+        elif frame.outcome == p.OUT_TIMEOUT:
+            s.robot_timeouts += 1
+        elif frame.outcome == p.OUT_STALE:
+            s.robot_stale += 1
+        if previous is not None:
+            if frame.boot and not previous.boot:
+                s.robot_resets += 1
+            if frame.stopped and not previous.stopped:
+                s.robot_stops += 1
+        sent = self._acknowledge(frame.seq, t)
+        if sent is not None and not sent.hello:
+            self.acks.append(Ack(frame.seq, sent.frame_id, sent.left, sent.right, sent.t, t,
+                                 frame))

@@ -1,0 +1,1 @@
+"""pyserial URL handlers (``protocol_<scheme>`` modules) registered by gpibot.link."""

@@ -1,0 +1,225 @@
+"""``fakebot://[NAME][?option=value&...]``: the fake robot as a pyserial port, in real time.
+
+The port runs a `gpibot.link.fakebot.FakeBot` against the wall clock (``time.monotonic``),
+lazily: every read, write or ``in_waiting`` first advances the robot to now. Bytes the
+robot sends are handed over when their last bit would have left the Stamp at 9600 baud.
+
+Without a NAME every open gets a new robot. With a NAME the robot outlives the port:
+reopening ``fakebot://bench`` after a (simulated) disconnect finds the same robot, whose
+watchdog has meanwhile stopped it. `attach` registers a robot built elsewhere (for example
+one driving a simulated plant) under a name.
+
+Options (all optional): ``seed``, ``corrupt``, ``drop`` (probabilities per byte),
+``delay_ms``, ``disconnect_every`` and ``disconnect_for`` (s), ``trim_left``,
+``trim_right``, ``serin_timeout_ms``, ``echo`` (0/1: behave like the programming port).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+import urllib.parse
+from collections.abc import Callable
+from typing import Any
+
+from serial.serialutil import PortNotOpenError, SerialBase, SerialException
+
+from gpibot.config import ConfigError, build
+from gpibot.link.fakebot import FakeBot, Faults, Firmware
+
+_FIRMWARE_KEYS = {"trim_left", "trim_right", "serin_timeout_ms", "echo"}
+_FAULT_KEYS = {"seed", "corrupt", "drop", "delay_ms", "disconnect_every", "disconnect_for"}
+
+
+class _Robot:
+    """A robot and its link schedule, shared by every port opened on its name."""
+
+    def __init__(self, bot: FakeBot, options: dict[str, Any], clock: Callable[[], float]):
+        self.bot = bot
+        self.options = options
+        self.clock = clock
+        self.lock = threading.Lock()
+        self.epoch = clock()
+
+    def link_up(self, t: float) -> bool:
+        f = self.bot.faults
+        if not f.disconnect_every_s:
+            return True
+        phase = (t - self.epoch) % (f.disconnect_every_s + f.disconnect_for_s)
+        return phase < f.disconnect_every_s
+
+    def link_epoch(self, t: float) -> int:
+        f = self.bot.faults
+        if not f.disconnect_every_s:
+            return 0
+        return int((t - self.epoch) // (f.disconnect_every_s + f.disconnect_for_s))
+
+
+_robots: dict[str, _Robot] = {}
+_robots_lock = threading.Lock()
+
+
+def attach(name: str, bot: FakeBot, *, clock: Callable[[], float] = time.monotonic) -> None:
+    """Serve `bot` as ``fakebot://name``; its times must come from `clock`."""
+    with _robots_lock:
+        _robots[name] = _Robot(bot, {}, clock)
+
+
+def detach(name: str) -> None:
+    """Forget the robot registered as ``fakebot://name``."""
+    with _robots_lock:
+        _robots.pop(name, None)
+
+
+def _parse(url: str) -> tuple[str, dict[str, Any]]:
+    parts = urllib.parse.urlsplit(url)
+    if parts.scheme != "fakebot":
+        raise SerialException(f"expected fakebot://[NAME][?options], got {url!r}")
+    name = parts.netloc + parts.path.strip("/")
+    options: dict[str, Any] = {}
+    for key, values in urllib.parse.parse_qs(parts.query, keep_blank_values=True).items():
+        if key not in _FIRMWARE_KEYS | _FAULT_KEYS:
+            raise SerialException(f"{url}: unknown option {key!r}; known: "
+                                  f"{', '.join(sorted(_FIRMWARE_KEYS | _FAULT_KEYS))}")
+        try:
+            value = float(values[-1])
+        except ValueError:
+            raise SerialException(f"{url}: option {key}: expected a number, "
+                                  f"got {values[-1]!r}") from None
+        options[key] = int(value) if value.is_integer() else value
+    return name, options
+
+
+def _make_robot(url: str, options: dict[str, Any]) -> _Robot:
+    fw = {k: options[k] for k in _FIRMWARE_KEYS if k in options}
+    if "echo" in fw:
+        fw["echo"] = bool(fw["echo"])
+    faults = {k: options[k] for k in _FAULT_KEYS if k in options}
+    renames = {"delay_ms": "delay_s", "disconnect_every": "disconnect_every_s",
+               "disconnect_for": "disconnect_for_s"}
+    faults = {renames.get(k, k): v for k, v in faults.items()}
+    if "delay_s" in faults:
+        faults["delay_s"] = faults["delay_s"] / 1000
+    try:
+        firmware = build(Firmware, fw, url)
+        fault_cfg = build(Faults, faults, url)
+    except ConfigError as exc:
+        raise SerialException(str(exc)) from None
+    clock = time.monotonic
+    return _Robot(FakeBot(firmware=firmware, faults=fault_cfg, start=clock()), options, clock)
+
+
+class Serial(SerialBase):
+    """A pyserial port whose far end is a fake robot (see the module docstring)."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        self._robot: _Robot | None = None
+        self._inbox = bytearray()
+        self._epoch = 0
+        super().__init__(*args, **kwargs)
+
+    def open(self) -> None:
+        if self.is_open:
+            raise SerialException("port is already open")
+        if self._port is None:
+            raise SerialException("port must be configured before it can be used")
+        name, options = _parse(self._port)
+        with _robots_lock:
+            robot = _robots.get(name) if name else None
+            if robot is None:
+                robot = _make_robot(self._port, options)
+                if name:
+                    _robots[name] = robot
+            elif options and options != robot.options:
+                raise SerialException(f"{self._port}: fakebot://{name} is already running with "
+                                      "other options; open it without options")
+        now = robot.clock()
+        if not robot.link_up(now):
+            raise SerialException(f"{self._port}: could not connect (simulated link is down)")
+        self._robot = robot
+        self._epoch = robot.link_epoch(now)
+        self._inbox.clear()
+        self.is_open = True
+
+    def close(self) -> None:
+        self.is_open = False
+        self._robot = None
+        super().close()
+
+    def _reconfigure_port(self) -> None:
+        """Nothing to configure: the fake robot always runs at 9600 baud, 8N1."""
+
+    def _pump(self) -> _Robot:
+        robot = self._robot
+        if not self.is_open or robot is None:
+            raise PortNotOpenError()
+        now = robot.clock()
+        if not robot.link_up(now) or robot.link_epoch(now) != self._epoch:
+            raise SerialException(f"{self._port}: connection lost (simulated disconnect)")
+        with robot.lock:
+            for _, b in robot.bot.run_until(now):
+                self._inbox.append(b)
+        return robot
+
+    @property
+    def in_waiting(self) -> int:
+        self._pump()
+        return len(self._inbox)
+
+    def read(self, size: int = 1) -> bytes:
+        robot = self._pump()
+        deadline = None if self._timeout is None else robot.clock() + self._timeout
+        while len(self._inbox) < size:
+            now = robot.clock()
+            if deadline is not None and now >= deadline:
+                break
+            with robot.lock:
+                due = robot.bot.next_output_time()
+            wake = min(x for x in (due, deadline, now + 0.01) if x is not None)
+            time.sleep(max(0.0, wake - now))
+            robot = self._pump()
+        out = bytes(self._inbox[:size])
+        del self._inbox[:size]
+        return out
+
+    def write(self, data: bytes) -> int:
+        robot = self._pump()
+        with robot.lock:
+            robot.bot.receive(bytes(data), robot.clock())
+        return len(data)
+
+    def reset_input_buffer(self) -> None:
+        self._pump()
+        self._inbox.clear()
+
+    def reset_output_buffer(self) -> None:
+        """Bytes are on the (simulated) wire as soon as they are written."""
+
+    @property
+    def out_waiting(self) -> int:
+        return 0
+
+    def _update_dtr_state(self) -> None:
+        """DTR is not wired to the fake robot's reset."""
+
+    def _update_rts_state(self) -> None:
+        """No flow control."""
+
+    def _update_break_state(self) -> None:
+        """Breaks are ignored."""
+
+    @property
+    def cts(self) -> bool:
+        return True
+
+    @property
+    def dsr(self) -> bool:
+        return True
+
+    @property
+    def ri(self) -> bool:
+        return False
+
+    @property
+    def cd(self) -> bool:
+        return True

@@ -1,0 +1,236 @@
+"""`Link`: the robot link the bench loop uses, over a real port, in real time.
+
+    link = Link.open("/dev/rfcomm0")
+    version = link.handshake()
+    link.send(850, 650, frame_id=17)   # non-blocking: the link keeps the latest command
+    for ack in link.acks(): ...        # which commands the Stamp applied, and when
+    link.stats                         # RTT, lost, late, corrupted frames
+    link.close()                       # stops the robot, then closes the port
+
+One thread owns the port: it reads, answers each Stamp reply at once (`LinkCore` decides
+what), and reopens the port if it drops, sending stop first. The program's thread only
+sets the latest command and reads results, under a lock.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import threading
+import time
+from collections.abc import Callable
+from types import TracebackType
+from typing import Any
+
+import serial
+
+from gpibot.errors import GpibotError
+from gpibot.link import protocol as p
+from gpibot.link.core import Ack, LinkConfig, LinkCore, LinkStats
+from gpibot.link.transport import open_port
+
+PortFactory = Callable[[], serial.SerialBase]
+
+
+class Link:
+    """A paced, self-healing link to the robot. Times come from `clock` (s)."""
+
+    def __init__(self, factory: PortFactory, config: LinkConfig | None = None, *,
+                 clock: Callable[[], float] = time.monotonic, name: str = "robot") -> None:
+        self.config = config or LinkConfig()
+        self.name = name
+        self._factory = factory
+        self._clock = clock
+        self._core = LinkCore(self.config)
+        self._lock = threading.Condition()
+        self._closing = False
+        self._port: serial.SerialBase | None = factory()
+        self._error: str | None = None
+        self._thread = threading.Thread(target=self._run, name=f"gpibot-link {name}",
+                                        daemon=True)
+        self._thread.start()
+
+    @classmethod
+    def open(cls, url: str | None = None, config: LinkConfig | None = None, *,
+             clock: Callable[[], float] = time.monotonic) -> Link:
+        """Open the port at `url` (default `config.url`). Raises GpibotError naming it."""
+        config = config or LinkConfig()
+        url = url or config.url
+
+        def factory() -> serial.SerialBase:
+            return open_port(url, config.baud, dtr=config.dtr)
+
+        return cls(factory, config, clock=clock, name=url)
+
+    # ---- the API --------------------------------------------------------------------
+
+    def handshake(self, timeout_s: float | None = None) -> int:
+        """Send HELLO until the Stamp answers; return its protocol version.
+
+        Raises GpibotError if nothing answers within `timeout_s` (default
+        `config.handshake_timeout_s`) or the firmware speaks another protocol version.
+        """
+        timeout_s = self.config.handshake_timeout_s if timeout_s is None else timeout_s
+        with self._lock:
+            self._core.handshake(self._clock())
+            self._lock.notify_all()
+            self._lock.wait_for(lambda: self._core.version is not None or self._closing,
+                                timeout=timeout_s)
+            version = self._core.version
+            decoder = self._core.decoder
+            echoes = self._core.stats.echoes
+        if version is None:
+            if echoes and decoder.frames == echoes:
+                hint = ("only our own frames came back: a loopback, or the programming port "
+                        "with the Stamp not running gpibot.bs2")
+            elif decoder.frames or decoder.garbage_bytes:
+                hint = ("bytes arrived but no valid reply: wrong baud rate, or another "
+                        "program on the robot")
+            else:
+                hint = "nothing arrived: is the robot on, the firmware flashed, the right port?"
+            raise GpibotError(f"{self.name}: no handshake reply within {timeout_s:g} s ({hint})")
+        if version != p.VERSION:
+            raise GpibotError(f"{self.name}: firmware speaks protocol version {version}, this "
+                              f"host speaks {p.VERSION}; flash firmware/gpibot.bs2")
+        return version
+
+    def send(self, left: int, right: int, frame_id: Any = None) -> None:
+        """Make (left, right) pulse widths, PULSOUT units 650..850, the latest command.
+
+        Returns at once; the link transmits it at the Stamp's next ready. `frame_id` comes
+        back in the `Ack` when the Stamp reports the command applied.
+        """
+        with self._lock:
+            self._core.command(left, right, frame_id, self._clock())
+
+    def stop(self) -> None:
+        """Command stop (750, 750)."""
+        with self._lock:
+            self._core.stop(self._clock())
+
+    def acks(self) -> list[Ack]:
+        """The acknowledgements that arrived since the last call, oldest first."""
+        with self._lock:
+            out = list(self._core.acks)
+            self._core.acks.clear()
+        return out
+
+    def wait_acks(self, count: int, timeout_s: float) -> bool:
+        """Block until `count` frames have been acknowledged in total, or `timeout_s`."""
+        with self._lock:
+            return self._lock.wait_for(lambda: self._core.stats.frames_acked >= count
+                                       or self._closing, timeout=timeout_s)
+
+    @property
+    def stats(self) -> LinkStats:
+        """A snapshot of the counters."""
+        with self._lock:
+            return self._core.stats.copy()
+
+    def reset_stats(self) -> None:
+        with self._lock:
+            self._core.reset_stats()
+
+    @property
+    def robot(self) -> p.Status | None:
+        """The last status the Stamp reported."""
+        with self._lock:
+            return self._core.robot
+
+    @property
+    def connected(self) -> bool:
+        with self._lock:
+            return self._port is not None
+
+    @property
+    def error(self) -> str | None:
+        """Why the port was last lost, if it was."""
+        with self._lock:
+            return self._error
+
+    def close(self) -> None:
+        """Stop the robot (until the Stamp acknowledges a stop, at most
+        `config.close_timeout_s`), then close the port."""
+        with self._lock:
+            if self._closing:
+                return
+            if self._core.mode == "run" and self._port is not None:
+                self._core.stop(self._clock())
+                acked = self._core.stats.frames_acked
+                self._lock.wait_for(lambda: self._stopped_since(acked),
+                                    timeout=self.config.close_timeout_s)
+            self._closing = True
+            self._lock.notify_all()
+        self._thread.join(timeout=2.0)
+        if self._port is not None:
+            self._port.close()
+            self._port = None
+
+    def __enter__(self) -> Link:
+        return self
+
+    def __exit__(self, kind: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+    # ---- the I/O thread ---------------------------------------------------------------
+
+    def _stopped_since(self, acked: int) -> bool:
+        core = self._core
+        last = core.acks[-1] if core.acks else None
+        return (core.stats.frames_acked > acked and last is not None
+                and (last.left, last.right) == (p.PULSE_STOP, p.PULSE_STOP))
+
+    def _run(self) -> None:
+        next_attempt = 0.0
+        while True:
+            with self._lock:
+                if self._closing:
+                    return
+                port = self._port
+            if port is None:
+                now = self._clock()
+                if now < next_attempt:
+                    time.sleep(min(0.05, next_attempt - now))
+                    continue
+                next_attempt = now + self.config.reconnect_s
+                self._reopen()
+                continue
+            try:
+                data = port.read(max(1, port.in_waiting))
+                with self._lock:
+                    now = self._clock()
+                    if data:
+                        self._core.receive(data, now)
+                    out = self._core.poll(now)
+                    wait = self._core.next_deadline() - now
+                    self._lock.notify_all()
+                if not out and 0 < wait < 0.005:
+                    # An answer is due within the turnaround: sleep for it, not a read timeout.
+                    time.sleep(wait)
+                    with self._lock:
+                        out = self._core.poll(self._clock())
+                if out:
+                    port.write(out)
+            except (serial.SerialException, OSError) as exc:
+                self._lost(port, exc)
+                next_attempt = self._clock() + self.config.reconnect_s
+
+    def _lost(self, port: serial.SerialBase, exc: Exception) -> None:
+        with contextlib.suppress(serial.SerialException, OSError):
+            port.close()
+        with self._lock:
+            self._port = None
+            self._error = str(exc)
+            self._core.connection_lost(self._clock())
+            self._lock.notify_all()
+
+    def _reopen(self) -> None:
+        try:
+            port = self._factory()
+        except GpibotError as exc:
+            with self._lock:
+                self._error = str(exc)
+            return
+        with self._lock:
+            self._port = port
+            self._core.connection_restored(self._clock())

@@ -1,0 +1,105 @@
+"""Serve a `FakeBot` on a pseudo-terminal, in real time (``gpibot fake-robot --pty``).
+
+The host opens the pty's slave side as if it were ``/dev/ttyUSB0``: the whole stack, down to
+termios and the kernel's tty layer, is the one a real robot would be reached through. The
+server owns the master side: bytes read from it go to the robot at the time they were read;
+bytes the robot sends are written when their last bit would have left the Stamp.
+
+A simulated disconnect closes the pty and opens a new one after a while; with a `link`
+path (a symlink, like a stable ``/dev/rfcomm0``) the host can reopen the same name.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import os
+import pty
+import select
+import threading
+import time
+import tty
+from collections.abc import Callable
+from pathlib import Path
+
+from gpibot.link.fakebot import FakeBot
+
+
+class PtyServer:
+    """A fake robot on a pty. `path` is what the host opens (the symlink, if `link`)."""
+
+    def __init__(self, bot: FakeBot, *, link: str | Path | None = None,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.bot = bot
+        self.clock = clock
+        self.link = Path(link) if link else None
+        self.stop_event = threading.Event()
+        self.disconnects = 0
+        self._master = -1
+        self._slave = -1
+        self._open()
+
+    @property
+    def path(self) -> str:
+        return str(self.link) if self.link else os.ttyname(self._slave)
+
+    def _open(self) -> None:
+        self._master, self._slave = pty.openpty()
+        # Raw mode on both ends: no echo, no line editing, no CR/LF translation, no 0xFF
+        # escaping, whatever the host does or does not configure.
+        tty.setraw(self._master)
+        tty.setraw(self._slave)
+        os.set_blocking(self._master, False)
+        if self.link is not None:
+            tmp = self.link.with_name(self.link.name + ".tmp")
+            with contextlib.suppress(FileNotFoundError):
+                tmp.unlink()
+            tmp.symlink_to(os.ttyname(self._slave))
+            tmp.replace(self.link)
+
+    def _close(self) -> None:
+        for fd in (self._master, self._slave):
+            with contextlib.suppress(OSError):
+                os.close(fd)
+        self._master = self._slave = -1
+
+    def close(self) -> None:
+        """Close the pty and remove the symlink."""
+        self._close()
+        if self.link is not None:
+            with contextlib.suppress(FileNotFoundError):
+                self.link.unlink()
+
+    def serve(self) -> None:
+        """Run until `stop_event` is set, honouring the robot's disconnect faults."""
+        f = self.bot.faults
+        next_drop = self.clock() + f.disconnect_every_s if f.disconnect_every_s else None
+        while not self.stop_event.is_set():
+            now = self.clock()
+            if next_drop is not None and now >= next_drop:
+                self._close()
+                self.disconnects += 1
+                if self.stop_event.wait(f.disconnect_for_s):
+                    break
+                self._open()
+                next_drop = self.clock() + f.disconnect_every_s
+                continue
+            due = self.bot.next_output_time()
+            timeout = 0.005 if due is None else min(0.005, max(0.0, due - now))
+            readable, _, _ = select.select([self._master], [], [], timeout)
+            now = self.clock()
+            if readable:
+                try:
+                    data = os.read(self._master, 4096)
+                except OSError as exc:
+                    # EIO: nobody has the slave open right now; nothing was sent.
+                    if exc.errno not in (errno.EIO, errno.EAGAIN):
+                        raise
+                    data = b""
+                if data:
+                    self.bot.receive(data, now)
+            out = bytes(b for _, b in self.bot.run_until(now))
+            if out:
+                # Like a serial line with nobody listening: what does not fit is lost.
+                with contextlib.suppress(BlockingIOError, OSError):
+                    os.write(self._master, out)
