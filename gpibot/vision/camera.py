@@ -1,0 +1,456 @@
+"""Frame sources, each opened from one string.
+
+=====================================  ===================================================
+``0``, ``/dev/video2``                 a camera through OpenCV (V4L2 on Linux)
+``clip.avi``                           a video file (any format OpenCV's FFmpeg reads)
+``shots/``, ``shots/left*.jpg``        a folder of images, or a glob, in sorted order
+``board.png``                          a single image, as a one-frame source
+``sim://?marker.kind=disc&drop=0.05``  the synthetic overhead camera (`render.py`)
+=====================================  ===================================================
+
+Every `Frame` carries a capture time (s) and a sequence number; a gap in the numbers is a
+dropped frame. Cameras do not number their frames through OpenCV, so for them the number is
+inferred from the capture times and the nominal period. A gap between frames longer than
+`stall_s` is a stall. `FrameSource.stats` counts all three.
+
+Time: a live camera stamps frames with ``clock()`` (``time.monotonic`` unless injected) when
+the read returns. Files and the simulator stamp frame n with ``clock()`` if a clock is given,
+and otherwise with their own media time (n / fps, or the container's timestamps), so replays
+and tests are deterministic.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import glob as globmod
+import math
+import os
+import struct
+import sys
+import time
+import urllib.parse
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from gpibot.config import ConfigError, replace_path
+from gpibot.errors import GpibotError
+from gpibot.vision.render import Pose, RenderConfig, SyntheticCamera
+
+Clock = Callable[[], float]
+"""A source of time in seconds."""
+
+PoseProvider = Callable[[float], Pose]
+"""Where the simulated robot is at time t (s): (x m, y m, theta rad) on the floor."""
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".ppm", ".webp")
+
+
+class CameraError(GpibotError):
+    """A camera or file that cannot be opened, or that does not give the requested mode."""
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One image from a source.
+
+    `image` is (H, W, 3) uint8 BGR (or (H, W) grey from a mono camera), `t` the capture time
+    (s), `index` the sequence number (gaps are dropped frames), `truth` the true robot pose
+    (x m, y m, theta rad) for simulated frames, else None.
+    """
+
+    image: np.ndarray
+    t: float
+    index: int
+    truth: Pose | None = None
+
+
+@dataclass
+class FrameStats:
+    """Running counters of a source: frames delivered, frames dropped (sequence gaps), stalls
+    (gaps longer than the stall limit) and the longest gap between frames seen (s)."""
+
+    delivered: int = 0
+    dropped: int = 0
+    stalls: int = 0
+    longest_gap_s: float = 0.0
+
+    def __str__(self) -> str:
+        return (f"{self.delivered} frames, {self.dropped} dropped, {self.stalls} stalls, "
+                f"longest gap {self.longest_gap_s * 1e3:.0f} ms")
+
+
+class FrameSource(ABC):
+    """A stream of `Frame`s. Subclasses implement `_next`; `read` adds the bookkeeping."""
+
+    def __init__(self, url: str, fps: float, stall_s: float | None) -> None:
+        self.url = url
+        self.fps = fps
+        self.stall_s = stall_s if stall_s is not None else max(0.25, 5.0 / fps)
+        self.stats = FrameStats()
+        self._last: tuple[int, float] | None = None
+
+    @property
+    def period_s(self) -> float:
+        """Nominal time between frames, s."""
+        return 1.0 / self.fps
+
+    @property
+    @abstractmethod
+    def size(self) -> tuple[int, int]:
+        """(width, height) of the frames, px."""
+
+    @abstractmethod
+    def _next(self) -> Frame | None:
+        """The next frame, or None at the end of the stream."""
+
+    def read(self) -> Frame | None:
+        """The next frame, or None when a file or folder is exhausted."""
+        frame = self._next()
+        if frame is None:
+            return None
+        s = self.stats
+        s.delivered += 1
+        if self._last is not None:
+            index, t = self._last
+            s.dropped += max(frame.index - index - 1, 0)
+            gap = frame.t - t
+            s.longest_gap_s = max(s.longest_gap_s, gap)
+            if gap > self.stall_s:
+                s.stalls += 1
+        self._last = (frame.index, frame.t)
+        return frame
+
+    @abstractmethod
+    def close(self) -> None:
+        """Release the device or file and end the stream. Safe to call twice."""
+
+    def __iter__(self) -> Iterator[Frame]:
+        while (frame := self.read()) is not None:
+            yield frame
+
+    def __enter__(self) -> FrameSource:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        w, h = self.size
+        return f"<{type(self).__name__} {self.url!r} {w}x{h} @ {self.fps:g} fps>"
+
+
+def open_source(url: str, *, width: int = 352, height: int = 288, fps: float = 30.0,
+                clock: Clock | None = None, poses: PoseProvider | None = None,
+                stall_s: float | None = None) -> FrameSource:
+    """Open the frame source named by `url` (see the module docstring).
+
+    `width`, `height` (px) and `fps` (Hz) are the mode requested from a camera and the default
+    of the simulator (its URL may override them); files keep their own. `clock` stamps frames
+    (see the module docstring); `poses` drives the simulated robot (default: a circle).
+    """
+    if url.startswith("sim://"):
+        return SimSource.from_url(url, width=width, height=height, fps=fps, clock=clock,
+                                  poses=poses, stall_s=stall_s)
+    if url.isdigit() or url.startswith("/dev/video"):
+        return DeviceSource(url, width=width, height=height, fps=fps, clock=clock,
+                            stall_s=stall_s)
+    if any(ch in url for ch in "*?["):
+        return ImageSource(url, sorted(globmod.glob(url)), fps=fps, clock=clock,
+                           stall_s=stall_s)
+    path = Path(url)
+    if path.is_dir():
+        files = sorted(str(p) for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+        return ImageSource(url, files, fps=fps, clock=clock, stall_s=stall_s)
+    if path.is_file():
+        if path.suffix.lower() in IMAGE_SUFFIXES:
+            return ImageSource(url, [url], fps=fps, clock=clock, stall_s=stall_s)
+        return VideoFileSource(url, clock=clock, stall_s=stall_s)
+    raise CameraError(f"no camera, file or folder called {url!r}; {_available_cameras()}")
+
+
+# -- live cameras --------------------------------------------------------------------------
+
+
+class DeviceSource(FrameSource):
+    """A live camera through `cv2.VideoCapture`. Opening checks that the camera gives the
+    requested size and, where the driver reports it, the frame rate."""
+
+    def __init__(self, url: str, *, width: int, height: int, fps: float,
+                 clock: Clock | None = None, stall_s: float | None = None,
+                 max_failures: int = 10) -> None:
+        super().__init__(url, fps, stall_s)
+        self._clock = clock or time.monotonic
+        self._max_failures = max_failures
+        target: int | str = int(url) if url.isdigit() else url
+        path = f"/dev/video{url}" if url.isdigit() else url
+        if sys.platform.startswith("linux") and not Path(path).exists():
+            raise CameraError(f"camera {url!r}: {path} does not exist; {_available_cameras()}")
+        backend = cv2.CAP_V4L2 if sys.platform.startswith("linux") else cv2.CAP_ANY
+        cap = cv2.VideoCapture(target, backend)
+        if not cap.isOpened():
+            raise CameraError(f"camera {url!r} would not open; {_available_cameras()}")
+        cap.set(cv2.CAP_PROP_FRAME_WIDTH, width)
+        cap.set(cv2.CAP_PROP_FRAME_HEIGHT, height)
+        cap.set(cv2.CAP_PROP_FPS, fps)
+        ok, image = cap.read()
+        got = (int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)))
+        got_fps = float(cap.get(cv2.CAP_PROP_FPS))
+        if not ok or image is None:
+            cap.release()
+            raise CameraError(f"camera {url!r} opened but gave no frame; is another program "
+                              f"using it? {_available_cameras()}")
+        if (image.shape[1], image.shape[0]) != (width, height) or \
+                (got_fps > 0 and abs(got_fps - fps) > 0.5):
+            cap.release()
+            modes = _v4l2_modes(path)
+            listing = ("; it offers: " + ", ".join(modes)) if modes else ""
+            raise CameraError(f"camera {url!r} will not give {width}x{height} @ {fps:g} fps: "
+                              f"it gave {got[0]}x{got[1]} @ {got_fps:g} fps{listing}")
+        self._cap = cap
+        self._size = (width, height)
+        self._index = -1
+        self._t_prev: float | None = None
+
+    @property
+    def size(self) -> tuple[int, int]:
+        return self._size
+
+    def _next(self) -> Frame | None:
+        for _ in range(self._max_failures):
+            ok, image = self._cap.read()
+            t = self._clock()
+            if ok and image is not None:
+                # The driver does not number frames: infer skipped ones from the gap.
+                step = 1 if self._t_prev is None else max(1, round((t - self._t_prev) * self.fps))
+                self._index += step
+                self._t_prev = t
+                return Frame(image, t, self._index)
+        raise CameraError(f"camera {self.url!r} stopped delivering frames "
+                          f"({self._max_failures} failed reads in a row)")
+
+    def close(self) -> None:
+        cap = getattr(self, "_cap", None)
+        if cap is not None:
+            cap.release()
+            self._cap = None
+
+
+def _available_cameras() -> str:
+    """A one-line list of the cameras this machine has, for error messages."""
+    if not sys.platform.startswith("linux"):
+        return "cameras are listed on Linux only; try indices 0, 1, ..."
+    root = Path("/sys/class/video4linux")
+    if not root.exists():
+        return "no cameras are present (no /sys/class/video4linux)"
+    found = []
+    for dev in sorted(root.glob("video*"), key=lambda p: int(p.name[5:] or 0)):
+        try:
+            name = (dev / "name").read_text(encoding="utf-8").strip()
+        except OSError:
+            name = "?"
+        found.append(f"/dev/{dev.name} ({name})")
+    return ("cameras present: " + ", ".join(found)) if found else "no cameras are present"
+
+
+def _ioc_rw(nr: int, size: int) -> int:
+    return (3 << 30) | (size << 16) | (ord("V") << 8) | nr
+
+
+_FMTDESC = struct.Struct("=II I 32s I I 3I")  # struct v4l2_fmtdesc, 64 bytes
+_FRMSIZE = struct.Struct("=III 6I 2I")  # struct v4l2_frmsizeenum, 44 bytes
+_VIDIOC_ENUM_FMT = _ioc_rw(2, _FMTDESC.size)
+_VIDIOC_ENUM_FRAMESIZES = _ioc_rw(74, _FRMSIZE.size)
+_CAPTURE = 1  # V4L2_BUF_TYPE_VIDEO_CAPTURE
+_DISCRETE = 1  # V4L2_FRMSIZE_TYPE_DISCRETE
+
+
+def _v4l2_modes(path: str) -> list[str]:
+    """Pixel formats and frame sizes a V4L2 device advertises ("MJPG 640x480", ...); empty
+    when the device cannot be asked (not Linux, busy, not V4L2)."""
+    modes: list[str] = []
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_NONBLOCK)
+    except OSError:
+        return modes
+    try:
+        for fi in range(64):
+            buf = bytearray(_FMTDESC.pack(fi, _CAPTURE, 0, b"", 0, 0, 0, 0, 0))
+            try:
+                fcntl.ioctl(fd, _VIDIOC_ENUM_FMT, buf)
+            except OSError:
+                break
+            fourcc = _FMTDESC.unpack(buf)[4]
+            name = struct.pack("<I", fourcc).decode("ascii", "replace").strip()
+            for si in range(256):
+                sbuf = bytearray(_FRMSIZE.pack(si, fourcc, 0, 0, 0, 0, 0, 0, 0, 0, 0))
+                try:
+                    fcntl.ioctl(fd, _VIDIOC_ENUM_FRAMESIZES, sbuf)
+                except OSError:
+                    break
+                fields = _FRMSIZE.unpack(sbuf)
+                if fields[2] == _DISCRETE:
+                    modes.append(f"{name} {fields[3]}x{fields[4]}")
+                else:
+                    modes.append(f"{name} {fields[3]}..{fields[4]}x{fields[6]}..{fields[7]}")
+                    break
+    finally:
+        os.close(fd)
+    return modes
+
+
+# -- files ---------------------------------------------------------------------------------
+
+
+class ImageSource(FrameSource):
+    """A list of image files played as frames, in the order given, at `fps`."""
+
+    def __init__(self, url: str, files: list[str], *, fps: float = 30.0,
+                 clock: Clock | None = None, stall_s: float | None = None) -> None:
+        super().__init__(url, fps, stall_s)
+        if not files:
+            raise CameraError(f"{url!r}: no images found (looked for "
+                              f"{', '.join(IMAGE_SUFFIXES)})")
+        self.files = list(files)
+        self._clock = clock
+        self._pos = 0
+        first = cv2.imread(self.files[0], cv2.IMREAD_UNCHANGED)
+        if first is None:
+            raise CameraError(f"{self.files[0]}: not an image OpenCV can read")
+        self._size = (first.shape[1], first.shape[0])
+
+    @property
+    def size(self) -> tuple[int, int]:
+        return self._size
+
+    def _next(self) -> Frame | None:
+        if self._pos >= len(self.files):
+            return None
+        path = self.files[self._pos]
+        image = cv2.imread(path, cv2.IMREAD_COLOR)
+        if image is None:
+            raise CameraError(f"{path}: not an image OpenCV can read")
+        index = self._pos
+        self._pos += 1
+        t = self._clock() if self._clock else index / self.fps
+        return Frame(image, t, index)
+
+    def close(self) -> None:
+        self._pos = len(self.files)
+
+
+class VideoFileSource(FrameSource):
+    """A video file, frame by frame, stamped with the container's timestamps."""
+
+    def __init__(self, url: str, *, clock: Clock | None = None,
+                 stall_s: float | None = None) -> None:
+        cap = cv2.VideoCapture(url)
+        if not cap.isOpened():
+            raise CameraError(f"{url}: not a video OpenCV can read")
+        fps = float(cap.get(cv2.CAP_PROP_FPS)) or 30.0
+        super().__init__(url, fps, stall_s)
+        self._cap = cap
+        self._clock = clock
+        self._size = (int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)),
+                      int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)))
+
+    @property
+    def size(self) -> tuple[int, int]:
+        return self._size
+
+    def _next(self) -> Frame | None:
+        if self._cap is None:
+            return None
+        ok, image = self._cap.read()
+        if not ok or image is None:
+            return None
+        index = int(self._cap.get(cv2.CAP_PROP_POS_FRAMES)) - 1
+        t = self._clock() if self._clock else float(self._cap.get(cv2.CAP_PROP_POS_MSEC)) / 1e3
+        return Frame(image, t, index)
+
+    def close(self) -> None:
+        if self._cap is not None:
+            self._cap.release()
+            self._cap = None
+
+
+# -- the simulator -------------------------------------------------------------------------
+
+
+def circle_poses(radius_m: float = 0.3, speed_m_s: float = 0.12) -> PoseProvider:
+    """A robot driving anticlockwise round a circle about the floor origin."""
+    w = speed_m_s / radius_m
+
+    def pose(t: float) -> Pose:
+        a = w * t
+        return (radius_m * math.cos(a), radius_m * math.sin(a), a + math.pi / 2)
+
+    return pose
+
+
+class SimSource(FrameSource):
+    """The synthetic camera as a frame source.
+
+    Frame n is rendered at time ``clock()`` (or n / fps) with the robot at ``poses(t)``, and
+    carries that pose as `Frame.truth`. `drop` is the probability that a frame is lost (its
+    sequence number is skipped), drawn from a generator seeded by the scene's seed.
+    """
+
+    def __init__(self, config: RenderConfig | None = None, *, poses: PoseProvider | None = None,
+                 clock: Clock | None = None, drop: float = 0.0, url: str = "sim://",
+                 stall_s: float | None = None) -> None:
+        self.camera = SyntheticCamera(config)
+        super().__init__(url, self.camera.config.fps, stall_s)
+        if not 0.0 <= drop < 1.0:
+            raise CameraError(f"{url}: drop must be in [0, 1), got {drop}")
+        self._poses = poses or circle_poses()
+        self._clock = clock
+        self._drop = drop
+        self._rng = np.random.default_rng([self.camera.config.seed, 0xD0])
+        self._index = -1
+        self._closed = False
+
+    @classmethod
+    def from_url(cls, url: str, *, width: int = 352, height: int = 288, fps: float = 30.0,
+                 clock: Clock | None = None, poses: PoseProvider | None = None,
+                 stall_s: float | None = None) -> SimSource:
+        """Build from ``sim://?key=value&...``: any `RenderConfig` field by its dotted name
+        (``marker.kind=disc``, ``noise_sigma=3``, ``board.cols=9``), plus ``drop``."""
+        parsed = urllib.parse.urlsplit(url)
+        config = RenderConfig(width=width, height=height, fps=fps)
+        drop = 0.0
+        for key, value in urllib.parse.parse_qsl(parsed.query, keep_blank_values=True,
+                                                 strict_parsing=False):
+            if key == "drop":
+                try:
+                    drop = float(value)
+                except ValueError:
+                    raise CameraError(f"{url}: drop: expected a number, got {value!r}") from None
+                continue
+            try:
+                config = replace_path(config, key, value, where=url)
+            except ConfigError as exc:
+                raise CameraError(str(exc)) from None
+        return cls(config, poses=poses, clock=clock, drop=drop, url=url, stall_s=stall_s)
+
+    @property
+    def size(self) -> tuple[int, int]:
+        return (self.camera.config.width, self.camera.config.height)
+
+    def close(self) -> None:
+        self._closed = True
+
+    def _next(self) -> Frame | None:
+        if self._closed:
+            return None
+        self._index += 1
+        while self._drop and self._rng.random() < self._drop:
+            self._index += 1
+        t = self._clock() if self._clock else self._index / self.fps
+        pose = self._poses(t)
+        shot = self.camera.render(pose, t, frame_index=self._index)
+        return Frame(shot.image, t, self._index, shot.pose)

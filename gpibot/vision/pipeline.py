@@ -1,0 +1,141 @@
+"""From a frame to a measurement of the flat output: the robot's axle midpoint on the floor.
+
+    frame -> Tracker (pixels) -> undistort -> ray onto the marker's plane -> floor metres
+          -> minus the marker's offset from the axle -> Measurement
+
+The marker sits `MarkerConfig.height_m` above the floor, so its pixels are mapped onto the
+plane at that height, not onto the floor: with a camera 1.3 m up and the robot 0.5 m off
+axis, a 9 cm high marker read as if on the floor would be 3.5 cm out.
+
+A fiducial's centre is the mean of its four corners mapped onto that plane (exact for a
+square under perspective and distortion, unlike the mean of the corner pixels), and its
+heading is the direction from its left edge to its right edge on the plane.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from gpibot.config import ConfigError, load
+from gpibot.vision.calibration import FloorCalibration, load_floor
+from gpibot.vision.camera import Frame
+from gpibot.vision.geometry import plane_to_pixels
+from gpibot.vision.tracker import Detection, FrameError, Tracker, TrackerConfig
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """What one frame says about the robot.
+
+    `xy_m` is the axle midpoint on the floor (m) and `theta_rad` the heading (rad, from floor
+    +X, anticlockwise; None for a disc), both None when the frame gave no usable measurement,
+    in which case `reason` says why. `pixel` is the marker centre in raw pixels, `t` the
+    frame's capture time (s) and `frame_index` its sequence number.
+    """
+
+    t: float
+    frame_index: int
+    xy_m: tuple[float, float] | None
+    theta_rad: float | None
+    pixel: tuple[float, float] | None
+    marker_id: int | None
+    reason: str = ""
+    searched: str = "frame"
+
+    @property
+    def found(self) -> bool:
+        """Whether this frame gave a position."""
+        return self.xy_m is not None
+
+
+def load_tracker(path: str | Path, section: str = "tracker") -> TrackerConfig:
+    """A `TrackerConfig` from the `section` of a YAML file (see configs/tracker_*.yaml)."""
+    return load(TrackerConfig, path, section)
+
+
+class VisionMeasurer:
+    """Turns frames into `Measurement`s with a floor calibration and a tracker.
+
+    It remembers where it last saw the marker and searches there first (the tracker's region
+    of interest); a caller with a better prediction (an observer) passes it to `measure`.
+    """
+
+    def __init__(self, floor: FloorCalibration,
+                 tracker: Tracker | TrackerConfig | None = None) -> None:
+        self.floor = floor
+        self.tracker = tracker if isinstance(tracker, Tracker) else Tracker(tracker)
+        marker = self.tracker.config.marker
+        if marker.kind == "disc" and any(marker.offset_m):
+            raise ConfigError("marker.offset_m: a disc gives no heading, so it must sit on the "
+                              "axle midpoint (offset [0, 0]); use a fiducial for an offset mark")
+        self._last_px: tuple[float, float] | None = None
+        self._last_theta: float | None = None
+
+    @classmethod
+    def from_files(cls, floor_path: str | Path,
+                   tracker_path: str | Path | None = None) -> VisionMeasurer:
+        """Build from a floor calibration file and, optionally, a tracker config file."""
+        config = load_tracker(tracker_path) if tracker_path else None
+        return cls(load_floor(floor_path), config)
+
+    def reset(self) -> None:
+        """Forget the last position, so the next frame is searched whole."""
+        self._last_px = None
+        self._last_theta = None
+
+    def predicted_pixel(self, xy_m: tuple[float, float],
+                        theta_rad: float | None = None) -> tuple[float, float]:
+        """Where the marker should appear (px) for the axle midpoint at `xy_m` (m) and heading
+        `theta_rad` (the last measured heading if None)."""
+        m = self.tracker.config.marker
+        theta = theta_rad if theta_rad is not None else (self._last_theta or 0.0)
+        c, s = math.cos(theta), math.sin(theta)
+        ox, oy = m.offset_m
+        centre = np.array([[xy_m[0] + c * ox - s * oy, xy_m[1] + s * ox + c * oy]])
+        px = plane_to_pixels(centre, self.floor.camera, self.floor.pose, m.height_m)[0]
+        return (float(px[0]), float(px[1]))
+
+    def measure(self, frame: Frame, *, predict_xy: tuple[float, float] | None = None,
+                predict_theta: float | None = None) -> Measurement:
+        """Measure the robot in `frame`. `predict_xy` (m) and `predict_theta` (rad), if
+        given, centre the search; otherwise the last position found is used.
+
+        Raises `FrameError` for a frame that is not the calibrated size.
+        """
+        image = frame.image
+        if image is not None and image.size:
+            w, h = self.floor.camera.size
+            if image.shape[1] != w or image.shape[0] != h:
+                raise FrameError(f"frame {frame.index} is {image.shape[1]}x{image.shape[0]}, "
+                                 f"but the calibration is for {w}x{h}; recalibrate or set the "
+                                 f"camera to {w}x{h}")
+        hint = (self.predicted_pixel(predict_xy, predict_theta) if predict_xy is not None
+                else self._last_px)
+        found = self.tracker.track(image, hint)
+        if not isinstance(found, Detection):
+            self._last_px = None
+            return Measurement(frame.t, frame.index, None, None, None, None, found.reason,
+                               found.searched)
+        self._last_px = found.centre_px
+        xy, theta = self._to_floor(found)
+        self._last_theta = theta
+        return Measurement(frame.t, frame.index, xy, theta, found.centre_px, found.marker_id,
+                           "", found.searched)
+
+    def _to_floor(self, d: Detection) -> tuple[tuple[float, float], float | None]:
+        m = self.tracker.config.marker
+        if d.corners_px is None:
+            p = self.floor.to_floor(np.array([d.centre_px]), m.height_m)[0]
+            return (float(p[0]), float(p[1])), None
+        c = self.floor.to_floor(d.corners_px, m.height_m)
+        centre = c.mean(axis=0)
+        forward = (c[1] + c[2] - c[0] - c[3]) / 2
+        theta = math.atan2(forward[1], forward[0])
+        cs, sn = math.cos(theta), math.sin(theta)
+        ox, oy = m.offset_m
+        axle = centre - np.array([cs * ox - sn * oy, sn * ox + cs * oy])
+        return (float(axle[0]), float(axle[1])), theta

@@ -1,0 +1,351 @@
+"""A synthetic overhead camera: renders the robot's marker on a floor through a full camera
+model (intrinsics, distortion, a slightly tilted pose) with blur, noise, lighting changes and
+clutter, and returns each frame with the true pose that produced it.
+
+Rendering is by ray casting: every image sample is a ray through the distorted camera model,
+intersected with the plane of the robot's top (where the body, the marker card and the marker
+are) and, if it misses the robot, with the floor. Pixels are box-filtered averages of
+``s x s`` supersamples (``marker_supersample`` inside the robot's footprint, ``supersample``
+for the static floor, which is rendered once and cached), so edges carry their true fractional
+coverage and sub-pixel estimates of the marker are meaningful. The optics blur and the sensor
+noise are applied after that, at the output resolution.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from gpibot.config import bounds
+from gpibot.vision.geometry import (
+    CameraIntrinsics,
+    Pose3D,
+    plane_to_pixels,
+    rays_to_plane,
+    undistort_normalized,
+)
+from gpibot.vision.marker import (
+    FloorMarker,
+    MarkerConfig,
+    disc_bgr,
+    load_marker_layout,
+    marker_cells,
+)
+
+Pose = tuple[float, float, float]
+"""A planar robot pose (x m, y m, theta rad) in the floor frame."""
+
+_WHITE = 235.0
+_CHUNK = 1 << 18  # samples per ray-casting batch: bounds memory at 1280x720 x 16
+
+
+@dataclass(frozen=True)
+class FloorBoard:
+    """A chessboard lying on the floor, for floor calibration. ``cols`` x ``rows`` inner
+    corners; inner corner (0, 0) sits at ``origin_m`` and the board's x axis points along
+    ``yaw_deg``. The square beyond corner (0, 0) on the diagonal is black. ``cols = 0``: none."""
+
+    cols: int = field(default=0, metadata=bounds(ge=0, doc="inner corners along x"))
+    rows: int = field(default=0, metadata=bounds(ge=0, doc="inner corners along y"))
+    square_m: float = field(default=0.1, metadata=bounds(gt=0, doc="square side, m"))
+    origin_m: tuple[float, float] = field(default=(0.0, 0.0),
+                                          metadata=bounds(doc="corner (0, 0) on the floor, m"))
+    yaw_deg: float = field(default=0.0, metadata=bounds(doc="board x axis direction, deg"))
+
+
+@dataclass(frozen=True)
+class RenderConfig:
+    """The synthetic camera and the scene it looks at.
+
+    The focal length follows from `field_of_view_m`, the floor width that the image width
+    spans when looking straight down from `camera_height_m`. The small default tilts, principal
+    point offset and distortion are there so a pipeline that ignores any of them shows it.
+    """
+
+    width: int = field(default=352, metadata=bounds(gt=0, doc="image width, px"))
+    height: int = field(default=288, metadata=bounds(gt=0, doc="image height, px"))
+    fps: float = field(default=30.0, metadata=bounds(gt=0, doc="frame rate, Hz"))
+    field_of_view_m: float = field(default=1.5, metadata=bounds(
+        gt=0, doc="floor width across the image at nadir, m"))
+    camera_height_m: float = field(default=1.3, metadata=bounds(gt=0, doc="lens height, m"))
+    camera_xy_m: tuple[float, float] = field(default=(0.0, 0.0), metadata=bounds(
+        doc="floor point under the lens, m"))
+    yaw_deg: float = field(default=0.0, metadata=bounds(doc="camera yaw about vertical, deg"))
+    tilt_deg: tuple[float, float] = field(default=(1.2, -0.8), metadata=bounds(
+        doc="camera tilt about its x and y axes, deg"))
+    principal_offset_px: tuple[float, float] = field(default=(2.7, -1.9), metadata=bounds(
+        doc="principal point minus image centre, px"))
+    dist: tuple[float, ...] = field(default=(-0.12, 0.035, 0.0006, -0.0004, 0.0),
+                                    metadata=bounds(doc="OpenCV distortion coefficients"))
+    marker: MarkerConfig = field(default_factory=MarkerConfig)
+    body_size_m: tuple[float, float] = field(default=(0.13, 0.105), metadata=bounds(
+        doc="robot top plate length and width, m"))
+    body_offset_m: tuple[float, float] = field(default=(0.015, 0.0), metadata=bounds(
+        doc="plate centre in the robot frame, m"))
+    body_grey: float = field(default=55.0, metadata=bounds(ge=0, le=255, doc="plate grey"))
+    card_margin: float = field(default=0.25, metadata=bounds(
+        ge=0, doc="white margin around the marker, fraction of its size"))
+    floor_grey: float = field(default=150.0, metadata=bounds(ge=0, le=255, doc="floor grey"))
+    floor_texture: float = field(default=0.06, metadata=bounds(
+        ge=0, lt=1, doc="relative amplitude of the floor's low-frequency mottling"))
+    clutter: int = field(default=8, metadata=bounds(ge=0, doc="objects strewn on the floor"))
+    board: FloorBoard = field(default_factory=FloorBoard)
+    floor_markers: str = field(default="", metadata=bounds(
+        doc="marker layout file (see marker.load_marker_layout) to lay on the floor"))
+    blur_sigma_px: float = field(default=0.6, metadata=bounds(ge=0, doc="optics blur, px"))
+    noise_sigma: float = field(default=2.0, metadata=bounds(ge=0, doc="sensor noise, DN"))
+    light_gradient: float = field(default=0.15, metadata=bounds(
+        ge=0, lt=1, doc="brightness fall-off from one side of the image to the other"))
+    light_change: float = field(default=0.1, metadata=bounds(
+        ge=0, lt=1, doc="amplitude of the slow change of overall brightness"))
+    light_period_s: float = field(default=7.0, metadata=bounds(gt=0, doc="its period, s"))
+    flicker: float = field(default=0.02, metadata=bounds(
+        ge=0, lt=1, doc="frame-to-frame random brightness change"))
+    supersample: int = field(default=4, metadata=bounds(ge=1, le=16, doc="floor AA factor"))
+    marker_supersample: int = field(default=8, metadata=bounds(
+        ge=1, le=32, doc="AA factor inside the robot's footprint"))
+    seed: int = field(default=0, metadata=bounds(ge=0, doc="seed for clutter and noise"))
+
+    def intrinsics(self) -> CameraIntrinsics:
+        """The true camera model of this scene."""
+        f = self.width * self.camera_height_m / self.field_of_view_m
+        return CameraIntrinsics(
+            width=self.width, height=self.height, fx=f, fy=f,
+            cx=(self.width - 1) / 2 + self.principal_offset_px[0],
+            cy=(self.height - 1) / 2 + self.principal_offset_px[1], dist=self.dist)
+
+    def camera_pose(self) -> Pose3D:
+        """The true floor-to-camera transform of this scene."""
+        return Pose3D.looking_down(self.camera_xy_m, self.camera_height_m,
+                                   yaw=math.radians(self.yaw_deg),
+                                   tilt_x=math.radians(self.tilt_deg[0]),
+                                   tilt_y=math.radians(self.tilt_deg[1]))
+
+
+@dataclass(frozen=True)
+class Rendered:
+    """One synthetic image, (H, W, 3) uint8 BGR, with the truth behind it: the robot's pose
+    (x m, y m, theta rad) and the exact pixel position of the marker centre (px)."""
+
+    image: np.ndarray
+    pose: Pose
+    marker_px: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class _Clutter:
+    kind: str  # "rect" or "disc"
+    centre: tuple[float, float]
+    half: tuple[float, float]
+    angle: float
+    bgr: tuple[float, float, float]
+
+
+class SyntheticCamera:
+    """Renders `RenderConfig` scenes. The floor is rendered once, on construction; each call to
+    `render` redraws only the robots' footprints, then applies light, blur and noise."""
+
+    def __init__(self, config: RenderConfig | None = None) -> None:
+        self.config = config or RenderConfig()
+        self.intrinsics = self.config.intrinsics()
+        self.pose = self.config.camera_pose()
+        self._clutter = self._strew_clutter()
+        self._floor_markers: tuple[FloorMarker, ...] = ()
+        self._floor_dictionary = ""
+        if self.config.floor_markers:
+            layout = load_marker_layout(self.config.floor_markers)
+            self._floor_markers, self._floor_dictionary = layout.markers, layout.dictionary
+        self._floor = self._render_floor()
+
+    def render(self, pose: Pose, t: float = 0.0, *, frame_index: int = 0,
+               others: Sequence[Pose] = ()) -> Rendered:
+        """Render the robot at `pose` (x m, y m, theta rad) at time `t` (s), plus robots at
+        `others` (to make ambiguous frames). `frame_index` seeds this frame's noise and
+        flicker, so a frame is the same whichever order frames are rendered in."""
+        cfg = self.config
+        img = self._floor.copy()
+        for p in (pose, *others):
+            self._paint_robot(img, p)
+        rng = np.random.default_rng([cfg.seed, frame_index])
+        gain = (1.0 + cfg.light_change * math.sin(2 * math.pi * t / cfg.light_period_s)
+                + cfg.flicker * rng.standard_normal())
+        ramp = 1.0 - cfg.light_gradient * np.linspace(-0.5, 0.5, cfg.width)
+        img *= (gain * ramp)[None, :, None]
+        if cfg.blur_sigma_px > 0:
+            img = cv2.GaussianBlur(img, (0, 0), cfg.blur_sigma_px)
+        if cfg.noise_sigma > 0:
+            img += rng.normal(0.0, cfg.noise_sigma, img.shape).astype(np.float32)
+        out = np.clip(np.rint(img), 0, 255).astype(np.uint8)
+        centre = self._marker_centre(pose)
+        px = plane_to_pixels(centre[None], self.intrinsics, self.pose, cfg.marker.height_m)[0]
+        return Rendered(out, (float(pose[0]), float(pose[1]), float(pose[2])),
+                        (float(px[0]), float(px[1])))
+
+    def marker_corners_px(self, pose: Pose) -> np.ndarray:
+        """The true pixel positions of the fiducial's outer corners, in OpenCV's order
+        (top-left, top-right, bottom-right, bottom-left of the printed marker), shape (4, 2)."""
+        half = self.config.marker.size_m / 2
+        local = np.array([[-half, half], [half, half], [half, -half], [-half, -half]])
+        pts = self._robot_to_floor(pose, local + np.asarray(self.config.marker.offset_m))
+        return plane_to_pixels(pts, self.intrinsics, self.pose, self.config.marker.height_m)
+
+    # -- scene -------------------------------------------------------------------------------
+
+    def _strew_clutter(self) -> list[_Clutter]:
+        cfg = self.config
+        rng = np.random.default_rng([cfg.seed, 0xC1])
+        # Spread over the visible floor, roughly: the nadir footprint plus a margin.
+        half_w = cfg.field_of_view_m / 2
+        half_h = half_w * cfg.height / cfg.width
+        items = []
+        for _ in range(cfg.clutter):
+            # Muted colours: saturation kept low so no object passes for a coloured disc.
+            hsv = np.array([[[rng.integers(0, 180), rng.integers(0, 70),
+                              rng.integers(40, 230)]]], dtype=np.uint8)
+            bgr = cv2.cvtColor(hsv, cv2.COLOR_HSV2BGR)[0, 0].astype(float)
+            items.append(_Clutter(
+                kind=str(rng.choice(["rect", "disc"])),
+                centre=(float(cfg.camera_xy_m[0] + rng.uniform(-half_w, half_w)),
+                        float(cfg.camera_xy_m[1] + rng.uniform(-half_h, half_h))),
+                half=(float(rng.uniform(0.01, 0.08)), float(rng.uniform(0.01, 0.05))),
+                angle=float(rng.uniform(0, math.pi)),
+                bgr=(float(bgr[0]), float(bgr[1]), float(bgr[2]))))
+        return items
+
+    def _floor_colour(self, xy: np.ndarray) -> np.ndarray:
+        """BGR (N, 3) of the floor at floor points `xy` (N, 2), m; NaN rows give black."""
+        cfg = self.config
+        x, y = xy[:, 0], xy[:, 1]
+        mottle = 1.0 + cfg.floor_texture * (np.sin(7.1 * x + 1.3) * np.sin(5.3 * y + 0.4)
+                                            + 0.5 * np.sin(17.0 * x - 11.0 * y))
+        col = cfg.floor_grey * mottle[:, None] * np.array([0.94, 1.0, 1.04])
+        for c in self._clutter:
+            dx, dy = x - c.centre[0], y - c.centre[1]
+            ca, sa = math.cos(c.angle), math.sin(c.angle)
+            u, v = ca * dx + sa * dy, -sa * dx + ca * dy
+            if c.kind == "rect":
+                inside = (np.abs(u) <= c.half[0]) & (np.abs(v) <= c.half[1])
+            else:
+                inside = u * u + v * v <= c.half[0] ** 2
+            col[inside] = c.bgr
+        b = cfg.board
+        if b.cols > 0 and b.rows > 0:
+            yaw = math.radians(b.yaw_deg)
+            dx, dy = x - b.origin_m[0], y - b.origin_m[1]
+            bx = (math.cos(yaw) * dx + math.sin(yaw) * dy) / b.square_m
+            by = (-math.sin(yaw) * dx + math.cos(yaw) * dy) / b.square_m
+            # Squares span [-1, cols] x [-1, rows] in square units, with one square of white
+            # margin around them as on a printed board.
+            on_paper = (bx >= -2) & (bx < b.cols + 2) & (by >= -2) & (by < b.rows + 2)
+            on_squares = (bx >= -1) & (bx < b.cols) & (by >= -1) & (by < b.rows)
+            black = on_squares & ((np.floor(bx) + np.floor(by)) % 2 == 0)
+            col[on_paper] = _WHITE
+            col[black] = 20.0
+        for fm in self._floor_markers:
+            self._paint_floor_marker(col, x, y, fm)
+        col[np.isnan(x)] = 0.0
+        return col
+
+    def _paint_floor_marker(self, col: np.ndarray, x: np.ndarray, y: np.ndarray,
+                            fm: FloorMarker) -> None:
+        a = math.radians(fm.yaw_deg)
+        dx, dy = x - fm.x_m, y - fm.y_m
+        u = math.cos(a) * dx + math.sin(a) * dy
+        v = -math.sin(a) * dx + math.cos(a) * dy
+        half = fm.size_m / 2
+        card = half * (1 + 2 * self.config.card_margin)
+        col[(np.abs(u) <= card) & (np.abs(v) <= card)] = _WHITE
+        _paint_cells(col, u, v, fm.size_m, marker_cells(self._floor_dictionary, fm.marker_id))
+
+    def _robot_to_floor(self, pose: Pose, local: np.ndarray) -> np.ndarray:
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        return np.column_stack([pose[0] + c * local[:, 0] - s * local[:, 1],
+                                pose[1] + s * local[:, 0] + c * local[:, 1]])
+
+    def _marker_centre(self, pose: Pose) -> np.ndarray:
+        return self._robot_to_floor(pose, np.asarray(self.config.marker.offset_m)[None])[0]
+
+    def _robot_colour(self, local: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Colour (N, 3) and membership (N,) of robot-frame points `local` (N, 2) on the top
+        plane: the plate, the white card and the marker; membership False means floor."""
+        cfg, m = self.config, self.config.marker
+        a, b = local[:, 0], local[:, 1]
+        bx, by = cfg.body_size_m
+        on_body = ((np.abs(a - cfg.body_offset_m[0]) <= bx / 2)
+                   & (np.abs(b - cfg.body_offset_m[1]) <= by / 2))
+        col = np.full((len(a), 3), cfg.body_grey)
+        ma, mb = a - m.offset_m[0], b - m.offset_m[1]
+        card = m.size_m / 2 * (1 + 2 * cfg.card_margin)
+        on_card = (np.abs(ma) <= card) & (np.abs(mb) <= card)
+        col[on_card] = _WHITE
+        if m.kind == "disc":
+            col[ma * ma + mb * mb <= (m.size_m / 2) ** 2] = disc_bgr(m.disc_hsv)
+        else:
+            _paint_cells(col, ma, mb, m.size_m, marker_cells(m.dictionary, max(m.marker_id, 0)))
+        return col, on_body | on_card
+
+    # -- ray casting -------------------------------------------------------------------------
+
+    def _samples(self, x0: int, y0: int, w: int, h: int, s: int) -> np.ndarray:
+        """Supersample positions (h*s*w*s, 2) in raw pixels, row-major over an (h*s, w*s) grid."""
+        xs = x0 + (np.arange(w * s) + 0.5) / s - 0.5
+        ys = y0 + (np.arange(h * s) + 0.5) / s - 0.5
+        gx, gy = np.meshgrid(xs, ys)
+        return np.column_stack([gx.ravel(), gy.ravel()])
+
+    def _render_floor(self) -> np.ndarray:
+        cfg = self.config
+        s = cfg.supersample
+        out = np.empty((cfg.height, cfg.width, 3), np.float32)
+        rows_per_chunk = max(1, _CHUNK // (cfg.width * s * s))
+        for y0 in range(0, cfg.height, rows_per_chunk):
+            h = min(rows_per_chunk, cfg.height - y0)
+            pts = self._samples(0, y0, cfg.width, h, s)
+            xy = rays_to_plane(undistort_normalized(pts, self.intrinsics), self.pose, 0.0)
+            col = self._floor_colour(xy).reshape(h, s, cfg.width, s, 3)
+            out[y0:y0 + h] = col.mean(axis=(1, 3))
+        return out
+
+    def _paint_robot(self, img: np.ndarray, pose: Pose) -> None:
+        cfg = self.config
+        m = cfg.marker
+        reach = np.hypot(*cfg.body_size_m) / 2 + np.hypot(*cfg.body_offset_m)
+        reach = max(reach, np.hypot(*m.offset_m) + m.size_m * (0.5 + cfg.card_margin) * 1.5)
+        ring = np.array([[reach * math.cos(a), reach * math.sin(a)]
+                         for a in np.linspace(0, 2 * math.pi, 16, endpoint=False)])
+        px = plane_to_pixels(self._robot_to_floor(pose, ring), self.intrinsics, self.pose,
+                             m.height_m)
+        x0 = max(int(np.floor(px[:, 0].min())) - 2, 0)
+        y0 = max(int(np.floor(px[:, 1].min())) - 2, 0)
+        x1 = min(int(np.ceil(px[:, 0].max())) + 3, cfg.width)
+        y1 = min(int(np.ceil(px[:, 1].max())) + 3, cfg.height)
+        if x1 <= x0 or y1 <= y0:
+            return
+        s = cfg.marker_supersample
+        w, h = x1 - x0, y1 - y0
+        pts = self._samples(x0, y0, w, h, s)
+        norm = undistort_normalized(pts, self.intrinsics)
+        top = rays_to_plane(norm, self.pose, m.height_m)
+        c, sn = math.cos(pose[2]), math.sin(pose[2])
+        dx, dy = top[:, 0] - pose[0], top[:, 1] - pose[1]
+        local = np.column_stack([c * dx + sn * dy, -sn * dx + c * dy])
+        col, on_robot = self._robot_colour(local)
+        miss = ~on_robot
+        col[miss] = self._floor_colour(rays_to_plane(norm[miss], self.pose, 0.0))
+        img[y0:y1, x0:x1] = col.reshape(h, s, w, s, 3).mean(axis=(1, 3))
+
+
+def _paint_cells(col: np.ndarray, u: np.ndarray, v: np.ndarray, size_m: float,
+                 cells: np.ndarray) -> None:
+    """Paint a fiducial's cells (True white) into `col` (N, 3) at marker-frame points `u`
+    (right) and `v` (up), m, for a marker of side `size_m` centred on the origin."""
+    n = cells.shape[0]
+    half = size_m / 2
+    inside = (np.abs(u) < half) & (np.abs(v) < half)
+    ci = np.clip(((u[inside] + half) / size_m * n).astype(int), 0, n - 1)
+    ri = np.clip(((half - v[inside]) / size_m * n).astype(int), 0, n - 1)
+    col[inside] = np.where(cells[ri, ci], _WHITE, 15.0)[:, None]

@@ -1,0 +1,303 @@
+"""Finding the robot's marker in a frame, in pixels.
+
+Two kinds of marker (`MarkerConfig.kind`):
+
+- ``disc``: a saturated coloured disc on a white card (the paper's kind). Candidates are
+  found by an HSV threshold, external contours and their areas and roundness; the chosen
+  blob's centre is the centroid of a *chroma coverage* map, ``max(B,G,R) - min(B,G,R)``
+  rescaled between the card and the disc. For a disc on a neutral card chroma is linear in the
+  disc's share of a pixel (and stays linear through blur and gain changes), so edge pixels
+  count with their true coverage and the centroid is sub-pixel without any edge model.
+- ``aruco``: a square fiducial from any OpenCV dictionary, ArUco or AprilTag, through
+  `cv2.aruco.ArucoDetector`; it also gives an id and the four corners, hence heading.
+
+The tracker searches a window around a predicted pixel position first, and the whole frame if
+that finds nothing. It never guesses: no candidate, or more than one, is a `Missing` result
+with the reason, so an estimator downstream skips the frame instead of jumping.
+
+Frame policy: an empty frame (a camera hiccup) is `Missing`; a frame that can never be right
+for this tracker (wrong dtype, a greyscale frame for the colour-based disc tracker) raises
+`FrameError`, because every following frame would be wrong in the same way.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from gpibot.config import bounds
+from gpibot.errors import GpibotError
+from gpibot.vision.marker import MarkerConfig, aruco_dictionary
+
+# The AprilTag quad fitter puts pixel centres at +0.5 (its library's convention, which the
+# upstream Swarmathon reference corners share); OpenCV, calibration and everything else here
+# put them at integer coordinates.
+_APRILTAG_PIXEL_SHIFT = 0.5
+
+_REFINEMENT = {
+    "none": cv2.aruco.CORNER_REFINE_NONE,
+    "subpix": cv2.aruco.CORNER_REFINE_SUBPIX,
+    "contour": cv2.aruco.CORNER_REFINE_CONTOUR,
+    "apriltag": cv2.aruco.CORNER_REFINE_APRILTAG,
+}
+
+
+class FrameError(GpibotError):
+    """A frame the vision code cannot use at all: wrong type, shape or size."""
+
+
+@dataclass(frozen=True)
+class FiducialSettings:
+    """Detector settings for square fiducials (see OpenCV's `aruco::DetectorParameters`)."""
+
+    corner_refinement: str = field(default="contour", metadata=bounds(
+        choices=tuple(_REFINEMENT), doc="corner refinement method"))
+    quad_decimate: float = field(default=1.0, metadata=bounds(
+        ge=1, doc="AprilTag quad detection decimation (apriltag refinement only)"))
+    error_correction_rate: float = field(default=0.6, metadata=bounds(
+        ge=0, le=1, doc="share of the dictionary's correctable bits to correct"))
+    pixels_per_cell: int = field(default=8, metadata=bounds(
+        ge=1, doc="resampling resolution when reading bits, px per cell"))
+    min_perimeter_px: float = field(default=40.0, metadata=bounds(
+        gt=0, doc="smallest marker perimeter considered, px"))
+
+
+@dataclass(frozen=True)
+class DiscSettings:
+    """Colour-disc thresholds, in OpenCV HSV units (H 0..179, S and V 0..255), and areas in px."""
+
+    hue_tolerance: int = field(default=12, metadata=bounds(ge=0, le=90, doc="+- hue"))
+    min_saturation: int = field(default=90, metadata=bounds(ge=0, le=255, doc="S floor"))
+    min_value: int = field(default=50, metadata=bounds(ge=0, le=255, doc="V floor"))
+    min_area_px: float = field(default=12.0, metadata=bounds(ge=1, doc="smallest blob, px^2"))
+    max_area_px: float = field(default=20000.0, metadata=bounds(gt=0, doc="largest, px^2"))
+    min_roundness: float = field(default=0.6, metadata=bounds(
+        gt=0, le=1, doc="blob area over the area of its enclosing circle"))
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """Everything the tracker needs: the marker and how to look for it."""
+
+    marker: MarkerConfig = field(default_factory=MarkerConfig)
+    roi_half_px: int = field(default=40, metadata=bounds(
+        ge=0, doc="half side of the search window around the prediction, px; 0: always "
+                  "search the whole frame"))
+    fiducial: FiducialSettings = field(default_factory=FiducialSettings)
+    disc: DiscSettings = field(default_factory=DiscSettings)
+
+
+@dataclass(frozen=True)
+class Detection:
+    """The marker found in one frame, in raw (distorted) pixel coordinates.
+
+    `centre_px` is the marker centre (fiducials: the crossing of the diagonals; discs: the
+    coverage centroid). `corners_px`, shape (4, 2), are a fiducial's outer corners in OpenCV's
+    order (top-left, top-right, bottom-right, bottom-left of the printed marker), else None.
+    `heading_px` is the marker's +x direction in the image, rad, counter-clockwise as seen.
+    `searched` is "roi" or "frame".
+    """
+
+    centre_px: tuple[float, float]
+    corners_px: np.ndarray | None
+    heading_px: float | None
+    marker_id: int | None
+    area_px: float
+    searched: str
+
+
+@dataclass(frozen=True)
+class Missing:
+    """No usable marker in this frame, and why."""
+
+    reason: str
+    searched: str = "frame"
+
+
+class Tracker:
+    """Finds one marker per frame. Holds detectors built once from a `TrackerConfig`."""
+
+    def __init__(self, config: TrackerConfig | None = None) -> None:
+        self.config = config or TrackerConfig()
+        m = self.config.marker
+        if m.kind == "aruco":
+            self._dictionary = aruco_dictionary(m.dictionary)
+            self._detectors: dict[int, cv2.aruco.ArucoDetector] = {}
+
+    def track(self, image: np.ndarray | None,
+              predicted_px: tuple[float, float] | None = None) -> Detection | Missing:
+        """Find the marker in `image` ((H, W, 3) uint8 BGR, or (H, W) grey for fiducials).
+
+        With `predicted_px` (u, v) and a non-zero `roi_half_px`, search that window first and
+        the whole frame only if it yields nothing; an ambiguous window is not retried.
+        """
+        image = self._check(image)
+        if image is None:
+            return Missing("empty frame")
+        half = self.config.roi_half_px
+        if predicted_px is not None and half > 0 and all(map(math.isfinite, predicted_px)):
+            h, w = image.shape[:2]
+            u, v = round(predicted_px[0]), round(predicted_px[1])
+            x0, y0 = max(u - half, 0), max(v - half, 0)
+            x1, y1 = min(u + half + 1, w), min(v + half + 1, h)
+            if x1 - x0 > 8 and y1 - y0 > 8:
+                found = self._find(image[y0:y1, x0:x1], (x0, y0), "roi")
+                if isinstance(found, Detection) or found.reason.startswith("ambiguous"):
+                    return found
+        return self._find(image, (0, 0), "frame")
+
+    def _check(self, image: np.ndarray | None) -> np.ndarray | None:
+        if image is None or image.size == 0:
+            return None
+        if image.dtype != np.uint8:
+            raise FrameError(f"expected an 8-bit image, got dtype {image.dtype}")
+        if image.ndim == 3 and image.shape[2] == 1:
+            image = image[:, :, 0]
+        if image.ndim not in (2, 3) or (image.ndim == 3 and image.shape[2] != 3):
+            raise FrameError(f"expected an (H, W, 3) BGR or (H, W) grey image, "
+                             f"got shape {image.shape}")
+        if image.ndim == 2 and self.config.marker.kind == "disc":
+            raise FrameError(f"the disc tracker needs colour frames, got a greyscale "
+                             f"{image.shape[1]}x{image.shape[0]} frame; use a colour camera "
+                             f"mode or a fiducial marker")
+        return image
+
+    def _find(self, image: np.ndarray, origin: tuple[int, int],
+              searched: str) -> Detection | Missing:
+        if self.config.marker.kind == "disc":
+            return self._find_disc(image, origin, searched)
+        return self._find_fiducial(image, origin, searched)
+
+    # -- fiducials ---------------------------------------------------------------------------
+
+    def _detector(self, longest_side: int) -> cv2.aruco.ArucoDetector:
+        # OpenCV sizes its perimeter limits relative to the image; we key detectors by image
+        # size so the limit stays the configured number of pixels in crops and full frames.
+        det = self._detectors.get(longest_side)
+        if det is None:
+            f = self.config.fiducial
+            p = cv2.aruco.DetectorParameters()
+            p.cornerRefinementMethod = _REFINEMENT[f.corner_refinement]
+            p.aprilTagQuadDecimate = f.quad_decimate
+            p.errorCorrectionRate = f.error_correction_rate
+            p.perspectiveRemovePixelPerCell = f.pixels_per_cell
+            p.minMarkerPerimeterRate = min(f.min_perimeter_px / longest_side, 4.0)
+            det = cv2.aruco.ArucoDetector(self._dictionary, p)
+            self._detectors[longest_side] = det
+        return det
+
+    def detect_all(self, image: np.ndarray) -> tuple[list[np.ndarray], list[int]]:
+        """Every fiducial of the configured dictionary in `image`: corners, each (4, 2) px in
+        OpenCV's order and pixel convention (centres at integers, also for the "apriltag"
+        refinement), and ids. For calibration from floor markers and for tests."""
+        if self.config.marker.kind != "aruco":
+            raise GpibotError("detect_all needs a fiducial marker (kind: aruco)")
+        checked = self._check(image)
+        if checked is None:
+            return [], []
+        grey = checked if checked.ndim == 2 else cv2.cvtColor(checked, cv2.COLOR_BGR2GRAY)
+        corners, ids, _ = self._detector(max(grey.shape)).detectMarkers(grey)
+        if ids is None:
+            return [], []
+        shift = _APRILTAG_PIXEL_SHIFT if self.config.fiducial.corner_refinement == "apriltag" \
+            else 0.0
+        return ([c.reshape(4, 2).astype(np.float64) - shift for c in corners],
+                [int(i) for i in ids.ravel()])
+
+    def _find_fiducial(self, image: np.ndarray, origin: tuple[int, int],
+                       searched: str) -> Detection | Missing:
+        corners, ids = self.detect_all(image)
+        want = self.config.marker.marker_id
+        hits = [(c, i) for c, i in zip(corners, ids, strict=True) if want < 0 or i == want]
+        if not hits:
+            seen = f" (saw ids {', '.join(map(str, sorted(ids)))})" if ids else ""
+            label = "a marker" if want < 0 else f"marker id {want}"
+            return Missing(f"no {label} in the {searched}{seen}", searched)
+        if len(hits) > 1:
+            label = "markers" if want < 0 else f"markers with id {want}"
+            return Missing(f"ambiguous: {len(hits)} {label} in the {searched}", searched)
+        c, marker_id = hits[0]
+        c = c + np.asarray(origin, dtype=np.float64)
+        centre = _diagonal_crossing(c)
+        forward = (c[1] + c[2] - c[0] - c[3]) / 2
+        return Detection(
+            centre_px=(float(centre[0]), float(centre[1])), corners_px=c,
+            heading_px=float(math.atan2(-forward[1], forward[0])), marker_id=marker_id,
+            area_px=float(abs(cv2.contourArea(c.astype(np.float32)))), searched=searched)
+
+    # -- discs -------------------------------------------------------------------------------
+
+    def _find_disc(self, image: np.ndarray, origin: tuple[int, int],
+                   searched: str) -> Detection | Missing:
+        s = self.config.disc
+        hue = self.config.marker.disc_hsv[0]
+        hsv = cv2.cvtColor(image, cv2.COLOR_BGR2HSV)
+        mask = _hue_mask(hsv, hue, s.hue_tolerance, s.min_saturation, s.min_value)
+        contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        blobs = []
+        for c in contours:
+            # Pixel count, not contourArea: the contour runs through pixel centres and
+            # undercounts small blobs by about half their perimeter.
+            x, y, w, h = cv2.boundingRect(c)
+            area = float(np.count_nonzero(mask[y:y + h, x:x + w]))
+            if not s.min_area_px <= area <= s.max_area_px:
+                continue
+            _, r = cv2.minEnclosingCircle(c)
+            if area / (math.pi * (r + 0.5) ** 2) < s.min_roundness:
+                continue
+            blobs.append((c, area))
+        if not blobs:
+            return Missing(f"no disc of hue {hue} in the {searched}", searched)
+        if len(blobs) > 1:
+            return Missing(f"ambiguous: {len(blobs)} discs of hue {hue} in the {searched}",
+                           searched)
+        contour, area = blobs[0]
+        centre = _coverage_centroid(image, mask, contour)
+        u, v = centre[0] + origin[0], centre[1] + origin[1]
+        return Detection(centre_px=(float(u), float(v)), corners_px=None, heading_px=None,
+                         marker_id=None, area_px=area, searched=searched)
+
+
+def _hue_mask(hsv: np.ndarray, hue: int, tol: int, s_min: int, v_min: int) -> np.ndarray:
+    """uint8 mask of pixels within `tol` of `hue` on OpenCV's circular 0..179 hue scale."""
+    diff = np.abs(hsv[:, :, 0].astype(np.int16) - hue)
+    diff = np.minimum(diff, 180 - diff)
+    ok = (diff <= tol) & (hsv[:, :, 1] >= s_min) & (hsv[:, :, 2] >= v_min)
+    return ok.astype(np.uint8) * 255
+
+
+def _coverage_centroid(image: np.ndarray, mask: np.ndarray, contour: np.ndarray,
+                       pad: int = 3) -> tuple[float, float]:
+    """Centroid (px) of the disc's chroma coverage inside the blob's padded bounding box."""
+    x, y, w, h = cv2.boundingRect(contour)
+    x0, y0 = max(x - pad, 0), max(y - pad, 0)
+    x1, y1 = min(x + w + pad, image.shape[1]), min(y + h + pad, image.shape[0])
+    win = image[y0:y1, x0:x1].astype(np.float32)
+    chroma = win.max(axis=2) - win.min(axis=2)
+    inner = np.zeros(mask.shape, np.uint8)
+    cv2.drawContours(inner, [contour], -1, 255, thickness=cv2.FILLED)
+    inner = cv2.erode(inner[y0:y1, x0:x1], np.ones((3, 3), np.uint8)) > 0
+    fg = float(np.median(chroma[inner])) if inner.any() else float(chroma.max())
+    border = np.concatenate([chroma[0], chroma[-1], chroma[:, 0], chroma[:, -1]])
+    bg = float(np.median(border))
+    weight = np.clip((chroma - bg) / max(fg - bg, 1e-6), 0.0, 1.0)
+    total = float(weight.sum())
+    if total <= 0:
+        m = cv2.moments(contour)
+        return (m["m10"] / m["m00"], m["m01"] / m["m00"])
+    gy, gx = np.mgrid[y0:y1, x0:x1]
+    return (float((weight * gx).sum() / total), float((weight * gy).sum() / total))
+
+
+def _diagonal_crossing(c: np.ndarray) -> np.ndarray:
+    """Where the diagonals c0-c2 and c1-c3 of a quadrilateral (4, 2) cross."""
+    p, r = c[0], c[2] - c[0]
+    q, s = c[1], c[3] - c[1]
+    denom = r[0] * s[1] - r[1] * s[0]
+    if abs(denom) < 1e-12:
+        return c.mean(axis=0)
+    t = ((q[0] - p[0]) * s[1] - (q[1] - p[1]) * s[0]) / denom
+    return p + t * r

@@ -1,0 +1,38 @@
+"""Fixtures for the vision tests: the shared reference data and synthetic scenes."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from gpibot.vision.marker import MarkerConfig
+from gpibot.vision.render import RenderConfig, SyntheticCamera
+
+REPO = Path(__file__).resolve().parents[2]
+
+ARUCO = MarkerConfig(kind="aruco", dictionary="4x4_50", marker_id=0, size_m=0.08)
+DISC = MarkerConfig(kind="disc", size_m=0.06)
+APRILTAG = MarkerConfig(kind="aruco", dictionary="apriltag_36h11", marker_id=3, size_m=0.08)
+
+
+@pytest.fixture(scope="session")
+def data_dir() -> Path:
+    """../shared/data beside the repository (CI puts a copy of shared/ there)."""
+    path = REPO.parent / "shared" / "data"
+    if not path.is_dir():
+        pytest.fail(f"reference data not found at {path}: the vision tests need the shared "
+                    f"data folder beside the repository (shared/data/, see its README)")
+    return path
+
+
+@pytest.fixture(scope="session")
+def aruco_scene() -> SyntheticCamera:
+    """The default 352x288, 1.5 m scene with an 8 cm 4x4 ArUco marker."""
+    return SyntheticCamera(RenderConfig(marker=ARUCO))
+
+
+@pytest.fixture(scope="session")
+def disc_scene() -> SyntheticCamera:
+    """The default 352x288, 1.5 m scene with a 6 cm red disc."""
+    return SyntheticCamera(RenderConfig(marker=DISC))
