@@ -37,9 +37,6 @@ def sim() -> None:
 from gpibot.sims.generator_cli import generator  # noqa: E402
 
 sim.add_command(generator)
-from gpibot.vision.commands import calibrate  # noqa: E402
-
-cli.add_command(calibrate)
 from gpibot.link.commands import fake_robot_command, link_group  # noqa: E402
 
 cli.add_command(link_group)
