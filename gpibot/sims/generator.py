@@ -9,6 +9,7 @@ robustness sweep costs about as much as one run.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -230,9 +231,15 @@ def recovery_time(run: GeneratorRun, after: float, threshold: float = SETTLED_ER
     return float(run.t[last + 1] - after)
 
 
-def summary(scenario: GeneratorScenario, sweep: bool = True) -> dict:
-    """The figures `gpibot sim generator --json` prints; also returns the runs for plotting."""
+def summary(scenario: GeneratorScenario, sweep: bool = True,
+            progress: Callable[[str], None] = lambda _msg: None) -> dict:
+    """The figures `gpibot sim generator --json` prints; also returns the runs for plotting.
+
+    `progress` is called with a short message before each stage.
+    """
+    progress("1/3 manoeuvre (Fig. 1)")
     nominal = simulate(scenario)
+    progress("2/3 short circuit (Fig. 2)")
     faulted = simulate(scenario, fault=True, manoeuvre=False)
     p = scenario.plant
     fault_end = p.fault_start_s + p.fault_duration_s
@@ -254,6 +261,7 @@ def summary(scenario: GeneratorScenario, sweep: bool = True) -> dict:
     }
     runs = {"nominal": nominal, "fault": faulted}
     if sweep:
+        progress("3/3 gain-mismatch sweep (section 3.4.2), about 10 s")
         sw = kappa_sweep(scenario)
         products = (sw.grid_b2 * sw.grid_b3).ravel()
         flat = sw.grid_stable.ravel()

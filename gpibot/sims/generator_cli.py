@@ -30,10 +30,8 @@ def generator(config_path: Path | None, overrides: tuple[str, ...], no_sweep: bo
         if not sep:
             raise click.BadParameter(f"expected KEY=VALUE, got {item!r}", param_hint="--set")
         scenario = config.replace_path(scenario, key.strip(), value.strip())
-    if not as_json:
-        click.echo("simulating the manoeuvre and the short circuit"
-                   + ("" if no_sweep else ", then sweeping the gain mismatch") + " ...", err=True)
-    result = summary(scenario, sweep=not no_sweep)
+    result = summary(scenario, sweep=not no_sweep,
+                     progress=lambda msg: click.echo(f"simulating {msg} ...", err=True))
     report = result["summary"]
     if plot_path:
         from gpibot.sims.generator_plot import plot
@@ -44,6 +42,10 @@ def generator(config_path: Path | None, overrides: tuple[str, ...], no_sweep: bo
         click.echo(dumps(report))
         return
     click.echo(_table(report))
+
+
+def _fmt(value: float | None) -> str:
+    return "none" if value is None else f"{value:.3f}"
 
 
 def _table(r: dict) -> str:
@@ -63,9 +65,9 @@ def _table(r: dict) -> str:
             f"(tried up to {r['kappa_stable_max_tried']:g}; paper: [0.95, inf))",
             f"tracks within {r['tracked_error_rad']} rad for kappa in "
             + (f"[{ti[0]:.3f}, {ti[1]:.3f}]" if ti else "no tried value"),
-            f"separate b2, b3 errors on a {sep['points']}-point grid: smallest stable product "
-            f"kappa_b2 kappa_b3 = {sep['min_stable_product']}, largest unstable = "
-            f"{sep['max_unstable_product']}",
+            f"separate b2, b3 errors  on a {sep['points']}-point grid the smallest stable "
+            f"kappa_b2 kappa_b3 is {_fmt(sep['min_stable_product'])}, the largest unstable "
+            f"{_fmt(sep['max_unstable_product'])}",
         ]
     if "plot" in r:
         lines.append(f"plot                   {r['plot']}")
