@@ -79,7 +79,7 @@ def test_sweep_with_nothing_stable_says_so():
 def test_cli_json_has_the_promised_keys():
     result = CliRunner().invoke(cli, ["sim", "generator", "--json", "--no-sweep"])
     assert result.exit_code == 0, result.output
-    data = json.loads(result.output)
+    data = json.loads(result.stdout)
     assert {"final_angle_rad", "max_tracking_error_rad", "short_circuit"} <= set(data)
     assert {"max_deviation_rad", "recovery_s"} <= set(data["short_circuit"])
 
@@ -90,7 +90,7 @@ def test_cli_json_of_a_diverged_run_is_still_json():
     result = CliRunner().invoke(cli, ["sim", "generator", "--json", "--no-sweep", "--set",
                                       "dt=0.01", "--set", "observer.hold=zoh"])
     assert result.exit_code == 0, result.output
-    data = json.loads(result.output)
+    data = json.loads(result.stdout)
     assert data["max_tracking_error_rad"] > data["bounded_error_rad"]
     assert data["short_circuit"]["recovery_s"] is None
 
