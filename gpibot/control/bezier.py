@@ -38,6 +38,7 @@ class RestToRest:
         self.t1, self.t2, self.start, self.end = float(t1), float(t2), float(start), float(end)
         rho = _rho()
         self._derivs = [rho] + [rho.deriv(k) for k in range(1, len(rho.coef))]
+        self._integral = rho.integ()
 
     def derivatives(self, t: float | np.ndarray, order: int) -> np.ndarray:
         """``[y*, y*', ..., y*^(order)]`` at time(s) t: shape (*t.shape, order + 1)."""
@@ -52,3 +53,15 @@ class RestToRest:
             dk = self._derivs[k](tau) if k < len(self._derivs) else np.zeros_like(tau)
             out[..., k] = np.where(inside, span * dk / T**k, 0.0)
         return out
+
+    def integral(self, t: float | np.ndarray) -> np.ndarray:
+        """``integral_{t1}^{t} (y*(s) - start) ds`` at time(s) t, exact: shape t.shape.
+
+        Zero before t1; grows by ``(end - start)`` per second after t2. A speed profile built
+        as a rest-to-rest move from 0 to 1 integrates to the distance (or phase) travelled.
+        """
+        t = np.asarray(t, dtype=float)
+        T = self.t2 - self.t1
+        tau = np.clip((t - self.t1) / T, 0.0, 1.0)
+        span = self.end - self.start
+        return span * (T * self._integral(tau) + np.maximum(t - self.t2, 0.0))

@@ -1,0 +1,315 @@
+"""Reference trajectories for the flat outputs (x1, x2) of the unicycle, with exact derivatives.
+
+Every trajectory starts at rest, so that the controller starts where the gain matrix of eq. 32
+is singular without a jump in the reference. The closed curves (the rose of section 4.3, a
+lemniscate, a circle) are sums of sinusoids in a phase ``phi``; the phase accelerates from 0
+to the constant rate `omega` (rad/s) through the paper's rest-to-rest Bezier profile over
+`ramp_s` seconds. The straight line is a rest-to-rest move of the position itself. All
+derivatives are analytic (chain rule through the phase), never finite differences.
+
+Flatness makes the feasibility check exact: the wheel speeds a reference needs are functions
+of its first two derivatives (section 4.1),
+
+    u1 = |x'|,  u2 = (x1' x2'' - x2' x1'') / |x'|^2,
+    w_left = (u1 - L u2 / 2) / R,  w_right = (u1 + L u2 / 2) / R,
+
+and for a closed curve at constant phase rate both wheel speeds are proportional to omega, so
+the largest omega that fits follows from one evaluation.
+
+Shapes: `derivatives(t, order)` returns ``(*t.shape, 2, order + 1)``: axis -2 is (x1, x2) in
+m, axis -1 the derivative order (m, m/s, m/s^2, m/s^3).
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import numpy as np
+
+from gpibot.control.bezier import RestToRest
+from gpibot.errors import DesignError, GpibotError
+
+MAX_ORDER = 3
+"""Highest derivative the trajectories provide (the controller needs 2, jerk is for plots)."""
+
+
+class TrajectoryError(GpibotError):
+    """A reference the robot cannot follow: too fast for the wheels or outside the arena."""
+
+
+class Trajectory(ABC):
+    """A reference for the axle midpoint, at rest at t = 0.
+
+    Subclasses provide `derivatives`; `rest_after` is the time (s) from which the reference
+    stays at rest for good (None if it never stops), `horizon` the time span that the
+    feasibility check must cover (s).
+    """
+
+    name: str
+    rest_after: float | None
+    horizon: float
+
+    @abstractmethod
+    def derivatives(self, t: float | np.ndarray, order: int = 2) -> np.ndarray:
+        """Position and derivatives at time(s) t (s): shape (*t.shape, 2, order + 1)."""
+
+    @abstractmethod
+    def fit_hint(self, ratio: float) -> str:
+        """How to slow the reference down by `ratio` (> 1), as a sentence for an error."""
+
+    def start_pose(self) -> tuple[float, float, float]:
+        """``(x1, x2, theta)`` (m, m, rad) where the robot must be placed at t = 0.
+
+        theta is the direction in which the reference departs from rest (the limit of its
+        velocity direction as t -> 0+), so the robot needs no turn on the spot to start.
+        """
+        d = self.derivatives(0.0, 1)
+        return float(d[0, 0]), float(d[1, 0]), self._departure_heading()
+
+    @abstractmethod
+    def _departure_heading(self) -> float:
+        """The heading of the first motion (rad)."""
+
+
+def _check_order(order: int) -> None:
+    if int(order) != order or not 0 <= order <= MAX_ORDER:
+        raise DesignError(f"trajectory derivatives: order must be 0..{MAX_ORDER}, got {order}")
+
+
+@dataclass(frozen=True)
+class Harmonic:
+    """One term ``amplitude cos(k phi + phase)`` added to output `axis` (0 = x1, 1 = x2)."""
+
+    axis: int
+    amplitude: float
+    k: float
+    phase: float
+
+
+class HarmonicCurve(Trajectory):
+    """``x(t) = centre + sum_j a_j cos(k_j phi(t) + c_j)``, phi the ramped phase.
+
+    ``phi(t) = omega * G(t)``, where ``G' = rho((t - t0) / ramp_s)`` rises from 0 to 1 by the
+    rest-to-rest profile: the phase rate is 0 until t0 and exactly omega after t0 + ramp_s.
+    Built by `rose`, `lemniscate` and `circle`; `period` is the time for one loop at full
+    rate (s).
+    """
+
+    def __init__(self, name: str, terms: tuple[Harmonic, ...], centre: tuple[float, float],
+                 omega: float, period_phase: float, start_s: float = 0.0,
+                 ramp_s: float = 10.0) -> None:
+        if not (math.isfinite(omega) and omega > 0):
+            raise DesignError(f"{name}: omega must be > 0 rad/s, got {omega}")
+        if not (math.isfinite(ramp_s) and ramp_s > 0) or not (math.isfinite(start_s)
+                                                              and start_s >= 0):
+            raise DesignError(f"{name}: needs ramp_s > 0 and start_s >= 0, got "
+                              f"ramp_s={ramp_s}, start_s={start_s}")
+        self.name, self.terms, self.omega = name, terms, float(omega)
+        self.centre = (float(centre[0]), float(centre[1]))
+        self.start_s, self.ramp_s = float(start_s), float(ramp_s)
+        self._ramp = RestToRest(self.start_s, self.start_s + self.ramp_s, 0.0, 1.0)
+        self.period = period_phase / self.omega
+        self.rest_after = None
+        self.horizon = self.start_s + self.ramp_s + self.period
+
+    def phase(self, t: float | np.ndarray, order: int) -> np.ndarray:
+        """``[phi, phi', ..., phi^(order)]`` (rad, rad/s, ...): shape (*t.shape, order + 1)."""
+        t = np.asarray(t, dtype=float)
+        out = np.empty((*t.shape, order + 1))
+        out[..., 0] = self.omega * self._ramp.integral(t)
+        if order:
+            out[..., 1:] = self.omega * self._ramp.derivatives(t, order - 1)
+        return out
+
+    def curve(self, phi: float | np.ndarray, order: int) -> np.ndarray:
+        """Derivatives of the curve with respect to phi: shape (*phi.shape, 2, order + 1)."""
+        phi = np.asarray(phi, dtype=float)
+        out = np.zeros((*phi.shape, 2, order + 1))
+        out[..., 0, 0], out[..., 1, 0] = self.centre
+        for h in self.terms:
+            for j in range(order + 1):
+                out[..., h.axis, j] += (h.amplitude * h.k**j
+                                        * np.cos(h.k * phi + h.phase + j * np.pi / 2))
+        return out
+
+    def derivatives(self, t: float | np.ndarray, order: int = 2) -> np.ndarray:
+        _check_order(order)
+        ph = self.phase(t, order)
+        c = self.curve(ph[..., 0], order)
+        out = np.empty_like(c)
+        out[..., 0] = c[..., 0]
+        p = ph[..., None, :]  # broadcast the phase over the two axes
+        # Faa di Bruno up to the third derivative of x(phi(t)).
+        if order >= 1:
+            out[..., 1] = c[..., 1] * p[..., 1]
+        if order >= 2:
+            out[..., 2] = c[..., 2] * p[..., 1] ** 2 + c[..., 1] * p[..., 2]
+        if order >= 3:
+            out[..., 3] = (c[..., 3] * p[..., 1] ** 3 + 3 * c[..., 2] * p[..., 1] * p[..., 2]
+                           + c[..., 1] * p[..., 3])
+        return out
+
+    def _departure_heading(self) -> float:
+        d = self.curve(0.0, 1)
+        return math.atan2(d[1, 1], d[0, 1])
+
+    def fit_hint(self, ratio: float) -> str:
+        return (f"the largest omega that fits is {self.omega / ratio:.4g} rad/s "
+                f"(now {self.omega:.4g} rad/s)")
+
+
+def rose(amplitude: float = 0.6, centre: tuple[float, float] = (0.75, 0.75),
+         omega: float = 0.05, eta: float = 0.0, start_s: float = 0.0,
+         ramp_s: float = 10.0) -> HarmonicCurve:
+    """The six-leaved rose of section 4.3, scaled and shifted (m, rad/s, rad).
+
+    ``x1* = c1 + A sin(3 phi + eta) sin(2 phi + eta)``,
+    ``x2* = c2 + A sin(3 phi + eta) cos(2 phi + eta)``, with ``phi = omega t`` after the ramp.
+    Written as sums of cosines: ``sin a sin b = (cos(a - b) - cos(a + b)) / 2`` etc. Its speed
+    at full rate lies between ``2 A omega`` and ``3 A omega``; one loop takes 2 pi / omega.
+    """
+    _positive("rose", amplitude=amplitude)
+    half = amplitude / 2
+    terms = (Harmonic(0, half, 1, 0.0), Harmonic(0, -half, 5, 2 * eta),
+             Harmonic(1, half, 1, -np.pi / 2), Harmonic(1, half, 5, 2 * eta - np.pi / 2))
+    return HarmonicCurve("rose", terms, centre, omega, 2 * np.pi, start_s, ramp_s)
+
+
+def lemniscate(amplitude: float = 0.6, centre: tuple[float, float] = (0.75, 0.75),
+               omega: float = 0.1, start_s: float = 0.0, ramp_s: float = 10.0
+               ) -> HarmonicCurve:
+    """A figure eight (Gerono's lemniscate): ``x1 = c1 + A sin phi``, ``x2 = c2 + A/2 sin 2 phi``.
+
+    Spans 2 A by A (m); one loop takes 2 pi / omega (s).
+    """
+    _positive("lemniscate", amplitude=amplitude)
+    terms = (Harmonic(0, amplitude, 1, -np.pi / 2), Harmonic(1, amplitude / 2, 2, -np.pi / 2))
+    return HarmonicCurve("lemniscate", terms, centre, omega, 2 * np.pi, start_s, ramp_s)
+
+
+def circle(radius: float = 0.5, centre: tuple[float, float] = (0.75, 0.75),
+           omega: float = 0.15, start_angle: float = -np.pi / 2, start_s: float = 0.0,
+           ramp_s: float = 10.0) -> HarmonicCurve:
+    """A counter-clockwise circle, starting at `start_angle` (rad) seen from the centre."""
+    _positive("circle", radius=radius)
+    terms = (Harmonic(0, radius, 1, start_angle), Harmonic(1, radius, 1, start_angle - np.pi / 2))
+    return HarmonicCurve("circle", terms, centre, omega, 2 * np.pi, start_s, ramp_s)
+
+
+class Line(Trajectory):
+    """A straight rest-to-rest move from `start` to `end` (m) between t1 and t2 (s).
+
+    Both coordinates follow the paper's Bezier profile, so the path is the segment and the
+    speed rises from and falls back to zero with seven vanishing derivatives.
+    """
+
+    def __init__(self, start: tuple[float, float] = (0.25, 0.5),
+                 end: tuple[float, float] = (1.25, 1.0), t1: float = 2.0,
+                 t2: float = 40.0) -> None:
+        if math.dist(start, end) <= 0:
+            raise DesignError("line: start and end must differ")
+        self.name = "line"
+        self.t1, self.t2 = float(t1), float(t2)
+        self._axes = (RestToRest(t1, t2, start[0], end[0]), RestToRest(t1, t2, start[1], end[1]))
+        self.start, self.end = start, end
+        self.rest_after = self.t2
+        self.horizon = self.t2
+
+    def derivatives(self, t: float | np.ndarray, order: int = 2) -> np.ndarray:
+        _check_order(order)
+        return np.stack([a.derivatives(t, order) for a in self._axes], axis=-2)
+
+    def _departure_heading(self) -> float:
+        return math.atan2(self.end[1] - self.start[1], self.end[0] - self.start[0])
+
+    def fit_hint(self, ratio: float) -> str:
+        T = self.t2 - self.t1
+        return f"the shortest move that fits takes {T * ratio:.4g} s (now {T:.4g} s)"
+
+
+def _positive(name: str, **values: float) -> None:
+    for key, v in values.items():
+        if not (math.isfinite(v) and v > 0):
+            raise DesignError(f"{name}: {key} must be > 0 m, got {v}")
+
+
+@dataclass(frozen=True)
+class Limits:
+    """What the reference may ask of the robot.
+
+    wheel_speed_rad_s: largest wheel speed the reference may need (rad/s), below the
+    controller's saturation so that feedback keeps some headroom. arena: (x_min, x_max,
+    y_min, y_max) in m for the axle midpoint, or None for no bound.
+    """
+
+    wheel_radius_m: float
+    wheelbase_m: float
+    wheel_speed_rad_s: float
+    arena: tuple[float, float, float, float] | None = None
+
+
+@dataclass(frozen=True)
+class Feasibility:
+    """The result of an accepted check: peak wheel speed (rad/s) and where it occurs."""
+
+    peak_wheel_speed_rad_s: float
+    peak_t: float
+    limit_rad_s: float
+    margin: float
+    """``limit / peak``: how much faster the reference could be (> 1 when accepted)."""
+
+
+def wheel_speeds(derivs: np.ndarray, wheel_radius_m: float, wheelbase_m: float) -> np.ndarray:
+    """Wheel speeds (rad/s) that a reference needs, from its derivatives (flatness).
+
+    derivs: shape (..., 2, k >= 3) as returned by `Trajectory.derivatives(t, 2)`. Returns
+    shape (..., 2): (left, right). At rest (speed below 1e-9 m/s) the turn rate is taken as
+    0, its limit for every trajectory here.
+    """
+    v = derivs[..., :, 1]
+    a = derivs[..., :, 2]
+    speed2 = np.sum(v * v, axis=-1)
+    u1 = np.sqrt(speed2)
+    cross = v[..., 0] * a[..., 1] - v[..., 1] * a[..., 0]
+    moving = u1 > 1e-9
+    u2 = np.where(moving, cross / np.where(moving, speed2, 1.0), 0.0)
+    half = wheelbase_m * u2 / 2
+    return np.stack(((u1 - half) / wheel_radius_m, (u1 + half) / wheel_radius_m), axis=-1)
+
+
+def check_feasible(traj: Trajectory, limits: Limits, step_s: float = 0.01) -> Feasibility:
+    """Refuse a reference the robot cannot follow, before anything runs.
+
+    Samples `traj` every `step_s` seconds over its horizon (one loop after the ramp, or the
+    whole move) and checks the wheel speeds (exact, from flatness) and the arena. Raises
+    `TrajectoryError` naming the limit, the first time and position where it is crossed and
+    how to fit (the largest omega, or the shortest move). Returns the peak and the margin.
+    """
+    t = np.arange(0.0, traj.horizon + step_s, step_s)
+    d = traj.derivatives(t, 2)
+    pos = d[..., 0]
+    if limits.arena is not None:
+        x0, x1, y0, y1 = limits.arena
+        outside = (pos[:, 0] < x0) | (pos[:, 0] > x1) | (pos[:, 1] < y0) | (pos[:, 1] > y1)
+        if outside.any():
+            k = int(np.argmax(outside))
+            raise TrajectoryError(
+                f"trajectory {traj.name}: leaves the arena x in [{x0:g}, {x1:g}] m, "
+                f"y in [{y0:g}, {y1:g}] m at t={t[k]:.2f} s (x={pos[k, 0]:.3f} m, "
+                f"y={pos[k, 1]:.3f} m); reduce the amplitude or move the centre")
+    w = np.abs(wheel_speeds(d, limits.wheel_radius_m, limits.wheelbase_m))
+    peak_per_t = w.max(axis=-1)
+    k_peak = int(np.argmax(peak_per_t))
+    peak = float(peak_per_t[k_peak])
+    limit = limits.wheel_speed_rad_s
+    if peak > limit:
+        k = int(np.argmax(peak_per_t > limit))
+        side = "left" if w[k, 0] >= w[k, 1] else "right"
+        raise TrajectoryError(
+            f"trajectory {traj.name}: needs a {side} wheel speed of {w[k].max():.3g} rad/s at "
+            f"t={t[k]:.2f} s (x={pos[k, 0]:.3f} m, y={pos[k, 1]:.3f} m), above the limit "
+            f"wheel_speed {limit:.3g} rad/s (peak {peak:.3g} rad/s at t={t[k_peak]:.2f} s); "
+            f"{traj.fit_hint(peak / limit)}")
+    return Feasibility(peak, float(t[k_peak]), limit, limit / peak if peak > 0 else math.inf)

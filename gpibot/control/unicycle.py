@@ -1,0 +1,455 @@
+"""The flat GPI observer-based controller of section 4 for the Boe-Bot (eq. 30-37).
+
+The flat outputs are the axle midpoint (x1, x2). With the dynamic extension (u1 is a state of
+the controller, its derivative an input), the kinematics of eq. 30 give
+
+    [x1'', x2'']^T = M(theta, u1) [u1', u2]^T,  M = [[cos th, -u1 sin th], [sin th, u1 cos th]]
+
+and the controller inverts M with estimated quantities (eq. 31-32) so that each output sees a
+double integrator driven by its auxiliary input nu_i. Each nu_i comes from the GPI
+compensator of eq. 33,
+
+    nu_i = x_i*'' - [(k_i2 s^2 + k_i1 s + k_i0) / (s (s + k_i3))] (x_i - x_i*),
+
+whose loop around the double integrator has the characteristic polynomial
+``s^4 + k_i3 s^3 + k_i2 s^2 + k_i1 s + k_i0`` (eq. 36-37). The velocities in M come from one
+GPI observer per axis: the paper's integral-injection observer (m = 1, eq. 34-35), or the
+plain one of Fig. 8 (m = 0). Everything runs at the camera rate with exact zero-order-hold
+discretisations for whatever interval each frame brings.
+
+Paper versus this implementation (all selectable in `UnicycleConfig`):
+
+- Gain matrix. The paper writes M^-1 with the estimated velocity v_hat. Written with a
+  heading h = v_hat/|v_hat| and a signed speed sigma, ``u1' = h . nu`` and
+  ``u2 = (h x nu) / sigma``: identical to eq. 32 whenever the robot moves forward faster than
+  `min_speed_m_s`, and defined at rest (see start and stop below) and when reversing.
+- Start from rest (M is singular at V = 0). Every trajectory here starts at rest, the robot
+  is placed facing its departure direction, and the controller knows that heading (`reset`).
+  Below `min_speed_m_s` the heading blends continuously from the velocity estimate to a held
+  heading, which is dead-reckoned from the controller's own turn-rate command, and the speed
+  in the denominator is floored at `min_speed_m_s`, so u2 stays bounded.
+- Stops. Once a reference is at rest for good (`Trajectory.rest_after`) and the robot has
+  slowed below `min_speed_m_s`, the controller parks: zero wheel speeds, u1 reset to 0,
+  compensator frozen. A unicycle cannot remove a sideways error at rest with smooth feedback
+  (Brockett), so parking is the honest end of a move. `stop()` parks at once, on demand.
+- Saturation and anti-windup. The wheel pair is shifted, not clipped wheel by wheel: the
+  difference (the turn rate, i.e. the heading correction) is kept and the common part (u1)
+  reduced; only if turning alone exceeds the limit is the turn rate scaled. The u1 integrator
+  is then set to the achieved u1 (no windup of the dynamic extension), and each compensator
+  is conditioned on the achieved nu (Hanus): it is fed the error that would have produced
+  the achieved output. Its anti-windup dynamics have the compensator's zeros, the roots of
+  ``k2 s^2 + k1 s + k0``, which are stable for any Hurwitz design.
+- Latency. A pose that is `age` seconds old updates the observer at its own time; with
+  `predict_latency` the estimates are then predicted to now through the observer's model
+  (and, for `model="input"`, the accelerations the controller itself commanded meanwhile),
+  and the compensator sees the measured position advanced by that prediction. The paper's
+  design (`predict_latency` off) compares an old position with the current reference.
+- Observer model. ``"paper"`` is eq. 34: n = 1, p = 2, v = 0 (z1 = velocity, z2 =
+  acceleration). ``"input"`` is n = 2, p = 1 with v = the achieved nu: the observer knows the
+  acceleration it asked for and models only the mismatch, which makes prediction through a
+  latency far better. Both use the same degree-4 (or degree-3 plain) error polynomial.
+
+The step is deterministic: the same sequence of (t, measurement, age) gives the same commands
+bit for bit. No clock is read, nothing is random.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from gpibot.config import bounds
+from gpibot.control.bezier import RestToRest
+from gpibot.control.observers import GPIObserver
+from gpibot.control.polynomials import first_order, hurwitz_gains, product, second_order
+from gpibot.control.servo_map import ServoMap, ServoMapConfig
+from gpibot.control.trajectory import Limits, Trajectory
+from gpibot.control.zoh import ExactHold
+from gpibot.errors import DesignError, SignalError
+
+
+@dataclass(frozen=True)
+class ObserverDesign:
+    """The velocity observers, one per axis (eq. 34-35).
+
+    Integral injection (m = 1) places the roots of
+    ``(s^2 + 2 mu1 sigma1 s + sigma1^2)(s^2 + 2 mu2 sigma2 s + sigma2^2)``; the plain observer
+    (m = 0) has one state fewer and places ``(s^2 + 2 mu1 sigma1 s + sigma1^2)(s + plain_pole)``.
+    """
+
+    injection: str = field(default="integral", metadata=bounds(
+        choices=("integral", "plain"), doc="integral (m = 1, eq. 34) or plain (m = 0, Fig. 8)"))
+    model: str = field(default="input", metadata=bounds(
+        choices=("paper", "input"),
+        doc="paper: n=1, p=2, v=0; input: n=2, p=1, v = commanded acceleration"))
+    mu1: float = field(default=1.8, metadata=bounds(gt=0))
+    sigma1: float = field(default=3.0, metadata=bounds(gt=0, doc="rad/s"))
+    mu2: float = field(default=2.3, metadata=bounds(gt=0))
+    sigma2: float = field(default=4.0, metadata=bounds(gt=0, doc="rad/s"))
+    plain_pole: float = field(default=4.0, metadata=bounds(
+        gt=0, doc="third root of the plain observer (rad/s)"))
+
+    def polynomial(self) -> np.ndarray:
+        """The error polynomial, highest power first (degree 4 integral, 3 plain)."""
+        first = second_order(self.mu1, self.sigma1)
+        if self.injection == "integral":
+            return product(first, second_order(self.mu2, self.sigma2))
+        return product(first, first_order(self.plain_pole))
+
+    def orders(self) -> tuple[int, int, int]:
+        """``(n, p, m)`` of each axis' `GPIObserver`."""
+        n, p = (1, 2) if self.model == "paper" else (2, 1)
+        return n, p, 1 if self.injection == "integral" else 0
+
+
+@dataclass(frozen=True)
+class CompensatorDesign:
+    """The GPI compensator of eq. 33, the same for both axes: closed loop
+    ``(s^2 + 2 zeta1 wn1 s + wn1^2)(s^2 + 2 zeta2 wn2 s + wn2^2)`` (section 4.3)."""
+
+    zeta1: float = field(default=1.2, metadata=bounds(gt=0))
+    wn1: float = field(default=1.8, metadata=bounds(gt=0, doc="rad/s"))
+    zeta2: float = field(default=1.5, metadata=bounds(gt=0))
+    wn2: float = field(default=1.9, metadata=bounds(gt=0, doc="rad/s"))
+
+    def polynomial(self) -> np.ndarray:
+        """The designed tracking-error polynomial, degree 4, highest power first."""
+        return product(second_order(self.zeta1, self.wn1), second_order(self.zeta2, self.wn2))
+
+
+@dataclass(frozen=True)
+class UnicycleConfig:
+    """Everything the controller needs besides the reference. Defaults: paper gains,
+    nominal Boe-Bot geometry (DESIGN.md section 3), latency-aware prediction on."""
+
+    observer: ObserverDesign = field(default_factory=ObserverDesign)
+    compensator: CompensatorDesign = field(default_factory=CompensatorDesign)
+    wheel_radius_m: float = field(default=0.033, metadata=bounds(
+        gt=0, le=0.1, doc="wheel radius R (m); never the paper's 0.7 typo"))
+    wheelbase_m: float = field(default=0.105, metadata=bounds(
+        gt=0, le=0.5, doc="distance between the wheels L (m), measured per robot"))
+    wheel_speed_limit_rad_s: float = field(default=4.4, metadata=bounds(
+        gt=0, doc="saturation of each commanded wheel speed (rad/s)"))
+    reference_headroom: float = field(default=0.8, metadata=bounds(
+        gt=0, le=1, doc="share of the wheel limit a reference may use; the rest is feedback's"))
+    min_speed_m_s: float = field(default=0.02, metadata=bounds(
+        gt=0, doc="speed scale of the regularised gain matrix and the held heading (m/s)"))
+    speed_source: str = field(default="commanded", metadata=bounds(
+        choices=("commanded", "estimated"),
+        doc="speed in the gain matrix: the controller's own u1, or |v_hat| (eq. 32)"))
+    start_blend_s: float = field(default=5.0, metadata=bounds(
+        ge=0, doc="time over which the start offset is blended out of the reference (s)"))
+    latency_s: float = field(default=0.0, metadata=bounds(
+        ge=0, le=1, doc="measurement age assumed when a step does not give one (s)"))
+    predict_latency: bool = field(default=True, metadata=bounds(
+        doc="predict the estimates over the measurement age (off: the paper)"))
+    feedback: str = field(default="estimated", metadata=bounds(
+        choices=("measured", "estimated"),
+        doc="position fed to the compensator: the measurement (eq. 33) or the observer's"))
+    servo: ServoMapConfig = field(default_factory=ServoMapConfig)
+
+    def limits(self, arena: tuple[float, float, float, float] | None = None) -> Limits:
+        """The limits a reference must respect: the wheel limit times the headroom."""
+        return Limits(self.wheel_radius_m, self.wheelbase_m,
+                      self.wheel_speed_limit_rad_s * self.reference_headroom, arena)
+
+
+def paper_design(config: UnicycleConfig) -> UnicycleConfig:
+    """The paper's structure with the config's gains and robot: eq. 34 observers with v = 0,
+    the measured position in eq. 33, no latency prediction."""
+    return replace(config, predict_latency=False, feedback="measured", speed_source="estimated",
+                   observer=replace(config.observer, model="paper"))
+
+
+@dataclass(frozen=True)
+class Command:
+    """One controller output, everything a log or a plot needs.
+
+    wheel_speeds: (left, right) rad/s, forward positive, after saturation; pulses: (left,
+    right) PULSOUT widths (2 us units) from the servo map; saturated: the wheel pair was
+    limited. position, velocity: the estimates (m, m/s), shape (2,), at time t (predicted
+    over the measurement age when enabled); reference: shape (2, 3), x*, x*', x*'' (m, m/s,
+    m/s^2); nu: achieved auxiliary inputs (m/s^2), shape (2,); u1 (m/s) and u2 (rad/s): the
+    unicycle inputs; mode: "waiting" (no measurement yet), "run", "rest" (parked at the end of
+    a move) or "stopped" (by `stop`).
+    """
+
+    t: float
+    wheel_speeds: tuple[float, float]
+    pulses: tuple[int, int]
+    saturated: bool
+    position: np.ndarray
+    velocity: np.ndarray
+    reference: np.ndarray
+    nu: np.ndarray
+    u1: float
+    u2: float
+    mode: str
+
+
+class GPICompensator:
+    """Eq. 33 for both axes as a state-space system, stepped exactly with e held.
+
+    ``C(s) = (k2 s^2 + k1 s + k0) / (s^2 + k3 s) = k2 + ((k1 - k2 k3) s + k0) / (s^2 + k3 s)``,
+    realised as ``w1' = w2``, ``w2' = -k3 w2 + e``, output ``k0 w1 + (k1 - k2 k3) w2 + k2 e``.
+    w1 is the integral state. State shape (2, 2): one row per axis.
+    """
+
+    def __init__(self, poly: np.ndarray) -> None:
+        self.gains = hurwitz_gains(poly, 4, "Boe-Bot tracking controller")
+        k0, k1, k2, k3 = self.gains
+        self.A = np.array([[0.0, 1.0], [0.0, -k3]])
+        self.B = np.array([[0.0], [1.0]])
+        self.C = np.array([k0, k1 - k2 * k3])
+        self.D = float(k2)
+        self._hold = ExactHold(self.A, self.B)
+        self.state = np.zeros((2, 2))
+
+    def output(self, e: np.ndarray) -> np.ndarray:
+        """``C(s) e`` now, for position errors e (m), shape (2,). Units m/s^2."""
+        return self.state @ self.C + self.D * e
+
+    def advance(self, dt: float, e_held: np.ndarray) -> None:
+        """Move the state `dt` seconds with the error `e_held` (2,) held over the step."""
+        Phi, Gamma, _ = self._hold(dt)
+        self.state = self.state @ Phi.T + e_held[:, None] @ Gamma.T
+
+
+class UnicycleController:
+    """The section 4 controller for one robot following `trajectory`.
+
+    Call `reset` (optional: the first measurement resets it too), then `step` once per frame.
+    """
+
+    def __init__(self, config: UnicycleConfig, trajectory: Trajectory) -> None:
+        self.config = config
+        self.trajectory = trajectory
+        self.servo = ServoMap(config.servo)
+        if config.wheel_speed_limit_rad_s > self.servo.max_speed_rad_s:
+            raise DesignError(
+                f"controller: wheel_speed_limit_rad_s {config.wheel_speed_limit_rad_s:g} is "
+                f"above what the servo map reaches ({self.servo.max_speed_rad_s:.3g} rad/s)")
+        n, p, m = config.observer.orders()
+        self._n = n
+        self.observer = GPIObserver(n, p, config.observer.polynomial(), m=m, batch=(2,),
+                                    name=f"Boe-Bot {config.observer.injection} observer")
+        # Prediction over the latency runs the observer's chain open-loop on a copy of its
+        # state, so the observer itself only ever sees real measurements.
+        self._chain = ExactHold(self.observer.F_open, self.observer.G_open[:, :1])
+        self.compensator = GPICompensator(config.compensator.polynomial())
+        self.reset()
+
+    # -- state -------------------------------------------------------------------------
+
+    def reset(self, heading: float | None = None) -> None:
+        """Forget everything; the next measurement starts the loop. The robot is assumed at
+        rest facing `heading` (rad), by default the trajectory's departure heading."""
+        self._heading0 = self.trajectory.start_pose()[2] if heading is None else float(heading)
+        self._started = False
+        self._stopped = False
+        self._parked = False
+        self._t: float | None = None
+        self._obs_t = 0.0
+        self._u1 = 0.0
+        self._u2 = 0.0
+        self._h = np.array([math.cos(self._heading0), math.sin(self._heading0)])
+        self._e_held = np.zeros(2)
+        self._history: list[tuple[float, np.ndarray]] = []
+        self._offset = np.zeros(2)
+        self._blend: RestToRest | None = None
+        self.compensator.state[...] = 0.0
+
+    def stop(self) -> None:
+        """Park now and stay parked: every later step commands the stop pulses. The observer
+        keeps running so estimates stay valid; `reset` starts again."""
+        self._stopped = True
+        self._u1 = self._u2 = 0.0
+
+    # -- the step ----------------------------------------------------------------------
+
+    def step(self, t: float, measurement: np.ndarray | None,
+             age: float | None = None) -> Command:
+        """One frame at controller time t (s).
+
+        measurement: the tracked axle midpoint (m), shape (2,), or None for a lost frame.
+        age: how old the measurement is (s); None uses `config.latency_s`.
+        """
+        t = float(t)
+        if not math.isfinite(t) or (self._t is not None and t < self._t):
+            raise SignalError(f"controller: time must be finite and non-decreasing, got t={t} "
+                              f"after {self._t}")
+        age = self.config.latency_s if age is None else float(age)
+        if not (math.isfinite(age) and age >= 0):
+            raise SignalError(f"controller: measurement age must be >= 0 s, got {age}")
+        y = None
+        if measurement is not None:
+            y = np.asarray(measurement, dtype=float).reshape(-1)
+            if y.shape != (2,) or not np.all(np.isfinite(y)):
+                raise SignalError(f"controller: measurement must be 2 finite numbers (m), "
+                                  f"got {measurement!r}; pass None for a lost frame")
+        ref = self.trajectory.derivatives(t, 2)
+        if not self._started:
+            if y is None:
+                return self._idle(t, ref, "waiting")
+            self._start(t, y, age, ref)
+        if self._blend is not None:
+            ref = ref + self._offset[:, None] * self._blend.derivatives(t, 2)
+        dt = t - self._t
+        self._t = t
+        t_meas = t - age
+        if y is not None and t_meas <= self._obs_t:
+            y = None  # older than what the observer has seen: nothing new to learn
+        if t_meas > self._obs_t:
+            self._advance_observer(self._obs_t, t_meas, y)
+            self._obs_t = t_meas
+        self._prune_history()
+        pos_m, vel_m = self._estimates(self.observer.state)
+        if self.config.predict_latency and t > self._obs_t:
+            pos, vel = self._estimates(self._predict(self._obs_t, t))
+        else:
+            pos, vel = pos_m, vel_m
+        if dt > 0:
+            # The heading the robot has now, if it obeyed the last turn-rate command.
+            c, s = math.cos(self._u2 * dt), math.sin(self._u2 * dt)
+            self._h = np.array([c * self._h[0] - s * self._h[1], s * self._h[0] + c * self._h[1]])
+
+        if self._stopped or self._parked or self._should_park(t, vel):
+            self._parked = not self._stopped
+            self._u1 = self._u2 = 0.0
+            self._record(t, np.zeros(2))
+            return self._idle(t, ref, "stopped" if self._stopped else "rest", pos, vel)
+
+        # Measured feedback is the measurement advanced by the predicted motion.
+        fed = pos if self.config.feedback == "estimated" or y is None else y + (pos - pos_m)
+        e = fed - ref[:, 0]
+        if dt > 0:
+            self.compensator.advance(dt, self._e_held)
+        nu = ref[:, 2] - self.compensator.output(e)
+
+        h, sigma = self._decoupling(vel)
+        eps = self.config.min_speed_m_s
+        u1_dot = float(h @ nu)
+        u2 = float(h[0] * nu[1] - h[1] * nu[0]) * sigma / (sigma * sigma + eps * eps)
+        u1_old = self._u1
+        u1, u2, saturated = self._saturate(u1_old + u1_dot * dt, u2)
+        u1_dot_a = (u1 - u1_old) / dt if dt > 0 else u1_dot
+        # What the kinematics make of it (eq. 30 differentiated): the sideways part is u1 u2,
+        # which the regularised inverse deliberately leaves short at low speed.
+        nu_a = u1_dot_a * h + u1 * u2 * np.array([-h[1], h[0]])
+        # Hanus conditioning: the error that would have produced the achieved output.
+        self._e_held = e + (nu - nu_a) / self.compensator.D
+        self._u1, self._u2, self._h = u1, u2, h
+        self._record(t, nu_a)
+
+        R, L = self.config.wheel_radius_m, self.config.wheelbase_m
+        wheels = ((u1 - L * u2 / 2) / R, (u1 + L * u2 / 2) / R)
+        return Command(t, wheels, self.servo.pulses(*wheels), saturated, pos, vel, ref, nu_a,
+                       u1, u2, "run")
+
+    # -- pieces of the step ------------------------------------------------------------
+
+    def _start(self, t: float, y: np.ndarray, age: float, ref: np.ndarray) -> None:
+        # The robot is never exactly on the start mark. Rather than asking a unicycle at rest
+        # for a sideways correction it cannot make, the reference starts where the robot is
+        # and the offset fades out by the rest-to-rest profile while the robot moves.
+        blend = self.config.start_blend_s
+        self._offset = y - ref[:, 0]
+        self._blend = RestToRest(t, t + blend, 1.0, 0.0) if blend > 0 else None
+        self.observer.reset(y)
+        self._obs_t = t - age
+        self._t = t
+        self._started = True
+
+    def _idle(self, t: float, ref: np.ndarray, mode: str, pos: np.ndarray | None = None,
+              vel: np.ndarray | None = None) -> Command:
+        pos = ref[:, 0].copy() if pos is None else pos
+        vel = np.zeros(2) if vel is None else vel
+        return Command(t, (0.0, 0.0), self.servo.stop_pulses, False, pos, vel, ref,
+                       np.zeros(2), 0.0, 0.0, mode)
+
+    def _should_park(self, t: float, vel: np.ndarray) -> bool:
+        rest = self.trajectory.rest_after
+        return rest is not None and t >= rest and float(np.hypot(*vel)) < \
+            self.config.min_speed_m_s
+
+    def _estimates(self, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(position, velocity) of both axes from an observer state (2, N): shapes (2,)."""
+        m = self.observer.m
+        return state[:, m].copy(), state[:, m + 1].copy()
+
+    def _advance_observer(self, t0: float, t1: float, y: np.ndarray | None) -> None:
+        """Step the observer from t0 to t1 (s) with the sample y taken at t1.
+
+        With the input model, v is the time average of the commands over the step: one
+        observer step per frame keeps the observer's own sampling assumption (how y moves
+        between samples) intact, at an O(dt^2) cost in how the commands are integrated.
+        """
+        v = self._segments(t0, t1)
+        mean = sum((b - a) * nu for a, b, nu in v) / (t1 - t0) if v else 0.0
+        self.observer.step(t1 - t0, mean, y)
+
+    def _predict(self, t0: float, t1: float) -> np.ndarray:
+        """The observer state run open-loop from t0 to t1 (s) through the commands: (2, N)."""
+        state = self.observer.state.copy()
+        for a, b, nu in self._segments(t0, t1) or [(t0, t1, np.zeros(2))]:
+            Phi, Gamma, _ = self._chain(b - a)
+            state = state @ Phi.T + np.multiply.outer(nu, Gamma[:, 0])
+        return state
+
+    def _segments(self, t0: float, t1: float) -> list[tuple[float, float, np.ndarray]]:
+        """Pieces (a, b, nu) of [t0, t1] over which one achieved nu was in force; empty for
+        the paper model, whose observer has no known input."""
+        if self._n == 1:
+            return []
+        cuts = [t0] + [tc for tc, _ in self._history if t0 < tc < t1] + [t1]
+        out = []
+        for a, b in itertools.pairwise(cuts):
+            nu = np.zeros(2)
+            for tc, v in self._history:
+                if tc > a:
+                    break
+                nu = v
+            out.append((a, b, nu))
+        return out
+
+    def _record(self, t: float, nu: np.ndarray) -> None:
+        if self._n == 2:
+            self._history.append((t, nu))
+
+    def _prune_history(self) -> None:
+        # Keep the command in force at the observer's time and everything after it.
+        while len(self._history) > 1 and self._history[1][0] <= self._obs_t:
+            self._history.pop(0)
+
+    def _decoupling(self, vel: np.ndarray) -> tuple[np.ndarray, float]:
+        """Heading h (unit, shape (2,)) and signed speed sigma (m/s) for the gain matrix."""
+        vmin = self.config.min_speed_m_s
+        sign = 1.0 if self._u1 >= 0 else -1.0
+        v = sign * vel  # along the robot's nose, also when reversing
+        speed = float(np.hypot(*v))
+        # Below vmin the direction of v_hat is mostly noise: use the dead-reckoned heading;
+        # above 2 vmin trust v_hat alone; in between, blend linearly (h stays continuous).
+        w = min(max(speed / vmin - 1.0, 0.0), 1.0)
+        blended = (1.0 - w) * self._h + (w / speed if w > 0 else 0.0) * v
+        norm = float(np.hypot(*blended))
+        h = blended / norm if norm > 0 else self._h
+        return h, (self._u1 if self.config.speed_source == "commanded" else sign * speed)
+
+    def _saturate(self, u1: float, u2: float) -> tuple[float, float, bool]:
+        """Limit the wheel pair keeping the turn rate; returns (u1, u2, saturated)."""
+        R, L, W = self.config.wheel_radius_m, self.config.wheelbase_m, \
+            self.config.wheel_speed_limit_rad_s
+        half = L * u2 / (2 * R)
+        saturated = False
+        if abs(half) > W:
+            half = math.copysign(W, half)
+            u2 = half * 2 * R / L
+            saturated = True
+        room = (W - abs(half)) * R
+        if abs(u1) > room:
+            u1 = math.copysign(room, u1)
+            saturated = True
+        return u1, u2, saturated

@@ -1,0 +1,275 @@
+"""Section 4 of the paper on a simulated bench: the Boe-Bot, its camera, its Stamp.
+
+The loop runs in simulated time, event by event, as the bench will:
+
+- the camera exposes a frame (rate, jitter): the true pose is measured with pixel noise;
+- the pose reaches the controller `latency` seconds later (or the tracker lost it: the
+  controller predicts); the controller computes wheel speeds and pulse widths;
+- the BASIC Stamp picks up the newest command at its next loop tick (two PULSOUTs and a
+  PAUSE 20 every 24.6 ms) and the servos follow through their own curves and lag.
+
+Between events the robot is integrated by `BoeBot.advance`. Frame timing differs from one
+scenario to the next, so scenarios run one after the other; each is a few seconds at most.
+The tracking error is the true axle midpoint against the reference at each controller step,
+measured after a settling time that every result states.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from gpibot.config import bounds
+from gpibot.control.trajectory import (
+    Feasibility,
+    Line,
+    Trajectory,
+    check_feasible,
+    circle,
+    lemniscate,
+    rose,
+)
+from gpibot.control.unicycle import UnicycleConfig, UnicycleController
+from gpibot.plants.boebot import BoeBot, BoeBotParams, CameraParams, OverheadCamera
+
+TRAJECTORIES = ("rose", "lemniscate", "circle", "line")
+
+BOUNDED_ERROR_M = 0.25
+"""A run is bounded while its tracking error stays below this after settling: a sixth of
+the arena. Beyond it the robot is lost (or has left the arena) and the run is cut short."""
+
+
+@dataclass(frozen=True)
+class RoseConfig:
+    """The rose of section 4.3 (m, rad/s, rad). Defaults fit a 1.5 m arena at 80 % of the
+    wheel limit."""
+
+    amplitude_m: float = field(default=0.6, metadata=bounds(gt=0))
+    omega_rad_s: float = field(default=0.05, metadata=bounds(gt=0))
+    eta_rad: float = field(default=0.0)
+
+
+@dataclass(frozen=True)
+class LemniscateConfig:
+    """A figure eight 2A wide and A tall (m, rad/s)."""
+
+    amplitude_m: float = field(default=0.6, metadata=bounds(gt=0))
+    omega_rad_s: float = field(default=0.1, metadata=bounds(gt=0))
+
+
+@dataclass(frozen=True)
+class CircleConfig:
+    """A counter-clockwise circle (m, rad/s)."""
+
+    radius_m: float = field(default=0.5, metadata=bounds(gt=0))
+    omega_rad_s: float = field(default=0.15, metadata=bounds(gt=0))
+
+
+@dataclass(frozen=True)
+class LineConfig:
+    """A straight rest-to-rest move (m, s)."""
+
+    start_m: tuple[float, float] = (0.25, 0.5)
+    end_m: tuple[float, float] = (1.25, 1.0)
+    t1_s: float = field(default=2.0, metadata=bounds(ge=0))
+    t2_s: float = field(default=40.0, metadata=bounds(gt=0))
+
+
+@dataclass(frozen=True)
+class TrajectoryConfig:
+    """Which reference, and its parameters. The closed curves share centre and ramp."""
+
+    kind: str = field(default="rose", metadata=bounds(choices=TRAJECTORIES))
+    centre_m: tuple[float, float] = (0.75, 0.75)
+    ramp_s: float = field(default=10.0, metadata=bounds(
+        gt=0, doc="time for the closed curves to accelerate from rest to full rate (s)"))
+    rose: RoseConfig = field(default_factory=RoseConfig)
+    lemniscate: LemniscateConfig = field(default_factory=LemniscateConfig)
+    circle: CircleConfig = field(default_factory=CircleConfig)
+    line: LineConfig = field(default_factory=LineConfig)
+
+    def build(self) -> Trajectory:
+        """The trajectory object this configuration describes."""
+        if self.kind == "rose":
+            r = self.rose
+            return rose(r.amplitude_m, self.centre_m, r.omega_rad_s, r.eta_rad, 0.0, self.ramp_s)
+        if self.kind == "lemniscate":
+            q = self.lemniscate
+            return lemniscate(q.amplitude_m, self.centre_m, q.omega_rad_s, 0.0, self.ramp_s)
+        if self.kind == "circle":
+            c = self.circle
+            return circle(c.radius_m, self.centre_m, c.omega_rad_s, ramp_s=self.ramp_s)
+        ln = self.line
+        return Line(ln.start_m, ln.end_m, ln.t1_s, ln.t2_s)
+
+
+@dataclass(frozen=True)
+class BoeBotScenario:
+    """One `gpibot sim boebot` run: controller, true robot, camera, reference, bench.
+
+    Loaded from configs/boebot.yaml; every default is documented there.
+    """
+
+    controller: UnicycleConfig = field(default_factory=UnicycleConfig)
+    robot: BoeBotParams = field(default_factory=BoeBotParams)
+    camera: CameraParams = field(default_factory=CameraParams)
+    trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
+    arena_m: tuple[float, float, float, float] = field(
+        default=(0.0, 1.5, 0.0, 1.5),
+        metadata=bounds(doc="x_min, x_max, y_min, y_max (m) that the reference must stay inside"))
+    placement_error: tuple[float, float, float] = field(
+        default=(0.005, -0.004, 0.03),
+        metadata=bounds(doc="where the robot really starts relative to the start pose (m, m, rad)"))
+    stamp_period_s: float = field(default=0.0246, metadata=bounds(
+        gt=0, le=0.1, doc="BASIC Stamp loop: two PULSOUTs + PAUSE 20 (s)"))
+    duration_s: float = field(default=0.0, metadata=bounds(
+        ge=0, doc="simulated time (s); 0: the trajectory's horizon (one loop after the ramp)"))
+    settle_s: float = field(default=20.0, metadata=bounds(
+        ge=0, doc="errors and roughness are measured from this time on (s)"))
+    pass_age: bool = field(default=True, metadata=bounds(
+        doc="give the controller each frame's measured age (frame timestamps)"))
+
+    def horizon(self, trajectory: Trajectory) -> float:
+        """The simulated duration (s)."""
+        return self.duration_s if self.duration_s > 0 else trajectory.horizon
+
+
+@dataclass
+class BoeBotRun:
+    """Per controller step, shapes (K, ...): what happened, for metrics and plots."""
+
+    t: np.ndarray
+    pose: np.ndarray
+    reference: np.ndarray
+    estimate: np.ndarray
+    velocity: np.ndarray
+    wheels: np.ndarray
+    pulses: np.ndarray
+    saturated: np.ndarray
+    measured: np.ndarray
+    settle_s: float
+    frames: int
+    dropped: int
+    diverged: bool
+    feasibility: Feasibility
+
+    def error_m(self) -> np.ndarray:
+        """|true axle midpoint - reference| (m), shape (K,)."""
+        return np.hypot(*(self.pose[:, :2] - self.reference).T)
+
+    def metrics(self) -> dict:
+        """The figures `--json` prints (errors in mm after `settle_s`)."""
+        after = self.t >= self.settle_s
+        e = self.error_m()[after] * 1e3
+        w = self.wheels[after]
+        rough = float(np.mean(np.abs(np.diff(w, axis=0)))) if len(w) > 1 else 0.0
+        finite = e.size > 0 and bool(np.all(np.isfinite(e)))
+        return {
+            "tracking_error_mm": {
+                "mean": float(np.mean(e)) if finite else math.inf,
+                "rms": float(np.sqrt(np.mean(e * e))) if finite else math.inf,
+                "max": float(np.max(e)) if finite else math.inf,
+            },
+            "settling_s": self.settle_s,
+            "saturation_fraction": float(np.mean(self.saturated)),
+            "control_roughness": rough,
+            "control_roughness_unit": "rad/s per frame, mean of both wheels",
+            "frames": self.frames,
+            "frames_dropped": self.dropped,
+            "bounded": not self.diverged and finite and float(np.max(e)) < BOUNDED_ERROR_M * 1e3,
+            "duration_s": float(self.t[-1]) if len(self.t) else 0.0,
+            "peak_reference_wheel_speed_rad_s": self.feasibility.peak_wheel_speed_rad_s,
+        }
+
+
+def prepare(scenario: BoeBotScenario) -> tuple[Trajectory, Feasibility]:
+    """Build the reference and check it against the robot and the arena: raises
+    `TrajectoryError` (a clear message, before anything runs) if it cannot work."""
+    trajectory = scenario.trajectory.build()
+    return trajectory, check_feasible(trajectory, scenario.controller.limits(scenario.arena_m))
+
+
+def simulate(scenario: BoeBotScenario, seed: int = 0) -> BoeBotRun:
+    """Run the closed loop of section 4 once. Same scenario and seed, same run, bit for bit."""
+    trajectory, feasibility = prepare(scenario)
+    duration = scenario.horizon(trajectory)
+    x0, y0, th0 = trajectory.start_pose()
+    dx, dy, dth = scenario.placement_error
+    robot_seed, camera_seed = np.random.SeedSequence(seed).spawn(2)
+    robot = BoeBot(scenario.robot, int(robot_seed.generate_state(1)[0]),
+                   (x0 + dx, y0 + dy, th0 + dth))
+    camera = OverheadCamera(scenario.camera, int(camera_seed.generate_state(1)[0]))
+    ctrl = UnicycleController(scenario.controller, trajectory)
+    frames = camera.timeline(duration)
+    ticks = np.arange(scenario.stamp_period_s / 2, duration, scenario.stamp_period_s)
+
+    # Events in time order; at equal times a frame is exposed before it is delivered, and
+    # a command delivered at a tick makes that tick.
+    events = sorted([(t, 0, k) for k, t in enumerate(frames.exposed)]
+                    + [(t, 1, k) for k, t in enumerate(frames.delivered)]
+                    + [(t, 2, k) for k, t in enumerate(ticks)])
+    shots: dict[int, np.ndarray] = {}
+    pulses = robot.pulses
+    log: dict[str, list] = {k: [] for k in ("t", "pose", "reference", "estimate", "velocity",
+                                            "wheels", "pulses", "saturated", "measured")}
+    diverged = False
+    for t, kind, k in events:
+        robot.advance(max(t - robot.t, 0.0))  # events may tie to within rounding
+        if kind == 0:
+            shots[k] = camera.measure(robot.pose)
+        elif kind == 2:
+            robot.apply_pulses(*pulses)
+        else:
+            shot = shots.pop(k)
+            meas = None if frames.dropped[k] else shot
+            age = t - frames.exposed[k] if scenario.pass_age else None
+            cmd = ctrl.step(t, meas, age)
+            pulses = cmd.pulses
+            pose = robot.pose
+            row = {"t": t, "pose": pose, "reference": trajectory.derivatives(t, 0)[:, 0],
+                   "estimate": cmd.position, "velocity": cmd.velocity,
+                   "wheels": cmd.wheel_speeds, "pulses": cmd.pulses,
+                   "saturated": cmd.saturated, "measured": meas is not None}
+            for key, value in row.items():
+                log[key].append(value)
+            if t >= scenario.settle_s and math.dist(pose[:2], log["reference"][-1]) > \
+                    BOUNDED_ERROR_M:
+                diverged = True
+                break
+    arrays = {k: np.asarray(v, dtype=float if k not in ("saturated", "measured") else bool)
+              for k, v in log.items()}
+    return BoeBotRun(**arrays, settle_s=scenario.settle_s, frames=len(arrays["t"]),
+                     dropped=int(np.sum(~arrays["measured"])), diverged=diverged,
+                     feasibility=feasibility)
+
+
+def with_bench(scenario: BoeBotScenario, fps: float | None = None,
+               latency_s: float | None = None, noise_px: float | None = None,
+               duration_s: float | None = None) -> BoeBotScenario:
+    """A copy of `scenario` with the command-line bench settings that were given."""
+    cam = scenario.camera
+    cam = replace(cam, fps=cam.fps if fps is None else fps,
+                  latency_s=cam.latency_s if latency_s is None else latency_s,
+                  noise_px=cam.noise_px if noise_px is None else noise_px)
+    return replace(scenario, camera=cam,
+                   duration_s=scenario.duration_s if duration_s is None else duration_s)
+
+
+def compare_injection(scenario: BoeBotScenario, seed: int = 0) -> dict:
+    """Fig. 8 as numbers: the integral and the plain observer on the same noise.
+
+    Same seed, so the same frame times, pixel noise and slip; only the observer differs.
+    """
+    out: dict = {}
+    for kind in ("integral", "plain"):
+        ctrl = scenario.controller
+        s = replace(scenario, controller=replace(ctrl, observer=replace(ctrl.observer,
+                                                                       injection=kind)))
+        out[kind] = simulate(s, seed).metrics()
+    i, p = out["integral"], out["plain"]
+    out["roughness_ratio_plain_over_integral"] = p["control_roughness"] / i["control_roughness"]
+    out["error_ratio_plain_over_integral"] = (p["tracking_error_mm"]["mean"]
+                                              / i["tracking_error_mm"]["mean"])
+    return out
