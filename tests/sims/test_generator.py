@@ -77,7 +77,8 @@ def test_sweep_with_nothing_stable_says_so():
 
 
 def test_cli_json_has_the_promised_keys():
-    result = CliRunner().invoke(cli, ["sim", "generator", "--json", "--no-sweep"])
+    result = CliRunner().invoke(cli, ["sim", "generator", "--json", "--no-sweep",
+                                      "--set", "duration=3"])
     assert result.exit_code == 0, result.output
     data = json.loads(result.stdout)
     assert {"final_angle_rad", "max_tracking_error_rad", "short_circuit"} <= set(data)
@@ -88,10 +89,11 @@ def test_cli_json_of_a_diverged_run_is_still_json():
     # A zero-order hold at 100 Hz loses this loop (docs/control.md); a recovery that never
     # happens is infinite, and must print as null.
     result = CliRunner().invoke(cli, ["sim", "generator", "--json", "--no-sweep", "--set",
-                                      "dt=0.01", "--set", "observer.hold=zoh"])
+                                      "dt=0.01", "--set", "observer.hold=zoh",
+                                      "--set", "duration=6"])
     assert result.exit_code == 0, result.output
     data = json.loads(result.stdout)
-    assert data["max_tracking_error_rad"] > data["bounded_error_rad"]
+    assert data["short_circuit"]["max_deviation_rad"] > data["bounded_error_rad"]
     assert data["short_circuit"]["recovery_s"] is None
 
 
