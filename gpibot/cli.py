@@ -37,6 +37,9 @@ def sim() -> None:
 from gpibot.sims.generator_cli import generator  # noqa: E402
 
 sim.add_command(generator)
+from gpibot.sims.boebot_cli import boebot  # noqa: E402
+
+sim.add_command(boebot)
 from gpibot.link.commands import fake_robot_command, link_group  # noqa: E402
 
 cli.add_command(link_group)
@@ -44,6 +47,9 @@ cli.add_command(fake_robot_command)
 from gpibot.vision.commands import calibrate  # noqa: E402
 
 cli.add_command(calibrate)
+from gpibot.bench.cli import run_command  # noqa: E402
+
+cli.add_command(run_command)
 
 
 def main() -> None:

@@ -248,6 +248,8 @@ class Limits:
     wheelbase_m: float
     wheel_speed_rad_s: float
     arena: tuple[float, float, float, float] | None = None
+    wheel_speed_source: str = "wheel speed limit"
+    """Where the wheel-speed limit comes from, for the error message."""
 
 
 @dataclass(frozen=True)
@@ -309,7 +311,7 @@ def check_feasible(traj: Trajectory, limits: Limits, step_s: float = 0.01) -> Fe
         side = "left" if w[k, 0] >= w[k, 1] else "right"
         raise TrajectoryError(
             f"trajectory {traj.name}: needs a {side} wheel speed of {w[k].max():.3g} rad/s at "
-            f"t={t[k]:.2f} s (x={pos[k, 0]:.3f} m, y={pos[k, 1]:.3f} m), above the limit "
-            f"wheel_speed {limit:.3g} rad/s (peak {peak:.3g} rad/s at t={t[k_peak]:.2f} s); "
-            f"{traj.fit_hint(peak / limit)}")
+            f"t={t[k]:.2f} s (x={pos[k, 0]:.3f} m, y={pos[k, 1]:.3f} m), above the "
+            f"{limits.wheel_speed_source} of {limit:.3g} rad/s (peak {peak:.3g} rad/s at "
+            f"t={t[k_peak]:.2f} s); {traj.fit_hint(peak / limit)}")
     return Feasibility(peak, float(t[k_peak]), limit, limit / peak if peak > 0 else math.inf)

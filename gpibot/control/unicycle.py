@@ -154,7 +154,10 @@ class UnicycleConfig:
     def limits(self, arena: tuple[float, float, float, float] | None = None) -> Limits:
         """The limits a reference must respect: the wheel limit times the headroom."""
         return Limits(self.wheel_radius_m, self.wheelbase_m,
-                      self.wheel_speed_limit_rad_s * self.reference_headroom, arena)
+                      self.wheel_speed_limit_rad_s * self.reference_headroom, arena,
+                      f"reference limit (controller.wheel_speed_limit_rad_s "
+                      f"{self.wheel_speed_limit_rad_s:g} x controller.reference_headroom "
+                      f"{self.reference_headroom:g})")
 
 
 def paper_design(config: UnicycleConfig) -> UnicycleConfig:

@@ -257,19 +257,23 @@ def with_bench(scenario: BoeBotScenario, fps: float | None = None,
                    duration_s=scenario.duration_s if duration_s is None else duration_s)
 
 
-def compare_injection(scenario: BoeBotScenario, seed: int = 0) -> dict:
-    """Fig. 8 as numbers: the integral and the plain observer on the same noise.
+def compare_injection(scenario: BoeBotScenario, seed: int = 0) -> dict[str, BoeBotRun]:
+    """Fig. 8: the same run with the integral and with the plain observer.
 
     Same seed, so the same frame times, pixel noise and slip; only the observer differs.
+    Returns {"integral": run, "plain": run}.
     """
-    out: dict = {}
-    for kind in ("integral", "plain"):
-        ctrl = scenario.controller
-        s = replace(scenario, controller=replace(ctrl, observer=replace(ctrl.observer,
-                                                                       injection=kind)))
-        out[kind] = simulate(s, seed).metrics()
-    i, p = out["integral"], out["plain"]
-    out["roughness_ratio_plain_over_integral"] = p["control_roughness"] / i["control_roughness"]
-    out["error_ratio_plain_over_integral"] = (p["tracking_error_mm"]["mean"]
-                                              / i["tracking_error_mm"]["mean"])
-    return out
+    ctrl = scenario.controller
+    return {kind: simulate(replace(scenario, controller=replace(
+        ctrl, observer=replace(ctrl.observer, injection=kind))), seed)
+        for kind in ("integral", "plain")}
+
+
+def injection_summary(runs: dict[str, BoeBotRun]) -> dict:
+    """Metrics of both runs of `compare_injection` and their ratios (plain / integral)."""
+    i, p = runs["integral"].metrics(), runs["plain"].metrics()
+    return {"integral": i, "plain": p,
+            "roughness_ratio_plain_over_integral": p["control_roughness"]
+            / i["control_roughness"],
+            "error_ratio_plain_over_integral": p["tracking_error_mm"]["mean"]
+            / i["tracking_error_mm"]["mean"]}
