@@ -1,0 +1,134 @@
+"""`gpibot run`: close the loop around the robot (or the simulated bench) and log it."""
+
+from __future__ import annotations
+
+import contextlib
+import shlex
+import signal
+import sys
+import threading
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import click
+from threadpoolctl import threadpool_limits
+
+from gpibot.bench.config import load_run_config
+from gpibot.bench.session import run_session
+from gpibot.bench.status import StatusLine
+from gpibot.jsonout import dumps
+from gpibot.sims.boebot import TRAJECTORIES
+
+
+@contextlib.contextmanager
+def stop_on_signals() -> Iterator[threading.Event]:
+    """SIGINT and SIGTERM set the returned event instead of killing the process, so the loop
+    can stop the robot and close the log; the previous handlers come back afterwards."""
+    stop = threading.Event()
+    previous = {sig: signal.signal(sig, lambda *_: stop.set())
+                for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield stop
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+@contextlib.contextmanager
+def single_threaded_blas() -> Iterator[None]:
+    """The controller's matrices are 8x8 at most: BLAS worker threads only add overhead
+    and compete with the loop's own threads (measured: expm of 8x8 takes ~4 ms with
+    OpenBLAS's threads on 2 cores, ~0.1 ms without)."""
+    with threadpool_limits(limits=1):
+        yield
+
+
+@click.command("run")
+@click.option("--config", "config_path", type=click.Path(dir_okay=False, path_type=Path),
+              help="YAML run configuration (configs/bench_sim.yaml, boebot_serial.yaml, "
+                   "boebot_bluetooth.yaml); default: the simulated bench.")
+@click.option("--camera", metavar="SRC", help="Camera: 0, /dev/video2, a video file, an "
+              "image folder, or sim://[?key=value...] (camera.source).")
+@click.option("--port", metavar="URL", help="Robot port: /dev/ttyUSB0, /dev/rfcomm0, COM5, "
+              "socket://host:port or fakebot:// (link.url).")
+@click.option("--trajectory", type=click.Choice(TRAJECTORIES), help="Reference "
+              "(trajectory.kind).")
+@click.option("--duration", type=click.FloatRange(min=0), metavar="S",
+              help="Seconds to drive after go; 0: the trajectory's horizon (duration_s).")
+@click.option("--log", "log_path", metavar="PATH", help="Session log (.mcap); '' for none "
+              "(log.path, default sessions/<UTC start>.mcap).")
+@click.option("--video", is_flag=True, help="Store the camera frames in the log.")
+@click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE",
+              help="Override any config value, e.g. --set controller.compensator.wn1=2.2.")
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as one JSON object.")
+@click.option("--status/--no-status", default=None,
+              help="Status line on stderr (default: when stderr is a terminal).")
+@click.option("--quiet", "-q", is_flag=True, help="No progress messages on stderr.")
+def run_command(config_path: Path | None, camera: str | None, port: str | None,
+                trajectory: str | None, duration: float | None, log_path: str | None,
+                video: bool, overrides: tuple[str, ...], as_json: bool, status: bool | None,
+                quiet: bool) -> None:
+    """Drive the robot along a trajectory with the GPI controller, at the camera rate.
+
+    With no options: the simulated bench in real time (the synthetic camera filming the
+    simulated Boe-Bot, driven by the fake robot through the real byte protocol). Ends with a
+    summary; exits 1 if a safety rule stopped the robot, 2 on a configuration or device
+    error.
+    """
+    options = {"camera.source": camera, "link.url": port, "trajectory.kind": trajectory,
+               "duration_s": duration, "log.path": log_path, "log.video": video or None}
+    given = tuple(f"{k}={_yaml(v)}" for k, v in options.items() if v is not None)
+    cfg = load_run_config(config_path, given + overrides)
+    if status is None:
+        status = sys.stderr.isatty()
+
+    def say(msg: str) -> None:
+        if not quiet:
+            click.echo(msg, err=True)
+
+    with stop_on_signals() as stop, single_threaded_blas():
+        result = run_session(cfg, stop=stop, status=StatusLine(status), say=say,
+                             command_line=shlex.join(["gpibot", *sys.argv[1:]]))
+    if as_json:
+        click.echo(dumps(result.summary))
+    else:
+        click.echo(describe(result.summary))
+    if result.safety_stop:
+        sys.exit(1)
+
+
+def _yaml(value: Any) -> str:
+    """A CLI value as YAML text for `replace_path` (strings quoted, so 0 stays a string)."""
+    if isinstance(value, str):
+        return "'" + value.replace("'", "''") + "'"
+    return str(value).lower() if isinstance(value, bool) else repr(value)
+
+
+def _ms(d: dict[str, Any], key: str) -> str:
+    v = d.get(key)
+    return "--" if v is None else f"{v:.1f}"
+
+
+def describe(s: dict[str, Any]) -> str:
+    """The human-readable summary of a run."""
+    e, lat, host, link = s["tracking_error_mm"], s["latency_ms"], s["host_ms"], s["link"]
+    err = ("--" if e["mean"] is None else
+           f"mean {e['mean']:.2f} mm, rms {e['rms']:.2f} mm, max {e['max']:.2f} mm")
+    lines = [
+        f"ended            {s['ended']}",
+        f"frames           {s['frames']} processed, {s['dropped_frames']} dropped "
+        f"({s['dropped_by_camera']} by the camera, {s['skipped_by_loop']} skipped by the "
+        f"loop), {s['frames_tracked']} tracked, {s['frames_late']} too old",
+        f"tracking error   {err} ({s['tracking_error_source']}, after "
+        f"{s['tracking_error_after_s']:g} s)",
+        f"latency          capture -> applied by the robot: p50 {_ms(lat, 'p50')} ms, "
+        f"p95 {_ms(lat, 'p95')} ms",
+        f"host time        frame available -> command to the link: p50 "
+        f"{_ms(host, 'p50')} ms, p99 {_ms(host, 'p99')} ms",
+        f"link             {link['frames_sent']} sent, {link['frames_acked']} acknowledged, "
+        f"{link['frames_lost']} lost, {link['check_failures']} check failures, "
+        f"rtt p50 {_ms(link['rtt_ms'], 'p50')} ms",
+        f"log              {s['log'] or 'none'}",
+    ]
+    return "\n".join(lines)

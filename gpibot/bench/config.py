@@ -1,0 +1,167 @@
+"""The configuration of `gpibot run`: one YAML file, every section a validated dataclass.
+
+The defaults are the simulated bench (configs/bench_sim.yaml lists them all), so
+``gpibot run`` with no options needs no file. A real robot is the same file with a camera
+source, a floor calibration and a port (configs/boebot_serial.yaml,
+configs/boebot_bluetooth.yaml). Every mistake names the file, the key and what was expected
+(`gpibot.config`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from gpibot.config import ConfigError, bounds, build, load_yaml, replace_path
+from gpibot.control.unicycle import UnicycleConfig
+from gpibot.link.core import LinkConfig
+from gpibot.link.fakebot import Faults, Firmware
+from gpibot.plants.boebot import BoeBotParams
+from gpibot.sims.boebot import TrajectoryConfig
+
+SIM_PREFIX = "sim://"
+
+
+@dataclass(frozen=True)
+class CameraSettings:
+    """Where frames come from and how old they may be."""
+
+    source: str = field(default=SIM_PREFIX, metadata=bounds(
+        doc="camera: device (0, /dev/video2), video file, image folder, or sim:// (the "
+            "synthetic camera filming the simulated robot)"))
+    width: int = field(default=352, metadata=bounds(gt=0, doc="requested width, px"))
+    height: int = field(default=288, metadata=bounds(gt=0, doc="requested height, px"))
+    fps: float = field(default=30.0, metadata=bounds(gt=0, le=240, doc="frame rate, Hz"))
+    floor: str = field(default="", metadata=bounds(
+        doc="floor calibration file (gpibot calibrate floor); empty only for sim://, which "
+            "uses the synthetic camera's true calibration"))
+    tracker: str = field(default="", metadata=bounds(
+        doc="tracker config file (configs/tracker_*.yaml); empty: the default ArUco "
+            "marker, or for sim:// the marker the synthetic camera draws"))
+    latency_s: float = field(default=0.0, metadata=bounds(
+        ge=0, le=1, doc="age a frame already has when the host receives it (exposure, "
+                        "transfer), added to each measurement's age (s)"))
+    max_age_s: float = field(default=0.25, metadata=bounds(
+        gt=0, doc="a measurement older than this when the controller runs is not used (s)"))
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """When the loop stops the robot, and how it starts."""
+
+    lost_tracking_s: float = field(default=1.0, metadata=bounds(
+        gt=0, doc="stop if no frame has given a position for this long (s)"))
+    lost_link_s: float = field(default=0.5, metadata=bounds(
+        gt=0, doc="stop if the port is gone or nothing was acknowledged for this long (s)"))
+    link_check_round_trips: int = field(default=5, metadata=bounds(
+        ge=1, doc="stop-command round trips the link must complete before the start"))
+    detect_frames: int = field(default=5, metadata=bounds(
+        ge=1, doc="consecutive frames that must find the robot before the start"))
+    detect_timeout_s: float = field(default=5.0, metadata=bounds(
+        gt=0, doc="give up if the robot is not found within this long (s)"))
+    clutch_s: float = field(default=0.5, metadata=bounds(
+        ge=0, doc="hold still, tracked, this long before go (s)"))
+    max_still_motion_m: float = field(default=0.02, metadata=bounds(
+        gt=0, doc="largest movement of the robot allowed while held still (m)"))
+
+
+@dataclass(frozen=True)
+class LogSettings:
+    """The session log (MCAP)."""
+
+    path: str = field(default="sessions/{start}.mcap", metadata=bounds(
+        doc="where to write; {start} becomes the UTC start time; empty: no log"))
+    video: bool = field(default=False, metadata=bounds(doc="also store every camera frame "
+                                                           "(JPEG)"))
+    flush_s: float = field(default=0.5, metadata=bounds(
+        gt=0, le=1, doc="close a chunk this often: a crash loses at most this much (s)"))
+
+
+@dataclass(frozen=True)
+class SimBenchConfig:
+    """The simulated bench behind sim:// and fakebot://: the true robot, where it is put
+    down, the scene the synthetic camera films, and the fake robot's firmware and faults."""
+
+    robot: BoeBotParams = field(default_factory=BoeBotParams)
+    placement_error: tuple[float, float, float] = field(default=(0.005, -0.004, 0.03),
+                                                        metadata=bounds(
+        doc="robot's start pose minus the trajectory's start pose (m, m, rad)"))
+    seed: int = field(default=0, metadata=bounds(ge=0, doc="seeds the robot's slip noise"))
+    frame_delay_s: float = field(default=0.03, metadata=bounds(
+        ge=0, le=1, doc="a rendered frame reaches the host this long after its exposure "
+                        "(camera latency, s)"))
+    field_of_view_m: float = field(default=1.9, metadata=bounds(
+        gt=0, doc="floor width the image spans (m)"))
+    camera_xy_m: tuple[float, float] = field(default=(0.75, 0.75), metadata=bounds(
+        doc="floor point under the lens (m)"))
+    marker_supersample: int = field(default=2, metadata=bounds(
+        ge=1, le=32, doc="antialiasing inside the robot's footprint: 2 renders a 352x288 "
+                         "frame in ~20 ms with sub-millimetre tracking; 8 takes ~100 ms"))
+    firmware: Firmware = field(default_factory=Firmware)
+    faults: Faults = field(default_factory=Faults)
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything `gpibot run` needs (configs/bench_sim.yaml documents every key)."""
+
+    controller: UnicycleConfig = field(default_factory=UnicycleConfig)
+    trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
+    arena_m: tuple[float, float, float, float] = field(default=(0.0, 1.5, 0.0, 1.5),
+                                                       metadata=bounds(
+        doc="x_min, x_max, y_min, y_max the reference must stay in (m)"))
+    camera: CameraSettings = field(default_factory=CameraSettings)
+    link: LinkConfig = field(default_factory=LinkConfig)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+    log: LogSettings = field(default_factory=LogSettings)
+    sim: SimBenchConfig = field(default_factory=SimBenchConfig)
+    duration_s: float = field(default=30.0, metadata=bounds(
+        ge=0, doc="run this long after go (s); 0: the trajectory's horizon"))
+    settle_s: float = field(default=5.0, metadata=bounds(
+        ge=0, doc="tracking errors in the summary count from this time after go (s)"))
+    time_quantum_s: float = field(default=2.0**-10, metadata=bounds(
+        ge=0, doc="controller times and ages are rounded to this; a power of two (s), 0: off"))
+
+    @property
+    def simulated(self) -> bool:
+        """True for the simulated bench (the sim:// camera)."""
+        return self.camera.source.startswith(SIM_PREFIX)
+
+
+def check(cfg: RunConfig, where: str) -> RunConfig:
+    """Checks that span sections; returns `cfg`. Raises `ConfigError` naming the keys."""
+    q = cfg.time_quantum_s
+    if q > 0 and math.frexp(q)[0] != 0.5:
+        raise ConfigError(f"{where}: time_quantum_s: expected a power of two such as "
+                          f"0.0009765625 (2^-10) so that differences of quantised times are "
+                          f"exact, got {q!r}")
+    if cfg.simulated and not cfg.link.url.startswith("fakebot://"):
+        raise ConfigError(f"{where}: link.url: the sim:// camera films the simulated robot, "
+                          f"which only the in-process fake robot drives: expected "
+                          f"fakebot://, got {cfg.link.url!r} (or use a real camera)")
+    if not cfg.simulated and not cfg.camera.floor:
+        raise ConfigError(f"{where}: camera.floor: a real camera needs a floor calibration "
+                          f"file (make one with `gpibot calibrate floor`)")
+    if cfg.camera.floor and not Path(cfg.camera.floor).is_file():
+        raise ConfigError(f"{where}: camera.floor: no such file {cfg.camera.floor!r}")
+    return cfg
+
+
+def load_run_config(path: str | Path | None, overrides: tuple[str, ...] = ()) -> RunConfig:
+    """The run configuration from `path` (None: the defaults), then ``key=value`` overrides."""
+    if path is None:
+        cfg, where = RunConfig(), "defaults"
+    else:
+        cfg, where = build(RunConfig, load_yaml(path), str(path)), str(path)
+    return check(apply_overrides(cfg, overrides), where)
+
+
+def apply_overrides(cfg: RunConfig, overrides: tuple[str, ...]) -> RunConfig:
+    """Apply ``--set key=value`` items (dotted keys, YAML values)."""
+    for item in overrides:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise ConfigError(f"--set: expected KEY=VALUE, got {item!r}")
+        cfg = replace_path(cfg, key.strip(), value.strip())
+    return cfg

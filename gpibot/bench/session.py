@@ -1,0 +1,446 @@
+"""`run_session`: the bench loop around the robot, from link check to a closed log.
+
+Threads: the capture thread fills the latest-frame slot (`capture.py`); the link's own
+thread owns the port and answers the Stamp (`gpibot.link.link`); the log's thread writes
+MCAP (`gpibot.log.writer`); this function's thread runs the start sequence, then, for every
+frame, tracker, observer and controller, and hands the command to the link without waiting.
+
+Start sequence, each step an event in the log:
+
+1. link: open the port, handshake (the firmware's protocol version), then a few stop
+   commands must be acknowledged (round-trip times are logged);
+2. detect: the camera must find the robot in `detect_frames` consecutive frames;
+3. clutch: the robot is held still for `clutch_s`, still tracked and not moving by more
+   than `max_still_motion_m`. The controller's start-offset blend (`start_blend_s`) and the
+   observer's reset on the first measurement then do what the paper's clutch (eq. 12) does
+   for the generator: no jump, no peaking reaches the wheels;
+4. go: controller time starts.
+
+Safety: Ctrl-C, SIGTERM (the caller sets `stop`), an exception, no position for
+`lost_tracking_s`, or the link gone or silent for `lost_link_s`: the robot is sent stop,
+the link closes (stop repeated until acknowledged), the log is closed, and the reason is
+the session's last event.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from gpibot import __version__
+from gpibot.bench.capture import Capture, FrameSlot
+from gpibot.bench.config import RunConfig
+from gpibot.bench.metrics import SessionMetrics
+from gpibot.bench.simbench import SimBench
+from gpibot.bench.status import StatusLine
+from gpibot.bench.step import FrameProcessor, Step
+from gpibot.config import load, to_dict
+from gpibot.control.trajectory import Trajectory, check_feasible
+from gpibot.control.unicycle import UnicycleController
+from gpibot.errors import GpibotError
+from gpibot.link.core import LinkStats
+from gpibot.link.link import Link
+from gpibot.log import schemas as topics
+from gpibot.log.writer import SessionWriter
+from gpibot.vision.calibration import load_floor
+from gpibot.vision.camera import DeviceSource, FrameSource, open_source
+from gpibot.vision.pipeline import VisionMeasurer
+from gpibot.vision.tracker import TrackerConfig
+
+Clock = Callable[[], float]
+
+
+class SafetyStopError(GpibotError):
+    """The loop stopped the robot because something went wrong (lost tracking, link...)."""
+
+
+@dataclass
+class RunResult:
+    """How a session ended: `reason` in words, `safety_stop` if it was a `SafetyStopError`,
+    the summary (the --json object) and where the log is."""
+
+    summary: dict[str, Any]
+    reason: str
+    safety_stop: bool
+    log_path: Path | None
+
+
+def log_path_for(pattern: str, started: datetime) -> Path | None:
+    """The log path from the config's pattern ({start} -> UTC time); None for no log."""
+    if not pattern:
+        return None
+    return Path(pattern.replace("{start}", started.strftime("%Y%m%dT%H%M%SZ")))
+
+
+def run_session(cfg: RunConfig, *, clock: Clock = time.monotonic,
+                stop: threading.Event | None = None, status: StatusLine | None = None,
+                say: Callable[[str], None] = lambda msg: None,
+                command_line: str = "") -> RunResult:
+    """Run the bench loop as `cfg` says until the duration, `stop`, or a safety stop."""
+    stop = stop or threading.Event()
+    status = status or StatusLine(False)
+    trajectory = cfg.trajectory.build()
+    feasibility = check_feasible(trajectory, cfg.controller.limits(cfg.arena_m))
+    duration = cfg.duration_s if cfg.duration_s > 0 else trajectory.horizon
+    controller = UnicycleController(cfg.controller, trajectory)
+    started = datetime.now(timezone.utc)
+    path = log_path_for(cfg.log.path, started)
+    with contextlib.ExitStack() as stack:
+        log = SessionWriter(path, clock=clock, flush_s=cfg.log.flush_s) if path else None
+        if log is not None:
+            stack.callback(log.close)
+            log.attach("config.yaml", yaml.safe_dump(to_dict(cfg), sort_keys=False).encode(),
+                       "application/yaml")
+            log.metadata("gpibot", {"version": __version__, "python": sys.version.split()[0],
+                                    "command": command_line, "started_utc": started.isoformat(),
+                                    "simulated": str(cfg.simulated)})
+        loop = _Loop(cfg, controller, trajectory, log, clock, stop, status, say, duration)
+        bench = "simulated bench" if cfg.simulated else "robot"
+        loop.event("start", f"gpibot {__version__}: {bench}, {trajectory.name} for {duration:g} s",
+                   peak_reference_wheel_speed_rad_s=feasibility.peak_wheel_speed_rad_s)
+        reason, safety = loop.run()
+        summary = loop.summary()
+        summary.update({"ended": reason, "safety_stop": safety, "duration_s": duration,
+                        "trajectory": trajectory.name, "simulated": cfg.simulated,
+                        "log": str(path) if path else None})
+    return RunResult(summary, reason, safety, path)
+
+
+class _Loop:
+    """The state of one session; see `run_session`."""
+
+    def __init__(self, cfg: RunConfig, controller: UnicycleController, trajectory: Trajectory,
+                 log: SessionWriter | None, clock: Clock, stop: threading.Event,
+                 status: StatusLine, say: Callable[[str], None], duration: float) -> None:
+        self.cfg, self.controller, self.trajectory, self.log = cfg, controller, trajectory, log
+        self.clock, self.stop, self.status, self.say = clock, stop, status, say
+        self.duration = duration
+        self.metrics = SessionMetrics(cfg.settle_s, "truth" if cfg.simulated else "measurement")
+        self.link: Link | None = None
+        self.source: FrameSource | None = None
+        self.bench: SimBench | None = None
+        self.t_go: float | None = None
+        self._last_stats = -math.inf
+        self._last_ack = -math.inf
+        self._link_down_since: float | None = None
+        self._final_stats = LinkStats()
+
+    # ---- log helpers -------------------------------------------------------------------
+
+    def event(self, kind: str, message: str, **data: Any) -> None:
+        if self.log is not None:
+            self.log.write(topics.EVENT, self.clock(), {"t": self.clock(), "kind": kind,
+                                                        "message": message, "data": data})
+        self.say(message)
+
+    def _write(self, topic: str, t: float, payload: dict[str, Any]) -> None:
+        if self.log is not None:
+            self.log.write(topic, t, payload)
+
+    # ---- the session --------------------------------------------------------------------
+
+    def run(self) -> tuple[str, bool]:
+        """Start, loop, stop. Returns (reason, safety_stop); re-raises other errors after
+        stopping the robot."""
+        cfg = self.cfg
+        capture: Capture | None = None
+        reason, safety = "error", True
+        try:
+            if cfg.simulated:
+                self.bench = SimBench(cfg, self.trajectory, self.clock)
+            self._start_link()
+            self.source, measurer = self._open_camera()
+            slot = FrameSlot()
+            capture = Capture(self.source, slot, self.clock,
+                              paced=not isinstance(self.source, DeviceSource),
+                              delay_s=cfg.sim.frame_delay_s if cfg.simulated else 0.0)
+            capture.start()
+            assert self.link is not None
+            link = self.link
+            processor = FrameProcessor(measurer, self.controller,
+                                       lambda left, right, k: link.send(left, right, k),
+                                       self.clock, quantum=cfg.time_quantum_s,
+                                       camera_latency_s=cfg.camera.latency_s,
+                                       max_age_s=cfg.camera.max_age_s)
+            self._detect_and_clutch(processor, slot)
+            reason = self._drive(processor, slot)
+            safety = False
+        except SafetyStopError as exc:
+            reason = str(exc)
+        except KeyboardInterrupt:
+            reason, safety = "interrupted (Ctrl-C)", False
+        except BaseException as exc:
+            reason = f"{type(exc).__name__}: {exc}"
+            self._shutdown(capture, reason)
+            raise
+        self._shutdown(capture, reason)
+        return reason, safety
+
+    def _start_link(self) -> None:
+        cfg = self.cfg
+        url = self.bench.url if self.bench is not None else cfg.link.url
+        self.link = Link.open(url, cfg.link, clock=self.clock)
+        version = self.link.handshake()
+        self.link.stop()
+        n = cfg.safety.link_check_round_trips
+        sent_before = self.link.stats.frames_acked
+        if not self.link.wait_acks(sent_before + n, timeout_s=cfg.link.handshake_timeout_s):
+            stats = self.link.stats
+            raise GpibotError(f"{url}: link check failed: {stats.frames_acked - sent_before} of "
+                              f"{n} stop commands acknowledged within "
+                              f"{cfg.link.handshake_timeout_s:g} s; try `gpibot link check "
+                              f"{url}`")
+        for ack in self.link.acks():
+            self._ack(ack)
+        self._last_ack = self.clock()
+        rtt = self.link.stats.rtt_ms()
+        self.event("link", f"link: {url}, firmware protocol v{version}, round trip "
+                   f"{rtt['p50']:.1f} ms (p50 of {self.link.stats.frames_acked})",
+                   url=url, version=version, rtt_ms=rtt)
+
+    def _open_camera(self) -> tuple[FrameSource, VisionMeasurer]:
+        cfg, cam = self.cfg, self.cfg.camera
+        if self.bench is not None:
+            source: FrameSource = self.bench.open_camera(cfg)
+            floor = SimBench.floor(source)  # type: ignore[arg-type]
+            marker = source.camera.config.marker  # type: ignore[attr-defined]
+            tracker = (load(TrackerConfig, cam.tracker, "tracker") if cam.tracker
+                       else TrackerConfig(marker=marker))
+        else:
+            source = open_source(cam.source, width=cam.width, height=cam.height, fps=cam.fps,
+                                 clock=self.clock)
+            floor = load_floor(cam.floor)
+            tracker = load(TrackerConfig, cam.tracker, "tracker") if cam.tracker else None
+        self.event("camera", f"camera: {source!r}", source=source.url)
+        return source, VisionMeasurer(floor, tracker)
+
+    def _detect_and_clutch(self, processor: FrameProcessor, slot: FrameSlot) -> None:
+        s = self.cfg.safety
+        start = self.clock()
+        run, last_reason = 0, "no frame yet"
+        while run < s.detect_frames:
+            self._check_stop()
+            if self.clock() - start > s.detect_timeout_s:
+                raise GpibotError(f"robot not found: {run} consecutive detections of "
+                                  f"{s.detect_frames} within {s.detect_timeout_s:g} s (last "
+                                  f"frame: {last_reason}); is the marker in view and lit?")
+            m = self._pre_go_frame(processor, slot)
+            if m is None:
+                continue
+            run = run + 1 if m.found else 0
+            last_reason = m.reason or "found"
+        assert m is not None and m.xy_m is not None
+        first = m.xy_m
+        self.event("detect", f"robot found at ({first[0]:.3f}, {first[1]:.3f}) m",
+                   x=first[0], y=first[1], theta=m.theta_rad)
+        until = self.clock() + s.clutch_s
+        moved = 0.0
+        while self.clock() < until:
+            self._check_stop()
+            m = self._pre_go_frame(processor, slot)
+            if m is None:
+                continue
+            if not m.found:
+                raise SafetyStopError(f"lost the robot during the clutch: {m.reason}")
+            moved = max(moved, math.dist(first, m.xy_m))
+            if moved > s.max_still_motion_m:
+                raise SafetyStopError(f"the robot moved {1e3 * moved:.0f} mm while held still "
+                                 f"(limit {1e3 * s.max_still_motion_m:.0f} mm): is it stopped "
+                                 f"at 750? check the servo trim")
+        self.event("clutch", f"held still {s.clutch_s:g} s (moved {1e3 * moved:.1f} mm)",
+                   moved_m=moved)
+
+    def _pre_go_frame(self, processor: FrameProcessor, slot: FrameSlot) -> Any:
+        d = slot.take(0.1)
+        self._check_health(slot)
+        if d is None:
+            return None
+        m = processor.measure(d.frame)
+        self._write(topics.MEASUREMENT, d.frame.t, _measurement(d.frame.index, m))
+        return m
+
+    def _drive(self, processor: FrameProcessor, slot: FrameSlot) -> str:
+        assert self.link is not None
+        self.t_go = self.clock()
+        processor.go(self.t_go)
+        self.event("go", f"go: {self.trajectory.name}, {self.duration:g} s")
+        last_found = self.t_go
+        while True:
+            self._check_stop()
+            d = slot.take(0.02)
+            now = self.clock()
+            if d is not None:
+                step = processor.process(d.frame, d.t_available)
+                self._record(step, d.skipped)
+                if step.xy is not None:
+                    last_found = now
+            self._check_health(slot)
+            if slot.closed:
+                return "the camera source ended"
+            # A stalled camera and a lost marker look the same from here: no position.
+            lost = now - last_found
+            if lost > self.cfg.safety.lost_tracking_s:
+                raise SafetyStopError(f"lost tracking: no position for {lost:.2f} s (limit "
+                                 f"{self.cfg.safety.lost_tracking_s:g} s)")
+            if now - self.t_go >= self.duration:
+                return f"finished: {self.duration:g} s"
+            self._status(now)
+
+    # ---- per frame ----------------------------------------------------------------------
+
+    def _record(self, step: Step, skipped: int) -> None:
+        f, cmd, m = step.frame, step.command, step.measurement
+        k = f.index
+        t_rel = f.t - (self.t_go or 0.0)
+        ref_now = self.trajectory.derivatives(t_rel, 0)[:, 0]
+        error = None
+        if f.truth is not None:
+            error = math.dist(f.truth[:2], ref_now)
+        elif m.xy_m is not None:
+            error = math.dist(m.xy_m, ref_now)
+        self.metrics.frame(k, f.t, step.t_ctrl, step.host_s, m.found, step.late, skipped,
+                           cmd.saturated, error)
+        if self.log is None:
+            return
+        w = self.log.write
+        w(topics.FRAME, f.t, {"frame": k, "t_capture": f.t, "t_available": step.t_available,
+                              "t_start": step.t_start, "t_tracked": step.t_tracked,
+                              "t_controlled": step.t_controlled, "t_sent": step.t_sent,
+                              "host_ms": 1e3 * step.host_s, "skipped": skipped})
+        w(topics.MEASUREMENT, f.t, _measurement(k, m))
+        w(topics.CONTROL_INPUT, step.t_controlled,
+          {"frame": k, "t_ctrl": step.t_ctrl,
+           "xy": None if step.xy is None else [float(step.xy[0]), float(step.xy[1])],
+           "age": step.age_s, "late": step.late})
+        w(topics.COMMAND, step.t_sent, command_payload(k, cmd))
+        pos, vel, ref = cmd.position, cmd.velocity, cmd.reference
+        w(topics.ESTIMATE, step.t_controlled,
+          {"frame": k, "t_ctrl": step.t_ctrl, "x": float(pos[0]), "y": float(pos[1]),
+           "vx": float(vel[0]), "vy": float(vel[1])})
+        w(topics.REFERENCE, step.t_controlled,
+          {"frame": k, "t_ctrl": step.t_ctrl, "x": float(ref[0, 0]), "y": float(ref[1, 0]),
+           "vx": float(ref[0, 1]), "vy": float(ref[1, 1]), "ax": float(ref[0, 2]),
+           "ay": float(ref[1, 2])})
+        if f.truth is not None:
+            w(topics.TRUTH, f.t, {"frame": k, "t_capture": f.t, "x": f.truth[0],
+                                  "y": f.truth[1], "theta": f.truth[2]})
+        if self.cfg.log.video:
+            self.log.write_image(f.t, k, f.image)
+
+    def _ack(self, ack: Any) -> None:
+        frame = ack.frame_id if isinstance(ack.frame_id, int) else None
+        self.metrics.ack(frame, ack.t_ack)
+        self._last_ack = max(self._last_ack, ack.t_ack)
+        self._write(topics.LINK_ACK, ack.t_ack,
+                    {"frame": frame, "seq": ack.seq, "left_pulse": ack.left,
+                     "right_pulse": ack.right, "t_sent": ack.t_sent, "t_ack": ack.t_ack,
+                     "rtt_ms": 1e3 * ack.rtt_s, "status": ack.status.status})
+
+    # ---- safety -------------------------------------------------------------------------
+
+    def _check_stop(self) -> None:
+        if self.stop.is_set():
+            raise KeyboardInterrupt
+
+    def _check_health(self, slot: FrameSlot) -> None:
+        """Collect acknowledgements; raise `SafetyStopError` if link, camera or log failed."""
+        assert self.link is not None
+        for ack in self.link.acks():
+            self._ack(ack)
+        now = self.clock()
+        limit = self.cfg.safety.lost_link_s
+        if self.link.connected:
+            self._link_down_since = None
+        elif self._link_down_since is None:
+            self._link_down_since = now
+        if self._link_down_since is not None and now - self._link_down_since > limit:
+            raise SafetyStopError(f"lost link: the port has been gone for "
+                             f"{now - self._link_down_since:.2f} s (limit {limit:g} s; "
+                             f"{self.link.error or 'no error reported'})")
+        if now - self._last_ack > limit:
+            raise SafetyStopError(f"lost link: nothing acknowledged for "
+                                  f"{now - self._last_ack:.2f} s (limit {limit:g} s)")
+        if slot.error is not None:
+            raise SafetyStopError(f"camera failed: {slot.error}")
+        if self.log is not None and self.log.error:
+            raise SafetyStopError(f"cannot keep the log: {self.log.error}")
+        if now - self._last_stats >= 1.0:
+            self._last_stats = now
+            self._log_stats(now)
+
+    def _log_stats(self, now: float) -> None:
+        assert self.link is not None
+        s = self.link.stats
+        self._write(topics.LINK_STATS, now, {
+            "t": now, "frames_sent": s.frames_sent, "frames_acked": s.frames_acked,
+            "frames_lost": s.frames_lost, "frames_late": s.frames_late,
+            "check_failures": s.check_failures, "robot_timeouts": s.robot_timeouts,
+            "reconnects": s.reconnects, "connected": self.link.connected})
+
+    # ---- the end ------------------------------------------------------------------------
+
+    def _shutdown(self, capture: Capture | None, reason: str) -> None:
+        self.status.clear()
+        self.controller.stop()
+        if self.link is not None:
+            with contextlib.suppress(Exception):
+                self.link.stop()
+                self._log_stats(self.clock())
+            self._final_stats = self.link.stats
+            with contextlib.suppress(Exception):
+                self.link.close()
+            for ack in self.link.acks():
+                self._ack(ack)
+        if capture is not None:
+            capture.stop()
+        if self.source is not None:
+            self.source.close()
+        if self.bench is not None:
+            self.bench.close()
+        self.event("stop", f"stopped: {reason}", reason=reason)
+
+    def summary(self) -> dict[str, Any]:
+        dropped = self.source.stats.dropped if self.source is not None else 0
+        return self.metrics.summary(dropped, self._final_stats)
+
+    def _status(self, now: float) -> None:
+        if not self.status.due(now):
+            return
+        assert self.link is not None and self.t_go is not None and self.source is not None
+        m, s = self.metrics, self.link.stats
+        recent = m.errors_m[-30:]
+        err = f"{1e3 * float(np.mean(recent)):.1f} mm" if recent else "--"
+        rtt = s.rtt_ms()["p50"]
+        fps = m.frames / max(now - self.t_go, 1e-9)
+        self.status.show(f"t {now - self.t_go:5.1f}/{self.duration:g} s  {fps:4.1f} fps  "
+                         f"error {err} ({m.error_source})  rtt "
+                         f"{'--' if rtt is None else f'{rtt:.0f} ms'}  lost "
+                         f"{s.frames_lost}  dropped {self.source.stats.dropped + m.skipped}")
+
+
+def _measurement(k: int, m: Any) -> dict[str, Any]:
+    return {"frame": k, "t_capture": m.t, "found": m.found,
+            "x": None if m.xy_m is None else m.xy_m[0],
+            "y": None if m.xy_m is None else m.xy_m[1], "theta": m.theta_rad,
+            "u_px": None if m.pixel is None else m.pixel[0],
+            "v_px": None if m.pixel is None else m.pixel[1], "reason": m.reason}
+
+
+def command_payload(frame: int, cmd: Any) -> dict[str, Any]:
+    """The /command message for controller output `cmd` (also what replay compares)."""
+    return {"frame": frame, "t_ctrl": cmd.t, "left_rad_s": float(cmd.wheel_speeds[0]),
+            "right_rad_s": float(cmd.wheel_speeds[1]), "left_pulse": int(cmd.pulses[0]),
+            "right_pulse": int(cmd.pulses[1]), "saturated": bool(cmd.saturated),
+            "u1": float(cmd.u1), "u2": float(cmd.u2), "nu_x": float(cmd.nu[0]),
+            "nu_y": float(cmd.nu[1]), "mode": cmd.mode}

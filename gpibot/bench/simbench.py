@@ -1,0 +1,85 @@
+"""The simulated bench: the simulated Boe-Bot, driven by a fake robot behind the real byte
+protocol, filmed by the synthetic overhead camera.
+
+    Link --bytes--> fakebot://NAME (pyserial) --> FakeBot (the firmware) --pulses--> BoeBot
+    SimSource (sim://) <--pose at the frame's time-- BoeBot
+
+Everything runs on one clock (the session's): the fake robot's times, the plant's time and
+the frames' timestamps. The plant is advanced lazily to whatever time is asked of it: to
+the time of each servo pulse the firmware emits, and to each frame's exposure.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import threading
+from collections.abc import Callable
+
+from gpibot.bench.config import RunConfig
+from gpibot.control.trajectory import Trajectory
+from gpibot.link.fakebot import FakeBot
+from gpibot.link.handlers.protocol_fakebot import attach, detach
+from gpibot.plants.boebot import BoeBot
+from gpibot.vision.calibration import FloorCalibration
+from gpibot.vision.camera import SimSource
+from gpibot.vision.render import Pose
+
+_names = itertools.count()
+
+
+class SimBench:
+    """The simulated robot and what it is reached through. `url` is the port to open,
+    `camera_url` the sim:// source (the config's, with the bench's scene put first so the
+    config's own query keys override it)."""
+
+    def __init__(self, cfg: RunConfig, trajectory: Trajectory, clock: Callable[[], float]) -> None:
+        self._clock = clock
+        self._lock = threading.Lock()
+        x0, y0, th0 = trajectory.start_pose()
+        dx, dy, dth = cfg.sim.placement_error
+        self.plant = BoeBot(cfg.sim.robot, cfg.sim.seed, (x0 + dx, y0 + dy, th0 + dth))
+        self.t0 = clock()
+        self.bot = FakeBot(firmware=cfg.sim.firmware, faults=cfg.sim.faults, plant=self,
+                           start=self.t0, record=1000)
+        self.name = f"gpibot-bench-{os.getpid()}-{next(_names)}"
+        attach(self.name, self.bot, clock=clock)
+        self.url = f"fakebot://{self.name}"
+        cx, cy = cfg.sim.camera_xy_m
+        scene = (f"field_of_view_m={cfg.sim.field_of_view_m!r}&camera_xy_m=[{cx!r},{cy!r}]"
+                 f"&marker_supersample={cfg.sim.marker_supersample}")
+        _, _, query = cfg.camera.source.partition("?")
+        self.camera_url = f"sim://?{scene}" + (f"&{query}" if query else "")
+
+    def open_camera(self, cfg: RunConfig) -> SimSource:
+        """The synthetic camera filming this robot, stamped by the session clock."""
+        return SimSource.from_url(self.camera_url, width=cfg.camera.width,
+                                  height=cfg.camera.height, fps=cfg.camera.fps,
+                                  clock=self._clock, poses=self.pose)
+
+    @staticmethod
+    def floor(source: SimSource) -> FloorCalibration:
+        """The synthetic camera's true calibration (a perfect `gpibot calibrate floor`)."""
+        return FloorCalibration(source.camera.intrinsics, source.camera.pose)
+
+    def _advance_to(self, t: float) -> None:
+        dt = t - self.t0 - self.plant.t
+        if dt > 0:
+            self.plant.advance(dt)
+
+    def apply_pulses(self, left: int, right: int) -> None:
+        """The firmware's servo pulses (`PulseSink`), applied at the time it emitted them."""
+        with self._lock:
+            self._advance_to(self.bot.pulses[-1].t)
+            self.plant.apply_pulses(left, right)
+
+    def pose(self, t: float) -> Pose:
+        """The true pose (m, m, rad) at session time `t` (s); never moves the plant back."""
+        with self._lock:
+            self._advance_to(t)
+            x, y, th = self.plant.pose
+            return (float(x), float(y), float(th))
+
+    def close(self) -> None:
+        """Unregister the fake robot's port."""
+        detach(self.name)

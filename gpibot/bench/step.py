@@ -1,0 +1,95 @@
+"""One frame through the host: frame -> tracker -> observer and controller -> command -> link.
+
+`FrameProcessor.process` is the whole per-frame path, with a timestamp after each stage, so
+the live loop, the benchmark and the tests all measure the same code. It reads the session
+clock but keeps controller time separate: the controller sees ``t_ctrl`` (s since go) and
+each measurement's age, both rounded to `quantum` (a power of two, so differences of
+rounded times are exact and the observer's exact discretisation, cached by step length,
+is reused across frames with the same interval). `gpibot replay` feeds the logged
+``(t_ctrl, xy, age)`` back into a fresh controller and gets the same commands.
+
+A frame older than `max_age_s` when the controller runs is not applied: the controller is
+told the measurement is missing, and predicts.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from gpibot.control.unicycle import Command, UnicycleController
+from gpibot.vision.camera import Frame
+from gpibot.vision.pipeline import Measurement, VisionMeasurer
+
+Send = Callable[[int, int, int], None]
+"""Hands (left pulse, right pulse, frame number) to the link; must not block."""
+
+
+def quantise(t: float, quantum: float) -> float:
+    """`t` (s) rounded to a multiple of `quantum` (s); unchanged if `quantum` is 0."""
+    return round(t / quantum) * quantum if quantum > 0 else t
+
+
+@dataclass(frozen=True)
+class Step:
+    """What happened to one frame. Times are on the session clock (s)."""
+
+    frame: Frame
+    t_available: float
+    t_start: float
+    t_tracked: float
+    t_controlled: float
+    t_sent: float
+    measurement: Measurement
+    t_ctrl: float
+    xy: tuple[float, float] | None
+    age_s: float
+    late: bool
+    command: Command
+
+    @property
+    def host_s(self) -> float:
+        """Host time from frame available to command handed to the link (s)."""
+        return self.t_sent - self.t_available
+
+
+class FrameProcessor:
+    """The per-frame path of the loop (see the module docstring).
+
+    camera_latency_s: age a frame already had when it was stamped (added to every age).
+    """
+
+    def __init__(self, measurer: VisionMeasurer, controller: UnicycleController, send: Send,
+                 clock: Callable[[], float], *, quantum: float, camera_latency_s: float,
+                 max_age_s: float) -> None:
+        self.measurer, self.controller, self.send, self.clock = measurer, controller, send, clock
+        self.quantum, self.camera_latency_s, self.max_age_s = quantum, camera_latency_s, max_age_s
+        self.t_go: float | None = None
+        self._last_position: tuple[float, float] | None = None
+
+    def go(self, t_go: float) -> None:
+        """Controller time starts now: `t_go` (s, session clock)."""
+        self.t_go = t_go
+
+    def measure(self, frame: Frame) -> Measurement:
+        """Track the robot in `frame`, searching first around the controller's last
+        position estimate (or, before the first step, where the tracker last saw it)."""
+        return self.measurer.measure(frame, predict_xy=self._last_position)
+
+    def process(self, frame: Frame, t_available: float) -> Step:
+        """Run one frame through tracker, controller and link; needs `go` first."""
+        assert self.t_go is not None, "FrameProcessor.go() must be called first"
+        t_start = self.clock()
+        m = self.measure(frame)
+        t_tracked = self.clock()
+        t_ctrl = quantise(t_tracked - self.t_go, self.quantum)
+        age = quantise(t_tracked - frame.t + self.camera_latency_s, self.quantum)
+        late = m.found and age > self.max_age_s
+        xy = m.xy_m if m.found and not late else None
+        cmd = self.controller.step(t_ctrl, xy, age)
+        t_controlled = self.clock()
+        self.send(cmd.pulses[0], cmd.pulses[1], frame.index)
+        t_sent = self.clock()
+        self._last_position = (float(cmd.position[0]), float(cmd.position[1]))
+        return Step(frame, t_available, t_start, t_tracked, t_controlled, t_sent, m, t_ctrl,
+                    xy, age, late, cmd)
