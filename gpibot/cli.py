@@ -47,6 +47,9 @@ cli.add_command(fake_robot_command)
 from gpibot.vision.commands import calibrate  # noqa: E402
 
 cli.add_command(calibrate)
+from gpibot.bench.cli import run_command  # noqa: E402
+
+cli.add_command(run_command)
 
 
 def main() -> None:
