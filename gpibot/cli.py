@@ -50,6 +50,9 @@ cli.add_command(calibrate)
 from gpibot.bench.cli import run_command  # noqa: E402
 
 cli.add_command(run_command)
+from gpibot.replay.cli import replay_command  # noqa: E402
+
+cli.add_command(replay_command)
 
 
 def main() -> None:

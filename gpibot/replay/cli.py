@@ -1,0 +1,97 @@
+"""`gpibot replay LOG`: re-run the controller on a session log; compare, re-tune, plot, export."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Any
+
+import click
+
+from gpibot.bench.cli import single_threaded_blas
+from gpibot.jsonout import dumps
+from gpibot.log import schemas as topics
+from gpibot.log.reader import read_session
+from gpibot.replay.rerun import replay
+
+PROGRESS_MIN_FRAMES = 5000
+"""Below this a replay takes well under a few seconds: no progress bar."""
+
+
+@click.command("replay")
+@click.argument("log", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE",
+              help="Replay with a changed setting, e.g. --set controller.observer.sigma1=4 "
+                   "(repeatable; any key of the run configuration).")
+@click.option("--plot", "plot_path", type=click.Path(dir_okay=False, path_type=Path),
+              help="Write the path, errors, wheel commands and velocities (PNG, PDF, SVG).")
+@click.option("--export", "export_fmt", type=click.Choice(["csv", "mat"]),
+              help="Write the replayed steps as CSV or MATLAB .mat.")
+@click.option("--out", "out_path", type=click.Path(dir_okay=False, path_type=Path),
+              help="File for --export (default: LOG with the format's suffix).")
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+def replay_command(log: Path, overrides: tuple[str, ...], plot_path: Path | None,
+                   export_fmt: str | None, out_path: Path | None, as_json: bool) -> None:
+    """Re-run observer and controller on the measurements and times logged in LOG.
+
+    With the logged settings the wheel commands must come out as logged (max_command_diff
+    <= 1e-9 rad/s); with --set, they show how the same measurements would have been
+    answered. A log cut short (a crash, SIGKILL) or damaged is read as far as it is intact,
+    with a warning.
+    """
+    wanted = {topics.CONTROL_INPUT, topics.COMMAND, topics.TRUTH, topics.EVENT}
+    session = read_session(log, topics=wanted)
+    if session.problem:
+        click.echo(f"warning: {log}: {session.problem}; replaying the "
+                   f"{len(session.topic(topics.COMMAND))} frames that are intact", err=True)
+    frames = len(session.topic(topics.CONTROL_INPUT))
+    with single_threaded_blas():
+        if sys.stderr.isatty() and frames >= PROGRESS_MIN_FRAMES:
+            with click.progressbar(length=frames, label="replaying", file=sys.stderr) as bar:
+                done = [0]
+
+                def advance(n: int) -> None:
+                    bar.update(n - done[0])
+                    done[0] = n
+
+                result = replay(session, overrides, progress=advance)
+        else:
+            result = replay(session, overrides)
+    report: dict[str, Any] = result.summary()
+    report["log"] = str(log)
+    report["log_intact"] = session.problem is None
+    report["log_problem"] = session.problem
+    if plot_path is not None:
+        from gpibot.replay.plot import plot
+
+        plot(result, plot_path, title=f"{log.name}" + (f"  ({', '.join(overrides)})"
+                                                       if overrides else ""))
+        report["plot"] = str(plot_path)
+    if export_fmt is not None:
+        from gpibot.replay.export import export
+
+        target = out_path or log.with_suffix(f".{export_fmt}")
+        export(result, target, export_fmt)
+        report["export"] = str(target)
+    click.echo(dumps(report) if as_json else describe(report))
+
+
+def describe(r: dict[str, Any]) -> str:
+    """The human-readable replay report."""
+    e = r["tracking_error_mm"]
+    err = "--" if e["mean"] is None else f"mean {e['mean']:.2f} mm, max {e['max']:.2f} mm"
+    fps = r["replay_frames_per_s"]
+    lines = [f"log              {r['log']}" + ("" if r["log_intact"] else
+                                                f" ({r['log_problem']})"),
+             f"frames           {r['frames']} replayed"
+             + (f" at {fps:,.0f} frames/s" if fps else ""),
+             f"commands         max |replayed - logged| {r['max_command_diff']:.3g} rad/s, "
+             f"{r['pulse_mismatches']} frames with other pulses"
+             + ("  (reproduces the log)" if r["reproduces_log"] else ""),
+             f"tracking error   {err} ({r['tracking_error_source']})"]
+    if r["overrides"]:
+        lines.append(f"overrides        {', '.join(r['overrides'])}")
+    for key in ("plot", "export"):
+        if key in r:
+            lines.append(f"{key:<17}{r[key]}")
+    return "\n".join(lines)

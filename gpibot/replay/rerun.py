@@ -1,0 +1,160 @@
+"""Re-running the controller on a session log.
+
+The log holds exactly what the controller's step was given for every frame (``/control/input``:
+controller time, measurement or none, age) and what it answered (``/command``), and the
+configuration it was built from (attachment ``config.yaml``). `replay` builds a fresh
+controller from that configuration, with ``key=value`` overrides applied, and steps it
+through the logged inputs. With no overrides it must give the logged commands bit for bit
+(the controller is deterministic and the inputs were logged as exact decimal floats), and
+`max_command_diff` says how far it is from that; with overrides it shows what the
+controller would have commanded from the same measurements. That is open loop: the robot
+would have moved differently under other commands, which replay cannot know.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import yaml
+
+from gpibot.bench.config import RunConfig, apply_overrides
+from gpibot.bench.metrics import error_stats_mm
+from gpibot.config import ConfigError, build
+from gpibot.control.unicycle import UnicycleController
+from gpibot.log import schemas as topics
+from gpibot.log.reader import Session
+from gpibot.log.writer import LogError
+
+
+@dataclass
+class ReplayResult:
+    """Per replayed frame, shapes (K, ...). NaN marks what a frame did not have.
+
+    t: controller time (s); measured: (K, 2) the measurement fed back (m); age (s);
+    reference: (K, 2, 3) position, velocity, acceleration; estimate, velocity: (K, 2)
+    observer position (m) and velocity (m/s); wheels, logged_wheels: (K, 2) replayed and
+    logged wheel speeds (rad/s); pulses, logged_pulses: (K, 2); truth: (K, 2) true position
+    (simulated bench) or None; saturated: (K,).
+    """
+
+    config: RunConfig
+    overrides: tuple[str, ...]
+    frame: np.ndarray
+    t: np.ndarray
+    measured: np.ndarray
+    age: np.ndarray
+    reference: np.ndarray
+    estimate: np.ndarray
+    velocity: np.ndarray
+    wheels: np.ndarray
+    logged_wheels: np.ndarray
+    pulses: np.ndarray
+    logged_pulses: np.ndarray
+    saturated: np.ndarray
+    truth: np.ndarray | None
+    elapsed_s: float
+
+    @property
+    def frames(self) -> int:
+        return len(self.t)
+
+    @property
+    def max_command_diff(self) -> float:
+        """Largest |replayed - logged| wheel speed over the session (rad/s)."""
+        if not self.frames:
+            return 0.0
+        return float(np.max(np.abs(self.wheels - self.logged_wheels)))
+
+    def summary(self) -> dict[str, Any]:
+        """The --json object of `gpibot replay`."""
+        after = self.t >= self.config.settle_s
+        have = after & np.all(np.isfinite(self.measured), axis=1)
+        err = np.hypot(*(self.measured[have] - self.reference[have, :, 0]).T)
+        out: dict[str, Any] = {
+            "frames": self.frames,
+            "max_command_diff": self.max_command_diff,
+            "max_command_diff_unit": "rad/s (wheel speed)",
+            "pulse_mismatches": int(np.sum(np.any(self.pulses != self.logged_pulses, axis=1))),
+            "reproduces_log": (not self.overrides) and self.max_command_diff <= 1e-9,
+            "overrides": list(self.overrides),
+            "tracking_error_mm": error_stats_mm(err),
+            "tracking_error_source": "measurement against the replayed reference",
+            "tracking_error_after_s": self.config.settle_s,
+            "saturated_frames": int(np.sum(self.saturated)),
+            "replay_frames_per_s": self.frames / self.elapsed_s if self.elapsed_s > 0 else None,
+        }
+        if self.truth is not None:
+            ok = after & np.all(np.isfinite(self.truth), axis=1)
+            out["logged_truth_error_mm"] = error_stats_mm(
+                np.hypot(*(self.truth[ok] - self.reference[ok, :, 0]).T))
+        return out
+
+
+def session_config(session: Session) -> RunConfig:
+    """The configuration stored in the log, validated like a file."""
+    where = f"{session.path}: config.yaml"
+    try:
+        data = yaml.safe_load(session.config_text())
+    except yaml.YAMLError as exc:
+        raise LogError(f"{where}: not valid YAML ({exc})") from None
+    try:
+        return build(RunConfig, data, where)
+    except ConfigError as exc:
+        raise LogError(f"{exc} (was the log written by another gpibot version?)") from None
+
+
+def replay(session: Session, overrides: tuple[str, ...] = (),
+           progress: Callable[[int], None] | None = None) -> ReplayResult:
+    """Re-run the controller of `session` on its logged inputs (see the module docstring).
+
+    `progress(frames_done)` is called every 1000 frames.
+    """
+    cfg = apply_overrides(session_config(session), overrides)
+    inputs = session.topic(topics.CONTROL_INPUT)
+    logged = {c["frame"]: c for c in session.topic(topics.COMMAND)}
+    truth = {m["frame"]: (m["x"], m["y"]) for m in session.topic(topics.TRUTH)}
+    # A log cut short may hold an input whose command did not make it: compare what has both.
+    inputs = [i for i in inputs if i["frame"] in logged]
+    if not inputs:
+        raise LogError(f"{session.path}: no controller steps in the log (the session ended "
+                       "before go, or the log was cut before its first second)")
+    controller = UnicycleController(cfg.controller, cfg.trajectory.build())
+    K = len(inputs)
+    out = {k: np.full(shape, np.nan) for k, shape in (
+        ("t", (K,)), ("measured", (K, 2)), ("age", (K,)), ("reference", (K, 2, 3)),
+        ("estimate", (K, 2)), ("velocity", (K, 2)), ("wheels", (K, 2)),
+        ("logged_wheels", (K, 2)), ("truth", (K, 2)))}
+    frame = np.zeros(K, dtype=int)
+    pulses = np.zeros((K, 2), dtype=int)
+    logged_pulses = np.zeros((K, 2), dtype=int)
+    saturated = np.zeros(K, dtype=bool)
+    start = time.perf_counter()
+    for j, item in enumerate(inputs):
+        xy = item["xy"]
+        cmd = controller.step(item["t_ctrl"], None if xy is None else np.array(xy), item["age"])
+        k = item["frame"]
+        log = logged[k]
+        frame[j] = k
+        out["t"][j], out["age"][j] = item["t_ctrl"], item["age"]
+        if xy is not None:
+            out["measured"][j] = xy
+        out["reference"][j] = cmd.reference
+        out["estimate"][j], out["velocity"][j] = cmd.position, cmd.velocity
+        out["wheels"][j] = cmd.wheel_speeds
+        out["logged_wheels"][j] = (log["left_rad_s"], log["right_rad_s"])
+        pulses[j] = cmd.pulses
+        logged_pulses[j] = (log["left_pulse"], log["right_pulse"])
+        saturated[j] = cmd.saturated
+        if k in truth:
+            out["truth"][j] = truth[k]
+        if progress is not None and j % 1000 == 999:
+            progress(j + 1)
+    elapsed = time.perf_counter() - start
+    return ReplayResult(cfg, tuple(overrides), frame, out["t"], out["measured"], out["age"],
+                        out["reference"], out["estimate"], out["velocity"], out["wheels"],
+                        out["logged_wheels"], pulses, logged_pulses, saturated,
+                        out["truth"] if truth else None, elapsed)
