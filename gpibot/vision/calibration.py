@@ -388,6 +388,7 @@ def _sample(grey: np.ndarray, h: np.ndarray, at: tuple[float, float]) -> float:
 
 
 def floor_points_from_markers(image: np.ndarray, layout: MarkerLayout,
+                              camera: CameraIntrinsics | None = None,
                               fiducial: FiducialSettings | None = None
                               ) -> tuple[np.ndarray, np.ndarray, list[int]]:
     """Pixel and floor positions (N, 2) of the corners of the layout's markers found in
@@ -395,7 +396,7 @@ def floor_points_from_markers(image: np.ndarray, layout: MarkerLayout,
     error, because either copy could be the one on the map."""
     tracker = Tracker(TrackerConfig(marker=MarkerConfig(kind="aruco",
                                                         dictionary=layout.dictionary),
-                                    fiducial=fiducial or FiducialSettings()))
+                                    fiducial=fiducial or FiducialSettings()), camera)
     corners, ids = tracker.detect_all(image)
     known = layout.by_id()
     seen = [i for i in ids if i in known]

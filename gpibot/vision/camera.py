@@ -392,6 +392,11 @@ def circle_poses(radius_m: float = 0.3, speed_m_s: float = 0.12) -> PoseProvider
     return pose
 
 
+def _nowhere(t: float) -> Pose:
+    # Far outside any view: the scene renders as an empty floor.
+    return (1e3, 1e3, 0.0)
+
+
 class SimSource(FrameSource):
     """The synthetic camera as a frame source.
 
@@ -419,12 +424,20 @@ class SimSource(FrameSource):
                  clock: Clock | None = None, poses: PoseProvider | None = None,
                  stall_s: float | None = None) -> SimSource:
         """Build from ``sim://?key=value&...``: any `RenderConfig` field by its dotted name
-        (``marker.kind=disc``, ``noise_sigma=3``, ``board.cols=9``), plus ``drop``."""
+        (``marker.kind=disc``, ``noise_sigma=3``, ``board.cols=9``), plus ``drop`` (the
+        probability of losing a frame) and ``robot=none`` (an empty floor, for floor
+        calibration). An explicit `poses` provider wins over ``robot``."""
         parsed = urllib.parse.urlsplit(url)
         config = RenderConfig(width=width, height=height, fps=fps)
         drop = 0.0
         for key, value in urllib.parse.parse_qsl(parsed.query, keep_blank_values=True,
                                                  strict_parsing=False):
+            if key == "robot":
+                if value not in ("none", "circle"):
+                    raise CameraError(f"{url}: robot: expected none or circle, got {value!r}")
+                if value == "none" and poses is None:
+                    poses = _nowhere
+                continue
             if key == "drop":
                 try:
                     drop = float(value)

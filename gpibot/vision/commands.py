@@ -169,7 +169,7 @@ def calibrate_floor_cmd(camera_cal: str, image: str | None, camera_url: str | No
         source = f"chessboard {board} of {square} m at {origin}"
     else:
         assert markers is not None
-        pix, flo, ids = floor_points_from_markers(frame, load_marker_layout(markers))
+        pix, flo, ids = floor_points_from_markers(frame, load_marker_layout(markers), cam)
         source = f"markers {', '.join(map(str, ids))} from {markers}"
     cal = calibrate_floor(pix, flo, cam)
     save_floor(out, cal, source)

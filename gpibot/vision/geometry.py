@@ -127,11 +127,17 @@ def rays_to_plane(normalized: np.ndarray, pose: Pose3D, z_m: float = 0.0) -> np.
     """
     rot = pose.rotation
     centre = -rot.T @ np.asarray(pose.tvec, dtype=np.float64)
-    rays = np.column_stack([normalized, np.ones(len(normalized))]) @ rot  # rows: R^T d
+    x, y = normalized[:, 0], normalized[:, 1]
+    # The ray direction in the floor frame is R^T (x, y, 1), written out to stay fast on the
+    # millions of rays the renderer casts.
+    dz = rot[0, 2] * x + rot[1, 2] * y + rot[2, 2]
     with np.errstate(divide="ignore", invalid="ignore"):
-        s = (z_m - centre[2]) / rays[:, 2]
-    s = np.where(s > 0, s, np.nan)
-    return centre[:2] + s[:, None] * rays[:, :2]
+        s = (z_m - centre[2]) / dz
+    s[~(s > 0)] = np.nan
+    out = np.empty((len(x), 2))
+    out[:, 0] = centre[0] + s * (rot[0, 0] * x + rot[1, 0] * y + rot[2, 0])
+    out[:, 1] = centre[1] + s * (rot[0, 1] * x + rot[1, 1] * y + rot[2, 1])
+    return out
 
 
 def plane_to_pixels(points_xy: np.ndarray, cam: CameraIntrinsics, pose: Pose3D,

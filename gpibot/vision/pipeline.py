@@ -67,7 +67,8 @@ class VisionMeasurer:
     def __init__(self, floor: FloorCalibration,
                  tracker: Tracker | TrackerConfig | None = None) -> None:
         self.floor = floor
-        self.tracker = tracker if isinstance(tracker, Tracker) else Tracker(tracker)
+        self.tracker = (tracker if isinstance(tracker, Tracker)
+                        else Tracker(tracker, camera=floor.camera))
         marker = self.tracker.config.marker
         if marker.kind == "disc" and any(marker.offset_m):
             raise ConfigError("marker.offset_m: a disc gives no heading, so it must sit on the "

@@ -106,7 +106,7 @@ class RenderConfig:
     flicker: float = field(default=0.02, metadata=bounds(
         ge=0, lt=1, doc="frame-to-frame random brightness change"))
     supersample: int = field(default=4, metadata=bounds(ge=1, le=16, doc="floor AA factor"))
-    marker_supersample: int = field(default=8, metadata=bounds(
+    marker_supersample: int = field(default=4, metadata=bounds(
         ge=1, le=32, doc="AA factor inside the robot's footprint"))
     seed: int = field(default=0, metadata=bounds(ge=0, doc="seed for clutter and noise"))
 
@@ -159,7 +159,8 @@ class SyntheticCamera:
         if self.config.floor_markers:
             layout = load_marker_layout(self.config.floor_markers)
             self._floor_markers, self._floor_dictionary = layout.markers, layout.dictionary
-        self._floor = self._render_floor()
+        self._floor = _cached_floor(self)
+        self._rays: dict[tuple[int, int], np.ndarray] = {}
 
     def render(self, pose: Pose, t: float = 0.0, *, frame_index: int = 0,
                others: Sequence[Pose] = ()) -> Rendered:
@@ -178,7 +179,7 @@ class SyntheticCamera:
         if cfg.blur_sigma_px > 0:
             img = cv2.GaussianBlur(img, (0, 0), cfg.blur_sigma_px)
         if cfg.noise_sigma > 0:
-            img += rng.normal(0.0, cfg.noise_sigma, img.shape).astype(np.float32)
+            img += np.float32(cfg.noise_sigma) * rng.standard_normal(img.shape, np.float32)
         out = np.clip(np.rint(img), 0, 255).astype(np.uint8)
         centre = self._marker_centre(pose)
         px = plane_to_pixels(centre[None], self.intrinsics, self.pose, cfg.marker.height_m)[0]
@@ -319,24 +320,68 @@ class SyntheticCamera:
                          for a in np.linspace(0, 2 * math.pi, 16, endpoint=False)])
         px = plane_to_pixels(self._robot_to_floor(pose, ring), self.intrinsics, self.pose,
                              m.height_m)
-        x0 = max(int(np.floor(px[:, 0].min())) - 2, 0)
-        y0 = max(int(np.floor(px[:, 1].min())) - 2, 0)
-        x1 = min(int(np.ceil(px[:, 0].max())) + 3, cfg.width)
-        y1 = min(int(np.ceil(px[:, 1].max())) + 3, cfg.height)
-        if x1 <= x0 or y1 <= y0:
+        t = _TILE
+        tx0 = max(int(np.floor(px[:, 0].min())) - 2, 0) // t
+        ty0 = max(int(np.floor(px[:, 1].min())) - 2, 0) // t
+        tx1 = -(-min(int(np.ceil(px[:, 0].max())) + 3, cfg.width) // t)
+        ty1 = -(-min(int(np.ceil(px[:, 1].max())) + 3, cfg.height) // t)
+        if tx1 <= tx0 or ty1 <= ty0:
             return
         s = cfg.marker_supersample
-        w, h = x1 - x0, y1 - y0
-        pts = self._samples(x0, y0, w, h, s)
-        norm = undistort_normalized(pts, self.intrinsics)
+        norm = np.concatenate([np.concatenate([self._tile_rays(i, j) for i in range(tx0, tx1)],
+                                              axis=1) for j in range(ty0, ty1)], axis=0)
+        x0, y0 = tx0 * t, ty0 * t
+        h, w = norm.shape[0] // s, norm.shape[1] // s
+        norm = norm.reshape(-1, 2)
         top = rays_to_plane(norm, self.pose, m.height_m)
         c, sn = math.cos(pose[2]), math.sin(pose[2])
         dx, dy = top[:, 0] - pose[0], top[:, 1] - pose[1]
         local = np.column_stack([c * dx + sn * dy, -sn * dx + c * dy])
         col, on_robot = self._robot_colour(local)
-        miss = ~on_robot
-        col[miss] = self._floor_colour(rays_to_plane(norm[miss], self.pose, 0.0))
-        img[y0:y1, x0:x1] = col.reshape(h, s, w, s, 3).mean(axis=(1, 3))
+        # Pixels the robot does not touch keep the cached floor; only the robot's own pixels
+        # and the mixed ones along its outline are recomputed.
+        touched = on_robot.reshape(h, s, w, s).any(axis=(1, 3))
+        if not touched.any():
+            return
+        need = ~on_robot & np.repeat(np.repeat(touched, s, axis=0), s, axis=1).ravel()
+        col[need] = self._floor_colour(rays_to_plane(norm[need], self.pose, 0.0))
+        patch = col.reshape(h, s, w, s, 3).mean(axis=(1, 3))
+        view = img[y0:y0 + h, x0:x0 + w]
+        view[touched] = patch[touched]
+
+    def _tile_rays(self, i: int, j: int) -> np.ndarray:
+        """Normalised rays, (th*s, tw*s, 2), of the supersamples of tile column i, row j:
+        the camera never moves, so each tile is undistorted once."""
+        key = (i, j)
+        rays = self._rays.get(key)
+        if rays is None:
+            cfg, t, s = self.config, _TILE, self.config.marker_supersample
+            w, h = min(t, cfg.width - i * t), min(t, cfg.height - j * t)
+            pts = self._samples(i * t, j * t, w, h, s)
+            rays = undistort_normalized(pts, self.intrinsics).reshape(h * s, w * s, 2)
+            self._rays[key] = rays
+        return rays
+
+
+_TILE = 16  # px; the unit in which rays for the robot's footprint are cached
+
+
+# The floor is static and costs a second or more to ray-cast, so scenes with the same
+# configuration share one rendering (read-only; `render` works on a copy).
+_FLOORS: dict[tuple[RenderConfig, tuple[FloorMarker, ...]], np.ndarray] = {}
+_FLOORS_KEPT = 8
+
+
+def _cached_floor(camera: SyntheticCamera) -> np.ndarray:
+    key = (camera.config, camera._floor_markers)
+    floor = _FLOORS.get(key)
+    if floor is None:
+        floor = camera._render_floor()
+        floor.setflags(write=False)
+        if len(_FLOORS) >= _FLOORS_KEPT:
+            _FLOORS.pop(next(iter(_FLOORS)))
+        _FLOORS[key] = floor
+    return floor
 
 
 def _paint_cells(col: np.ndarray, u: np.ndarray, v: np.ndarray, size_m: float,

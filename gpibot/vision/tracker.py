@@ -30,6 +30,7 @@ import numpy as np
 
 from gpibot.config import bounds
 from gpibot.errors import GpibotError
+from gpibot.vision.geometry import CameraIntrinsics, undistort_normalized
 from gpibot.vision.marker import MarkerConfig, aruco_dictionary
 
 # The AprilTag quad fitter puts pixel centres at +0.5 (its library's convention, which the
@@ -37,7 +38,13 @@ from gpibot.vision.marker import MarkerConfig, aruco_dictionary
 # put them at integer coordinates.
 _APRILTAG_PIXEL_SHIFT = 0.5
 
+# "edge" is ours: OpenCV finds the quad (without refinement), then each side is located
+# where the grey level crosses half-way from the black border to the white margin, and the
+# corners are the crossings of the lines fitted to those points. OpenCV's methods all place
+# the corners of small markers inside the true ones (thresholds shrink the dark border; the
+# subpix window catches the inner cells): harmless for the centre, not for the marker's size.
 _REFINEMENT = {
+    "edge": cv2.aruco.CORNER_REFINE_NONE,
     "none": cv2.aruco.CORNER_REFINE_NONE,
     "subpix": cv2.aruco.CORNER_REFINE_SUBPIX,
     "contour": cv2.aruco.CORNER_REFINE_CONTOUR,
@@ -53,7 +60,7 @@ class FrameError(GpibotError):
 class FiducialSettings:
     """Detector settings for square fiducials (see OpenCV's `aruco::DetectorParameters`)."""
 
-    corner_refinement: str = field(default="contour", metadata=bounds(
+    corner_refinement: str = field(default="edge", metadata=bounds(
         choices=tuple(_REFINEMENT), doc="corner refinement method"))
     quad_decimate: float = field(default=1.0, metadata=bounds(
         ge=1, doc="AprilTag quad detection decimation (apriltag refinement only)"))
@@ -120,8 +127,12 @@ class Missing:
 class Tracker:
     """Finds one marker per frame. Holds detectors built once from a `TrackerConfig`."""
 
-    def __init__(self, config: TrackerConfig | None = None) -> None:
+    def __init__(self, config: TrackerConfig | None = None,
+                 camera: CameraIntrinsics | None = None) -> None:
+        """`camera`, if known, lets the "edge" refinement fit the marker's sides as straight
+        lines in undistorted coordinates (under lens distortion they are curves)."""
         self.config = config or TrackerConfig()
+        self.camera = camera
         m = self.config.marker
         if m.kind == "aruco":
             self._dictionary = aruco_dictionary(m.dictionary)
@@ -202,10 +213,14 @@ class Tracker:
         corners, ids, _ = self._detector(max(grey.shape)).detectMarkers(grey)
         if ids is None:
             return [], []
-        shift = _APRILTAG_PIXEL_SHIFT if self.config.fiducial.corner_refinement == "apriltag" \
-            else 0.0
-        return ([c.reshape(4, 2).astype(np.float64) - shift for c in corners],
-                [int(i) for i in ids.ravel()])
+        method = self.config.fiducial.corner_refinement
+        quads = [c.reshape(4, 2).astype(np.float64) for c in corners]
+        if method == "apriltag":
+            quads = [q - _APRILTAG_PIXEL_SHIFT for q in quads]
+        elif method == "edge":
+            cells = self._dictionary.markerSize + 2
+            quads = [_refine_edges(grey, q, cells, self.camera) for q in quads]
+        return quads, [int(i) for i in ids.ravel()]
 
     def _find_fiducial(self, image: np.ndarray, origin: tuple[int, int],
                        searched: str) -> Detection | Missing:
@@ -301,3 +316,82 @@ def _diagonal_crossing(c: np.ndarray) -> np.ndarray:
         return c.mean(axis=0)
     t = ((q[0] - p[0]) * s[1] - (q[1] - p[1]) * s[0]) / denom
     return p + t * r
+
+
+def _refine_edges(grey: np.ndarray, quad: np.ndarray, cells: int,
+                  camera: CameraIntrinsics | None) -> np.ndarray:
+    """Corners (4, 2) of a dark square on a light margin from sub-pixel edge positions.
+
+    Each side is probed along its normal at points between 20 % and 80 % of its length; the
+    edge is where the profile crosses half-way between the dark and the light level (with a
+    symmetric blur that is the true edge, whatever the blur's width). The probe reaches 0.6
+    of a cell either side, so it stays within the black border and the white margin. A side
+    that cannot be measured leaves the quad as OpenCV found it.
+    """
+    centre = quad.mean(axis=0)
+    side = float(np.mean(np.linalg.norm(quad - np.roll(quad, -1, axis=0), axis=1)))
+    reach = max(0.6 * side / cells, 1.0)
+    offsets = np.arange(-reach, reach + 1e-9, 0.2)
+    lines = []
+    for i in range(4):
+        p, q = quad[i], quad[(i + 1) % 4]
+        length = float(np.linalg.norm(q - p))
+        if length < 4:
+            return quad
+        d = (q - p) / length
+        n = np.array([d[1], -d[0]])
+        if np.dot(n, (p + q) / 2 - centre) < 0:
+            n = -n
+        ts = np.linspace(0.2, 0.8, max(4, int(length / 1.5)))
+        base = p[None] + ts[:, None] * (q - p)[None]
+        pts = base[:, None, :] + offsets[None, :, None] * n[None, None, :]
+        prof = cv2.remap(grey, pts[..., 0].astype(np.float32), pts[..., 1].astype(np.float32),
+                         cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(np.float64)
+        dark = prof[:, :2].mean(axis=1, keepdims=True)
+        light = prof[:, -2:].mean(axis=1, keepdims=True)
+        contrast = (light - dark).ravel()
+        level = prof - (dark + light) / 2
+        edge_points = []
+        for j in np.flatnonzero(contrast > 10):
+            # Last dark-to-light crossing of the half-way level along the profile.
+            up = np.flatnonzero((level[j, :-1] < 0) & (level[j, 1:] >= 0))
+            if len(up) != 1:
+                continue
+            k = up[0]
+            frac = -level[j, k] / (level[j, k + 1] - level[j, k])
+            edge_points.append(base[j] + (offsets[k] + frac * 0.2) * n)
+        if len(edge_points) < 3:
+            return quad
+        e = np.array(edge_points)
+        if camera is not None:
+            e = _undistort_px(e, camera)
+        mean = e.mean(axis=0)
+        _, _, vt = np.linalg.svd(e - mean)
+        lines.append((mean, vt[0]))
+    out = np.empty((4, 2))
+    for i in range(4):
+        (a, da), (b, db) = lines[i - 1], lines[i]
+        m = np.column_stack([da, -db])
+        if abs(np.linalg.det(m)) < 1e-9:
+            return quad
+        s_, _ = np.linalg.solve(m, b - a)
+        out[i] = a + s_ * da
+    if camera is not None:
+        out = _distort_px(out, camera)
+    if np.abs(out - quad).max() > reach * 2:
+        return quad
+    return out
+
+
+def _undistort_px(pixels: np.ndarray, camera: CameraIntrinsics) -> np.ndarray:
+    """Raw pixels (N, 2) to the pixels of the same camera without distortion."""
+    norm = undistort_normalized(pixels, camera)
+    return norm * [camera.fx, camera.fy] + [camera.cx, camera.cy]
+
+
+def _distort_px(pixels: np.ndarray, camera: CameraIntrinsics) -> np.ndarray:
+    """The inverse of `_undistort_px`."""
+    norm = (pixels - [camera.cx, camera.cy]) / [camera.fx, camera.fy]
+    obj = np.column_stack([norm, np.ones(len(norm))])
+    img, _ = cv2.projectPoints(obj, np.zeros(3), np.zeros(3), camera.matrix, camera.dist_array)
+    return img.reshape(-1, 2)

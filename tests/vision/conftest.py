@@ -11,9 +11,6 @@ from gpibot.vision.render import RenderConfig, SyntheticCamera
 
 REPO = Path(__file__).resolve().parents[2]
 
-ARUCO = MarkerConfig(kind="aruco", dictionary="4x4_50", marker_id=0, size_m=0.08)
-DISC = MarkerConfig(kind="disc", size_m=0.06)
-APRILTAG = MarkerConfig(kind="aruco", dictionary="apriltag_36h11", marker_id=3, size_m=0.08)
 
 
 @pytest.fixture(scope="session")
@@ -29,10 +26,10 @@ def data_dir() -> Path:
 @pytest.fixture(scope="session")
 def aruco_scene() -> SyntheticCamera:
     """The default 352x288, 1.5 m scene with an 8 cm 4x4 ArUco marker."""
-    return SyntheticCamera(RenderConfig(marker=ARUCO))
+    return SyntheticCamera(RenderConfig(marker=MarkerConfig(kind="aruco", size_m=0.08)))
 
 
 @pytest.fixture(scope="session")
 def disc_scene() -> SyntheticCamera:
     """The default 352x288, 1.5 m scene with a 6 cm red disc."""
-    return SyntheticCamera(RenderConfig(marker=DISC))
+    return SyntheticCamera(RenderConfig(marker=MarkerConfig(kind="disc", size_m=0.06)))
