@@ -454,8 +454,10 @@ def load_camera(path: str | Path) -> CameraIntrinsics:
         return _load_opencv_camera(path)
     try:
         return load(CameraIntrinsics, path, section="camera")
-    except ValueError as exc:
-        raise ConfigError(f"{path}: camera: {exc}") from None
+    except ConfigError as exc:
+        message = str(exc)
+        raise ConfigError(message if message.startswith(str(path)) else
+                          f"{path}: camera: {message}") from None
 
 
 def _load_opencv_camera(path: Path) -> CameraIntrinsics:

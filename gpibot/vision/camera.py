@@ -448,7 +448,14 @@ class SimSource(FrameSource):
                 config = replace_path(config, key, value, where=url)
             except ConfigError as exc:
                 raise CameraError(str(exc)) from None
-        return cls(config, poses=poses, clock=clock, drop=drop, url=url, stall_s=stall_s)
+            except GpibotError as exc:
+                raise CameraError(f"{url}: {key}: {exc}") from None
+        try:
+            return cls(config, poses=poses, clock=clock, drop=drop, url=url, stall_s=stall_s)
+        except CameraError:
+            raise
+        except GpibotError as exc:
+            raise CameraError(f"{url}: {exc}") from None
 
     @property
     def size(self) -> tuple[int, int]:

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from gpibot.config import bounds
+from gpibot.config import ConfigError, bounds
 
 _UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-12)
 
@@ -45,7 +45,7 @@ class CameraIntrinsics:
 
     def __post_init__(self) -> None:
         if len(self.dist) not in (4, 5, 8):
-            raise ValueError(f"dist: expected 4, 5 or 8 coefficients, got {len(self.dist)}")
+            raise ConfigError(f"dist: expected 4, 5 or 8 coefficients, got {len(self.dist)}")
 
     @property
     def matrix(self) -> np.ndarray:

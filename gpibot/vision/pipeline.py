@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from gpibot.config import ConfigError, load
+from gpibot.errors import GpibotError
 from gpibot.vision.calibration import FloorCalibration, load_floor
 from gpibot.vision.camera import Frame
 from gpibot.vision.geometry import plane_to_pixels
@@ -54,7 +55,12 @@ class Measurement:
 
 def load_tracker(path: str | Path, section: str = "tracker") -> TrackerConfig:
     """A `TrackerConfig` from the `section` of a YAML file (see configs/tracker_*.yaml)."""
-    return load(TrackerConfig, path, section)
+    try:
+        return load(TrackerConfig, path, section)
+    except ConfigError:
+        raise
+    except GpibotError as exc:  # a value the schema accepts but the marker does not
+        raise ConfigError(f"{path}: {section}: {exc}") from None
 
 
 class VisionMeasurer:

@@ -3,20 +3,24 @@ window, and clutter that must not be taken for the robot."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import cv2
 import numpy as np
 import pytest
 
+from gpibot.config import ConfigError
 from gpibot.vision.calibration import FloorCalibration
 from gpibot.vision.camera import Frame
 from gpibot.vision.marker import MarkerConfig
-from gpibot.vision.pipeline import VisionMeasurer
+from gpibot.vision.pipeline import VisionMeasurer, load_tracker
 from gpibot.vision.render import RenderConfig, SyntheticCamera
 from gpibot.vision.tracker import Detection, FrameError, Missing, Tracker, TrackerConfig
 
 ARUCO = MarkerConfig(kind="aruco", dictionary="4x4_50", marker_id=0, size_m=0.08)
 DISC = MarkerConfig(kind="disc", size_m=0.06)
 APRILTAG = MarkerConfig(kind="aruco", dictionary="apriltag_36h11", marker_id=3, size_m=0.08)
+REPO = Path(__file__).resolve().parents[2]
 POSE = (0.12, -0.08, 0.7)
 AWAY = (50.0, 50.0, 0.0)
 
@@ -116,3 +120,21 @@ def test_clutter_is_never_the_robot(seed):
         cam = SyntheticCamera(RenderConfig(marker=marker, clutter=40, seed=seed, supersample=2))
         assert isinstance(Tracker(TrackerConfig(marker=marker)).track(
             cam.render(AWAY, frame_index=seed).image), Missing)
+
+
+
+@pytest.mark.parametrize("name,kind", [("tracker_aruco.yaml", "aruco"),
+                                       ("tracker_disc.yaml", "disc")])
+def test_example_configs_load(name, kind):
+    config = load_tracker(REPO / "configs" / name)
+    assert config.marker.kind == kind
+
+
+def test_bad_tracker_configs_name_the_file_and_key(tmp_path):
+    path = tmp_path / "t.yaml"
+    path.write_text("tracker:\n  marker:\n    dictionary: 3x3_9\n")
+    with pytest.raises(ConfigError, match=r"t.yaml: tracker: unknown fiducial dictionary"):
+        load_tracker(path)
+    path.write_text("tracker:\n  roi_half_px: -3\n")
+    with pytest.raises(ConfigError, match=r"tracker: roi_half_px: expected a number >= 0"):
+        load_tracker(path)
