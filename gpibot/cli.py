@@ -47,9 +47,10 @@ cli.add_command(fake_robot_command)
 from gpibot.vision.commands import calibrate  # noqa: E402
 
 cli.add_command(calibrate)
-from gpibot.bench.cli import run_command  # noqa: E402
+from gpibot.bench.cli import bench_command, run_command  # noqa: E402
 
 cli.add_command(run_command)
+cli.add_command(bench_command)
 from gpibot.replay.cli import replay_command  # noqa: E402
 
 cli.add_command(replay_command)

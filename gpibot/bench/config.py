@@ -98,6 +98,13 @@ class SimBenchConfig:
     marker_supersample: int = field(default=2, metadata=bounds(
         ge=1, le=32, doc="antialiasing inside the robot's footprint: 2 renders a 352x288 "
                          "frame in ~20 ms with sub-millimetre tracking; 8 takes ~100 ms"))
+    corner_refinement: str = field(default="contour", metadata=bounds(
+        choices=("edge", "none", "subpix", "contour", "apriltag"),
+        doc="tracker corner refinement on the synthetic frames (when camera.tracker is "
+            "empty): contour measures 0.26 mm mean error in ~0.2 ms here, edge 0.31 mm in "
+            "~0.9 ms (docs/bench.md)"))
+    roi_half_px: int = field(default=24, metadata=bounds(
+        ge=0, doc="tracker search window half-size around the prediction (px)"))
     firmware: Firmware = field(default_factory=Firmware)
     faults: Faults = field(default_factory=Faults)
 

@@ -55,8 +55,9 @@ from gpibot.log import schemas as topics
 from gpibot.log.writer import SessionWriter
 from gpibot.vision.calibration import load_floor
 from gpibot.vision.camera import DeviceSource, FrameSource, open_source
+from gpibot.vision.marker import MarkerConfig
 from gpibot.vision.pipeline import VisionMeasurer
-from gpibot.vision.tracker import TrackerConfig
+from gpibot.vision.tracker import FiducialSettings, TrackerConfig
 
 Clock = Callable[[], float]
 
@@ -216,7 +217,7 @@ class _Loop:
             floor = SimBench.floor(source)  # type: ignore[arg-type]
             marker = source.camera.config.marker  # type: ignore[attr-defined]
             tracker = (load(TrackerConfig, cam.tracker, "tracker") if cam.tracker
-                       else TrackerConfig(marker=marker))
+                       else sim_tracker(cfg, marker))
         else:
             source = open_source(cam.source, width=cam.width, height=cam.height, fps=cam.fps,
                                  clock=self.clock)
@@ -427,6 +428,12 @@ class _Loop:
                          f"error {err} ({m.error_source})  rtt "
                          f"{'--' if rtt is None else f'{rtt:.0f} ms'}  lost "
                          f"{s.frames_lost}  dropped {self.source.stats.dropped + m.skipped}")
+
+
+def sim_tracker(cfg: RunConfig, marker: MarkerConfig) -> TrackerConfig:
+    """The tracker for the synthetic camera: its own marker, the bench's refinement."""
+    return TrackerConfig(marker=marker, roi_half_px=cfg.sim.roi_half_px,
+                         fiducial=FiducialSettings(corner_refinement=cfg.sim.corner_refinement))
 
 
 def _measurement(k: int, m: Any) -> dict[str, Any]:

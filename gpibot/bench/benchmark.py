@@ -1,0 +1,249 @@
+"""`gpibot bench`: host time per frame by stage, and replay throughput.
+
+Frames come from the synthetic camera filming a robot that follows the reference exactly,
+pre-rendered so that rendering is not timed. Each frame then goes through the loop's own
+`FrameProcessor` (tracker, observer and controller, link), on a clock that is the frame's
+simulated arrival time plus the real time spent since, so the controller sees a session at
+30 fps and every stage is timed as it runs in `gpibot run`:
+
+- decode: JPEG decoding of the frame, as a USB camera's MJPG stream costs (before the frame
+  is available, so not part of host time);
+- track: marker detection and the floor mapping (`VisionMeasurer.measure`);
+- control: observer and controller step;
+- send: encoding the command frame and writing it to a pseudo-terminal, as the link thread
+  does on a serial port;
+- log: queueing the frame's log records (serialised on the log thread);
+- host: frame available -> command written (track + control + send).
+
+Replay throughput is `gpibot replay`'s controller loop over a logged session of
+`replay_frames` frames, written to and read back from an MCAP file.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import pty
+import tempfile
+import time
+import tty
+from collections.abc import Callable
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import yaml
+
+from gpibot.bench.config import RunConfig
+from gpibot.bench.session import command_payload, sim_tracker
+from gpibot.bench.step import FrameProcessor, quantise
+from gpibot.config import to_dict
+from gpibot.control.unicycle import UnicycleController
+from gpibot.link import protocol as p
+from gpibot.log import schemas as topics
+from gpibot.log.reader import read_session
+from gpibot.log.writer import SessionWriter
+from gpibot.replay.rerun import replay
+from gpibot.vision.calibration import FloorCalibration
+from gpibot.vision.camera import Frame
+from gpibot.vision.pipeline import VisionMeasurer
+from gpibot.vision.render import RenderConfig, SyntheticCamera
+
+STAGES = ("decode", "track", "control", "send", "log", "host")
+
+
+class _ArrivalClock:
+    """Simulated arrival time of the current frame plus the real time elapsed since (s)."""
+
+    def __init__(self) -> None:
+        self._base, self._t0 = 0.0, time.perf_counter()
+
+    def arrive(self, t: float) -> None:
+        """A frame arrives at simulated time `t`; if the host is still busy with the last
+        one (its simulated time is later), it is handled when the host is free, as live."""
+        self._base, self._t0 = max(t, self()), time.perf_counter()
+
+    def __call__(self) -> float:
+        return self._base + (time.perf_counter() - self._t0)
+
+
+def _poses(cfg: RunConfig, times: np.ndarray) -> np.ndarray:
+    """A robot on the reference: (K, 3) x, y (m) and heading (rad) along the velocity."""
+    traj = cfg.trajectory.build()
+    d = traj.derivatives(times, 1)
+    heading = np.arctan2(d[:, 1, 1], d[:, 0, 1])
+    still = np.hypot(d[:, 0, 1], d[:, 1, 1]) < 1e-6
+    heading[still] = traj.start_pose()[2]
+    return np.column_stack([d[:, 0, 0], d[:, 1, 0], np.unwrap(heading)])
+
+
+def _stats(values_s: list[float]) -> dict[str, float]:
+    v = np.asarray(values_s) * 1e3
+    return {"median_ms": float(np.median(v)), "p99_ms": float(np.percentile(v, 99)),
+            "mean_ms": float(np.mean(v)), "max_ms": float(np.max(v))}
+
+
+def bench_size(cfg: RunConfig, width: int, height: int, frames: int, seed: int = 0,
+               progress: Callable[[str], None] = lambda msg: None) -> dict[str, Any]:
+    """Per-stage host times (ms: median, p99, mean, max) for `frames` frames at width x height."""
+    fps = cfg.camera.fps
+    render = RenderConfig(width=width, height=height, fps=fps,
+                          field_of_view_m=cfg.sim.field_of_view_m, camera_xy_m=cfg.sim.camera_xy_m,
+                          marker_supersample=cfg.sim.marker_supersample, supersample=1,
+                          seed=seed)
+    progress(f"rendering {frames} frames at {width}x{height} ...")
+    camera = SyntheticCamera(render)
+    rng = np.random.default_rng(seed)
+    exposure = np.arange(frames) / fps + rng.normal(0.0, 0.002, frames)
+    exposure = np.maximum.accumulate(np.maximum(exposure, 0.0))
+    poses = _poses(cfg, exposure)
+    images = [camera.render(tuple(poses[k]), exposure[k], frame_index=k).image
+              for k in range(frames)]
+    jpegs = [cv2.imencode(".jpg", im, [cv2.IMWRITE_JPEG_QUALITY, 90])[1] for im in images]
+
+    progress(f"timing {frames} frames at {width}x{height} ...")
+    clock = _ArrivalClock()
+    master, slave = pty.openpty()
+    tty.setraw(master)
+    tty.setraw(slave)  # as pyserial configures a real port: no echo, no line discipline
+    os.set_blocking(master, False)
+    seq = [0]
+
+    def send(left: int, right: int, frame: int) -> None:
+        seq[0] = p.next_seq(seq[0])
+        os.write(slave, p.encode_command(p.Command(seq[0], left, right, 0)))
+
+    measurer = VisionMeasurer(FloorCalibration(camera.intrinsics, camera.pose),
+                              sim_tracker(cfg, render.marker))
+    controller = UnicycleController(cfg.controller, cfg.trajectory.build())
+    proc = FrameProcessor(measurer, controller, send, clock, quantum=cfg.time_quantum_s,
+                          camera_latency_s=0.0, max_age_s=cfg.camera.max_age_s)
+    proc.go(0.0)
+    times: dict[str, list[float]] = {s: [] for s in STAGES}
+    found = 0
+    with tempfile.TemporaryDirectory() as tmp:
+        log = SessionWriter(Path(tmp) / "bench.mcap", clock=clock)
+        try:
+            for k in range(frames):
+                t0 = time.perf_counter()
+                image = cv2.imdecode(jpegs[k], cv2.IMREAD_COLOR)
+                times["decode"].append(time.perf_counter() - t0)
+                frame = Frame(image, float(exposure[k]), k, tuple(poses[k]))
+                clock.arrive(float(exposure[k]) + cfg.sim.frame_delay_s)
+                step = proc.process(frame, clock())
+                t_log = time.perf_counter()
+                log.write(topics.FRAME, step.t_sent, {"frame": k})
+                log.write(topics.CONTROL_INPUT, step.t_sent, {"frame": k, "t_ctrl": step.t_ctrl})
+                log.write(topics.COMMAND, step.t_sent, command_payload(k, step.command))
+                log.write(topics.MEASUREMENT, step.t_sent, {"frame": k})
+                log.write(topics.ESTIMATE, step.t_sent, {"frame": k})
+                log.write(topics.REFERENCE, step.t_sent, {"frame": k})
+                times["log"].append(time.perf_counter() - t_log)
+                times["track"].append(step.t_tracked - step.t_start)
+                times["control"].append(step.t_controlled - step.t_tracked)
+                times["send"].append(step.t_sent - step.t_controlled)
+                times["host"].append(step.host_s)
+                found += step.measurement.found
+                with contextlib.suppress(BlockingIOError):
+                    os.read(master, 4096)  # keep the pty's buffer from filling
+        finally:
+            log.close()
+            os.close(master)
+            os.close(slave)
+    return {"width": width, "height": height, "frames": frames, "tracked": found,
+            **{s: _stats(v) for s, v in times.items()}}
+
+
+def bench_replay(cfg: RunConfig, frames: int, seed: int = 0) -> dict[str, Any]:
+    """Replay throughput over a logged session of `frames` steps (frames/s)."""
+    rng = np.random.default_rng(seed)
+    fps, q = cfg.camera.fps, cfg.time_quantum_s
+    t = np.maximum.accumulate(np.arange(frames) / fps + rng.normal(0.0, 0.002, frames))
+    t = np.maximum(t, 0.0)
+    age = 0.04 + np.abs(rng.normal(0.0, 0.005, frames))
+    pos = _poses(cfg, t - age)[:, :2] + rng.normal(0.0, 0.001, (frames, 2))
+    lost = rng.random(frames) < 0.01
+    lost[0] = False
+    controller = UnicycleController(cfg.controller, cfg.trajectory.build())
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "replay.mcap"
+        with SessionWriter(path) as log:
+            log.attach("config.yaml", yaml.safe_dump(to_dict(cfg)).encode())
+            for k in range(frames):
+                tc, a = quantise(float(t[k]), q), quantise(float(age[k]), q)
+                xy = None if lost[k] else [float(pos[k, 0]), float(pos[k, 1])]
+                cmd = controller.step(tc, None if xy is None else np.array(xy), a)
+                log.write(topics.CONTROL_INPUT, tc, {"frame": k, "t_ctrl": tc, "xy": xy,
+                                                     "age": a, "late": False})
+                log.write(topics.COMMAND, tc, command_payload(k, cmd))
+        t0 = time.perf_counter()
+        session = read_session(path, topics={topics.CONTROL_INPUT, topics.COMMAND})
+        result = replay(session)
+        total = time.perf_counter() - t0
+    return {"frames": frames, "frames_per_s": result.frames / result.elapsed_s,
+            "frames_per_s_with_reading": result.frames / total,
+            "max_command_diff": result.max_command_diff,
+            "hour_at_30fps_s": 30 * 3600 / (result.frames / total)}
+
+
+def benchmark(cfg: RunConfig | None = None, sizes: tuple[tuple[int, int], ...] = ((352, 288),
+              (1280, 720)), frames: int = 300, replay_frames: int = 20_000, seed: int = 0,
+              progress: Callable[[str], None] = lambda msg: None) -> dict[str, Any]:
+    """The whole benchmark: one entry per size, and the replay throughput."""
+    cfg = cfg or RunConfig()
+    cfg = replace(cfg, log=replace(cfg.log, path=""))
+    out: dict[str, Any] = {"sizes": [bench_size(cfg, w, h, frames, seed, progress)
+                                     for w, h in sizes]}
+    progress(f"replaying {replay_frames} frames ...")
+    out["replay"] = bench_replay(cfg, replay_frames, seed)
+    host = out["sizes"][0]["host"]
+    out["targets"] = {
+        "host_median_ms_le_1": host["median_ms"] <= 1.0,
+        "host_p99_ms_le_3": host["p99_ms"] <= 3.0,
+        "replay_ge_20000_frames_per_s": out["replay"]["frames_per_s"] >= 20_000,
+        "at": f"{sizes[0][0]}x{sizes[0][1]}",
+    }
+    out["cpu"] = _cpu()
+    return out
+
+
+def _cpu() -> str:
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    return f"{line.split(':', 1)[1].strip()} ({os.cpu_count()} CPUs)"
+    except OSError:
+        pass
+    return f"{os.cpu_count()} CPUs"
+
+
+def table(result: dict[str, Any]) -> str:
+    """The benchmark as a text table (ms: median / p99)."""
+    labels = [f"{s['width']}x{s['height']}" for s in result["sizes"]]
+    head = f"{'stage':<9}" + "".join(f"{label:>22}" for label in labels)
+    lines = [f"host time per frame, ms (median / p99), {result['cpu']}", head]
+    for stage in STAGES:
+        row = f"{stage:<9}"
+        for s in result["sizes"]:
+            st = s[stage]
+            row += f"{st['median_ms']:>12.3f} /{st['p99_ms']:>8.3f}"
+        lines.append(row)
+    r = result["replay"]
+    lines.append(f"replay: {r['frames_per_s']:,.0f} frames/s (control only), "
+                 f"{r['frames_per_s_with_reading']:,.0f} frames/s with reading the log; "
+                 f"an hour at 30 fps in {r['hour_at_30fps_s']:.0f} s")
+    lines.append("targets: " + ", ".join(f"{k} {'met' if v else 'MISSED'}"
+                                         for k, v in result["targets"].items() if k != "at"))
+    return "\n".join(lines)
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """"352x288" -> (352, 288)."""
+    w, sep, h = text.lower().partition("x")
+    if not sep or not w.isdigit() or not h.isdigit() or math.prod((int(w), int(h))) == 0:
+        raise ValueError(f"expected WIDTHxHEIGHT such as 352x288, got {text!r}")
+    return int(w), int(h)
