@@ -17,6 +17,7 @@ measured after a settling time that every result states.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -191,8 +192,16 @@ def prepare(scenario: BoeBotScenario) -> tuple[Trajectory, Feasibility]:
     return trajectory, check_feasible(trajectory, scenario.controller.limits(scenario.arena_m))
 
 
-def simulate(scenario: BoeBotScenario, seed: int = 0) -> BoeBotRun:
-    """Run the closed loop of section 4 once. Same scenario and seed, same run, bit for bit."""
+def simulate(scenario: BoeBotScenario, seed: int = 0,
+             vision: Callable[[float, tuple[float, float, float]], np.ndarray | None]
+             | None = None) -> BoeBotRun:
+    """Run the closed loop of section 4 once. Same scenario and seed, same run, bit for bit.
+
+    `vision`, if given, measures each exposed frame instead of the camera's noise model:
+    called with the exposure time (s) and the true pose, it returns the measured axle
+    midpoint (m) or None for a frame it could not read (gpibot.vision.simbench renders the
+    frame and runs the real tracker).
+    """
     trajectory, feasibility = prepare(scenario)
     duration = scenario.horizon(trajectory)
     x0, y0, th0 = trajectory.start_pose()
@@ -218,12 +227,12 @@ def simulate(scenario: BoeBotScenario, seed: int = 0) -> BoeBotRun:
     for t, kind, k in events:
         robot.advance(max(t - robot.t, 0.0))  # events may tie to within rounding
         if kind == 0:
-            shots[k] = camera.measure(robot.pose)
+            shots[k] = camera.measure(robot.pose) if vision is None else vision(t, robot.pose)
         elif kind == 2:
             robot.apply_pulses(*pulses)
         else:
             shot = shots.pop(k)
-            meas = None if frames.dropped[k] else shot
+            meas = None if frames.dropped[k] and vision is None else shot
             age = t - frames.exposed[k] if scenario.pass_age else None
             cmd = ctrl.step(t, meas, age)
             pulses = cmd.pulses

@@ -12,6 +12,7 @@ from gpibot.control.unicycle import paper_design
 from gpibot.jsonout import dumps
 from gpibot.sims import boebot as bench
 from gpibot.sims.boebot import TRAJECTORIES, BoeBotRun, BoeBotScenario
+from gpibot.vision.simbench import RenderedTracker
 
 
 @click.command("boebot")
@@ -37,13 +38,17 @@ from gpibot.sims.boebot import TRAJECTORIES, BoeBotRun, BoeBotScenario
                    "|v_hat| in the gain matrix, no latency prediction.")
 @click.option("--compare-injection", is_flag=True,
               help="Run the integral and the plain observer on the same noise (Fig. 8).")
+@click.option("--vision", type=click.Choice(["aruco", "apriltag", "disc"]), is_flag=False,
+              flag_value="aruco", default=None,
+              help="Measure from rendered 352x288 frames through the real tracker and floor "
+                   "calibration (marker kind; default aruco) instead of the noise model.")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object on stdout.")
 @click.option("--plot", "plot_path", type=click.Path(dir_okay=False, path_type=Path),
               help="Write a PNG: path and reference, errors, wheel commands (Figs. 6-8).")
 def boebot(config_path: Path | None, overrides: tuple[str, ...], trajectory: str | None,
            fps: float | None, latency: float | None, noise_px: float | None,
            duration: float | None, seed: int, paper: bool, compare_injection: bool,
-           as_json: bool, plot_path: Path | None) -> None:
+           vision: str | None, as_json: bool, plot_path: Path | None) -> None:
     """Boe-Bot: the flat GPI controller of section 4 on a simulated robot and camera."""
     scenario = config.load(BoeBotScenario, config_path) if config_path else BoeBotScenario()
     for item in overrides:
@@ -62,13 +67,16 @@ def boebot(config_path: Path | None, overrides: tuple[str, ...], trajectory: str
              "m_per_px": scenario.camera.m_per_px, "seed": seed,
              "design": "paper" if paper else "default",
              "observer": scenario.controller.observer.injection,
-             "reference_margin": feasibility.margin}
+             "reference_margin": feasibility.margin, "vision": vision}
+    if vision and compare_injection:
+        raise click.UsageError("--vision runs one observer; drop --compare-injection")
     if compare_injection:
         runs = bench.compare_injection(scenario, seed)
         report = {**head, **bench.injection_summary(runs)}
         report.pop("observer")
     else:
-        runs = {scenario.controller.observer.injection: bench.simulate(scenario, seed)}
+        eyes = RenderedTracker(scenario.arena_m, vision, seed=seed) if vision else None
+        runs = {scenario.controller.observer.injection: bench.simulate(scenario, seed, eyes)}
         report = {**head, **next(iter(runs.values())).metrics()}
     if plot_path:
         plot(runs, scenario, plot_path)

@@ -39,7 +39,7 @@ import numpy as np
 
 from gpibot.config import ConfigError, replace_path
 from gpibot.errors import GpibotError
-from gpibot.vision.render import Pose, RenderConfig, SyntheticCamera
+from gpibot.vision.render import OUT_OF_VIEW, Pose, RenderConfig, SyntheticCamera
 
 Clock = Callable[[], float]
 """A source of time in seconds."""
@@ -393,8 +393,7 @@ def circle_poses(radius_m: float = 0.3, speed_m_s: float = 0.12) -> PoseProvider
 
 
 def _nowhere(t: float) -> Pose:
-    # Far outside any view: the scene renders as an empty floor.
-    return (1e3, 1e3, 0.0)
+    return OUT_OF_VIEW
 
 
 class SimSource(FrameSource):

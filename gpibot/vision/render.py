@@ -39,6 +39,9 @@ from gpibot.vision.marker import (
 Pose = tuple[float, float, float]
 """A planar robot pose (x m, y m, theta rad) in the floor frame."""
 
+OUT_OF_VIEW: Pose = (1e3, 1e3, 0.0)
+"""A robot pose far outside any view: renders an empty floor."""
+
 _WHITE = 235.0
 _CHUNK = 1 << 18  # samples per ray-casting batch: bounds memory at 1280x720 x 16
 
@@ -320,6 +323,8 @@ class SyntheticCamera:
                          for a in np.linspace(0, 2 * math.pi, 16, endpoint=False)])
         px = plane_to_pixels(self._robot_to_floor(pose, ring), self.intrinsics, self.pose,
                              m.height_m)
+        if not np.isfinite(px).all():
+            return
         t = _TILE
         tx0 = max(int(np.floor(px[:, 0].min())) - 2, 0) // t
         ty0 = max(int(np.floor(px[:, 1].min())) - 2, 0) // t

@@ -1,0 +1,80 @@
+"""The simulated bench's eyes: measurements of a simulated robot taken the way the real bench
+takes them, by rendering an overhead frame and running the real tracker and calibration.
+
+`gpibot sim boebot --vision` uses `RenderedTracker` instead of the plant's noise model, so
+the controller sees the real measurement errors: quantisation, blur, noise, distortion
+residuals, the marker's parallax correction, and frames the tracker cannot read.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from gpibot.vision.calibration import (
+    Board,
+    FloorCalibration,
+    calibrate_floor,
+    floor_points_from_chessboard,
+)
+from gpibot.vision.camera import Frame
+from gpibot.vision.marker import MarkerConfig
+from gpibot.vision.pipeline import Measurement, VisionMeasurer
+from gpibot.vision.render import OUT_OF_VIEW, FloorBoard, Pose, RenderConfig, SyntheticCamera
+from gpibot.vision.tracker import TrackerConfig
+
+MARKERS = {
+    "aruco": MarkerConfig(kind="aruco", dictionary="4x4_50", size_m=0.1),
+    "apriltag": MarkerConfig(kind="aruco", dictionary="apriltag_36h11", size_m=0.1),
+    "disc": MarkerConfig(kind="disc", size_m=0.06),
+}
+"""The marker kinds `--vision` offers, as mounted on the simulated Boe-Bot."""
+
+
+def arena_scene(arena_m: tuple[float, float, float, float], marker: MarkerConfig, *,
+                width: int = 352, height: int = 288, seed: int = 0,
+                margin_m: float = 0.1) -> RenderConfig:
+    """A camera centred over the arena (x_min, x_max, y_min, y_max; m), high enough that the
+    whole arena plus `margin_m` on each side is in view."""
+    x0, x1, y0, y1 = arena_m
+    fov = max(x1 - x0, (y1 - y0) * width / height) + 2 * margin_m
+    return RenderConfig(width=width, height=height, field_of_view_m=fov,
+                        camera_xy_m=((x0 + x1) / 2, (y0 + y1) / 2), marker=marker, seed=seed)
+
+
+def calibrate_scene_floor(scene: RenderConfig, squares: tuple[int, int] = (9, 6)) -> \
+        FloorCalibration:
+    """The floor calibration a user would make of `scene`: a chessboard laid at the centre of
+    the view, photographed with no robot in the way, with the camera's true intrinsics."""
+    cols, rows = squares
+    square = scene.field_of_view_m / 18
+    cx, cy = scene.camera_xy_m
+    origin = (cx - (cols - 1) * square / 2, cy - (rows - 1) * square / 2)
+    board = SyntheticCamera(replace(scene, board=FloorBoard(cols, rows, square, origin),
+                                    clutter=0))
+    image = board.render(OUT_OF_VIEW).image
+    pix, flo = floor_points_from_chessboard(image, Board(cols, rows, square), board.intrinsics,
+                                            (origin[0], origin[1], 0.0))
+    return calibrate_floor(pix, flo, board.intrinsics)
+
+
+class RenderedTracker:
+    """Call with (t s, true pose (x m, y m, theta rad)): returns the measured axle midpoint
+    (m), shape (2,), or None when the tracker reports the frame missing."""
+
+    def __init__(self, arena_m: tuple[float, float, float, float], marker: str = "aruco", *,
+                 seed: int = 0, width: int = 352, height: int = 288) -> None:
+        self.scene = arena_scene(arena_m, MARKERS[marker], width=width, height=height,
+                                 seed=seed)
+        self.camera = SyntheticCamera(self.scene)
+        self.measurer = VisionMeasurer(calibrate_scene_floor(self.scene),
+                                       TrackerConfig(marker=self.scene.marker))
+        self.frames = 0
+        self.last: Measurement | None = None
+
+    def __call__(self, t: float, pose: Pose) -> np.ndarray | None:
+        shot = self.camera.render(pose, t, frame_index=self.frames)
+        self.last = self.measurer.measure(Frame(shot.image, t, self.frames, shot.pose))
+        self.frames += 1
+        return np.array(self.last.xy_m) if self.last.xy_m is not None else None

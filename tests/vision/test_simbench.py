@@ -1,0 +1,46 @@
+"""The simulated bench with vision in the loop: rendered frames through the real tracker."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from gpibot.cli import cli
+from gpibot.vision.geometry import plane_to_pixels
+from gpibot.vision.simbench import MARKERS, RenderedTracker, arena_scene, calibrate_scene_floor
+
+
+@pytest.mark.parametrize("marker", ["aruco", "disc"])
+def test_rendered_tracker_measures_the_true_pose(marker):
+    eyes = RenderedTracker((0.0, 1.5, 0.0, 1.5), marker)
+    for k in range(10):
+        pose = (0.75 + 0.6 * math.cos(k), 0.75 + 0.55 * math.sin(2 * k), 0.3 * k)
+        xy = eyes(k / 30, pose)
+        assert xy is not None, eyes.last.reason
+        assert math.dist(xy, pose[:2]) < 0.003
+    out = eyes(10 / 30, (5.0, 5.0, 0.0))
+    assert out is None and eyes.last.reason.startswith("no ")
+
+
+def test_the_whole_arena_is_in_view_and_the_floor_calibrates():
+    scene = arena_scene((0.0, 1.5, 0.0, 1.5), MARKERS["aruco"])
+    floor = calibrate_scene_floor(scene)
+    assert floor.residual_rms_mm < 1.0
+    corners = np.array([(0.0, 0.0), (1.5, 0.0), (1.5, 1.5), (0.0, 1.5)])
+    px = plane_to_pixels(corners, floor.camera, floor.pose)
+    assert (px > 0).all() and (px[:, 0] < 352).all() and (px[:, 1] < 288).all()
+
+
+def test_sim_boebot_with_vision():
+    result = CliRunner().invoke(cli, ["sim", "boebot", "--vision", "--duration", "2",
+                                      "--set", "settle_s=0.5", "--json"])
+    assert result.exit_code == 0, result.output
+    report = json.loads(result.stdout)
+    assert report["vision"] == "aruco"
+    assert report["frames"] > 50 and report["frames_dropped"] <= 2
+    assert report["bounded"]
+    assert math.isfinite(report["tracking_error_mm"]["mean"])
