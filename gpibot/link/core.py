@@ -166,7 +166,10 @@ class LinkCore:
         """Start (or restart) the HELLO handshake; `version` is set when the V reply arrives."""
         self.version = None
         self._mode = "hello"
-        self._answer_at = t
+        # HELLO goes out at the Stamp's next reply, when it listens (on the programming port
+        # anything else would collide with the reply), or after resend_s if none is heard.
+        self._answer_at = math.inf
+        self._last_tx = t
 
     def connection_lost(self, t: float) -> None:
         """The port went away: forget the partial input and the frames in flight."""
@@ -201,7 +204,7 @@ class LinkCore:
         self._expire(t)
         if self._mode == "idle":
             return b""
-        if t < self._answer_at and t - self._last_tx < self.config.resend_s:
+        if t < self._answer_at and t < self._last_tx + self.config.resend_s:
             return b""
         self._answer_at = math.inf
         self._last_tx = t

@@ -8,6 +8,7 @@ simulated bench runs faster than real time and every run is reproducible.
 from __future__ import annotations
 
 import math
+from collections import deque
 from typing import Any
 
 from gpibot.errors import GpibotError
@@ -28,6 +29,7 @@ class SimLink:
         self.max_step_s = max_step_s
         self.now = start
         self.silent = False  # True: the host writes nothing (to exercise the watchdog)
+        self._inflight: deque[tuple[float, int]] = deque()  # robot -> host: (arrival, byte)
 
     def advance(self, t_end: float) -> None:
         """Run host and robot up to time `t_end` (s)."""
@@ -35,17 +37,21 @@ class SimLink:
             candidates = [t_end, self.now + self.max_step_s, self.core.next_deadline()]
             due = self.bot.next_output_time()
             if due is not None:
-                candidates.append(due + self.latency_s)
+                candidates.append(due)
+            if self._inflight:
+                candidates.append(self._inflight[0][0])
             t = max(self.now, min(candidates))
             self.now = t
-            arrived = self.bot.run_until(t - self.latency_s)
+            for when, b in self.bot.run_until(t):
+                self._inflight.append((when + self.latency_s, b))
+            arrived = bytearray()
+            while self._inflight and self._inflight[0][0] <= t:
+                arrived.append(self._inflight.popleft()[1])
             if arrived:
-                self.core.receive(bytes(b for _, b in arrived), t)
+                self.core.receive(bytes(arrived), t)
             out = self.core.poll(t)
             if out and not self.silent:
                 self.bot.receive(out, t + self.latency_s)
-            if t == t_end:
-                break
 
     def handshake(self, timeout_s: float = 2.0) -> int:
         """Handshake in simulated time; returns the firmware's protocol version."""
@@ -80,4 +86,5 @@ class SimLink:
     def next_event(self) -> float:
         """When something is next due, for callers that want to step event by event."""
         due = self.bot.next_output_time()
-        return min(self.core.next_deadline(), math.inf if due is None else due + self.latency_s)
+        arrival = self._inflight[0][0] if self._inflight else math.inf
+        return min(self.core.next_deadline(), arrival, math.inf if due is None else due)

@@ -1,0 +1,195 @@
+"""The fake robot behaves like gpibot.bs2 on a Stamp, in simulated time (no wall clock)."""
+
+from __future__ import annotations
+
+import itertools
+import statistics
+
+import pytest
+
+from gpibot.link import protocol as p
+from gpibot.link.core import LinkConfig
+from gpibot.link.fakebot import FakeBot, Faults, Firmware
+from gpibot.link.sim import SimLink
+
+
+class Wheels:
+    """A minimal plant: integrates how far each servo was driven, in pulse-units * loops."""
+
+    def __init__(self) -> None:
+        self.calls: list[tuple[int, int]] = []
+
+    def apply_pulses(self, left: int, right: int) -> None:
+        self.calls.append((left, right))
+
+
+def linked(**kwargs) -> SimLink:
+    link = SimLink(FakeBot(**kwargs))
+    assert link.handshake() == p.VERSION
+    return link
+
+
+def raw_command(seq: int, left_byte: int, right_byte: int, flags: int = 0) -> bytes:
+    """A command frame with arbitrary bytes (the encoder refuses out-of-range pulses)."""
+    return p._seal([p.SYNC, p.TYPE_COMMAND, seq, left_byte, right_byte, flags])
+
+
+def test_boots_stopped_and_reports_boot() -> None:
+    bot = FakeBot(firmware=Firmware(trim_left=3, trim_right=-4))
+    out = bot.run_until(0.2)
+    replies = p.Decoder().feed(bytes(b for _, b in out))
+    assert replies and all(isinstance(r, p.Status) and r.boot and r.stopped for r in replies)
+    assert all(r.outcome == p.OUT_TIMEOUT for r in replies)
+    assert {(x.left, x.right) for x in bot.pulses} == {(753, 746)}  # stop, trimmed
+
+
+def test_lock_step_rhythm_at_9600_baud() -> None:
+    link = linked()
+    link.core.reset_stats()
+    t0 = link.now
+    for k in range(100):
+        link.send(850, 650, frame_id=k)
+        link.advance(link.now + 0.02)
+    fps = link.stats.frames_acked / (link.now - t0)
+    periods = [b.t - a.t for a, b in zip(link.bot.pulses, list(link.bot.pulses)[1:],
+                                          strict=False)][-50:]
+    rtt = statistics.median(link.stats.rtt_s)
+    # docs/protocol.md section 4.1: ~22.6 ms + turnaround per loop, one frame per loop.
+    assert 0.021 < statistics.median(periods) < 0.026
+    assert 38 < fps < 47
+    assert 0.020 < rtt < 0.026
+    assert link.stats.frames_lost == 0 and link.bot.counters.timeouts <= 1
+    assert link.bot.pulses[-1].left == 850 and link.bot.pulses[-1].right == 650
+
+
+def test_bytes_sent_while_the_stamp_is_busy_are_lost() -> None:
+    bot = FakeBot()
+    bot.run_until(0.0)
+    # The first reply takes ~7 ms to send; a frame sent during it is not heard at all.
+    bot.receive(raw_command(1, 200, 0), 0.002)
+    bot.run_until(0.3)
+    assert bot.counters.bytes_lost_busy > 0
+    assert bot.counters.applied == 0
+
+
+def test_serin_timeout_restarts_on_every_byte() -> None:
+    bot = FakeBot()
+    bot.run_until(0.01)
+    loops = bot.counters.loops
+    t = 0.01
+    while t < 0.5:  # 0x00 never matches the sync: SERIN waits as long as bytes come
+        bot.receive(b"\x00", t)
+        t += 0.01
+        bot.run_until(t)
+    assert bot.counters.loops == loops
+    assert not [x for x in bot.pulses if 0.02 < x.t < 0.5]  # no pulses: servos unpowered
+
+
+def test_watchdog_stops_after_documented_silence() -> None:
+    link = linked()
+    for _ in range(20):
+        link.send(850, 650)
+        link.advance(link.now + 0.02)
+    assert link.bot.pulses[-1].left == 850
+    last = link.bot.applied[-1].t
+    link.silent = True
+    link.advance(link.now + 1.0)
+    stop = next(x.t for x in link.bot.pulses if x.t > last and x.left == 750)
+    silence = stop - last
+    # 8 silent loops of ~42 ms (docs/protocol.md section 5).
+    assert 0.30 < silence < 0.38
+    assert link.bot.stopped and link.bot.counters.watchdog_stops == 1
+    assert link.robot.stopped
+
+
+def test_clamping_and_rejections() -> None:
+    bot = FakeBot()
+    decoder = p.Decoder()
+
+    now = 0.0
+
+    def next_reply() -> tuple[float, p.Frame]:
+        nonlocal now
+        while True:
+            now += 0.0005
+            for when, b in bot.run_until(now):
+                for frame in decoder.feed(bytes([b])):
+                    return when, frame
+
+    def exchange(frame: bytes) -> p.Status:
+        """Answer the Stamp's next ready 1 ms late, as a host would; return its verdict."""
+        ready, _ = next_reply()
+        bot.receive(frame, ready + 0.001)
+        _, verdict = next_reply()
+        assert isinstance(verdict, p.Status)
+        return verdict
+
+    exchange(raw_command(10, 100, 100))  # boot: any seq is accepted
+    st = exchange(raw_command(11, 250, 0))
+    assert st.outcome == p.OUT_APPLIED and st.clamped and st.seq == 11
+    assert bot.applied[-1].left == p.PULSE_MAX
+    bad = bytearray(raw_command(12, 100, 100))
+    bad[-1] ^= 0x10
+    assert exchange(bytes(bad)).outcome == p.OUT_BAD_CHECK
+    assert exchange(raw_command(11, 100, 100)).outcome == p.OUT_STALE  # not newer
+    assert exchange(raw_command(11 + 64, 100, 100)).outcome == p.OUT_STALE  # too far ahead
+    assert exchange(raw_command(12, 100, 100, flags=0x02)).outcome == p.OUT_BAD_FLAGS
+    st = exchange(raw_command(12, 100, 100))
+    assert st.outcome == p.OUT_APPLIED and not st.clamped
+    assert [a.seq for a in bot.applied] == [10, 11, 12]
+
+
+def test_pulses_reach_the_plant_every_loop_with_trim() -> None:
+    wheels = Wheels()
+    link = SimLink(FakeBot(plant=wheels, firmware=Firmware(trim_left=5, trim_right=-5)))
+    link.handshake()
+    link.send(800, 700)
+    link.advance(link.now + 0.5)
+    assert len(wheels.calls) == len(link.bot.pulses) > 15
+    assert wheels.calls[-1] == (805, 695)
+    assert all(a.left == 800 for a in list(link.bot.applied)[-5:])
+
+
+@pytest.mark.parametrize("faults", [Faults(seed=1, corrupt=0.01), Faults(seed=2, drop=0.01),
+                                    Faults(seed=3, corrupt=0.005, drop=0.005, delay_s=0.003)])
+def test_faults_never_apply_a_command_twice_or_out_of_order(faults: Faults) -> None:
+    link = SimLink(FakeBot(faults=faults))
+    link.handshake(timeout_s=5.0)
+    sent = []
+    for k in range(300):
+        left = p.PULSE_MIN + (k * 7) % 201
+        link.send(left, p.PULSE_STOP, frame_id=k)
+        sent.append(left)
+        link.advance(link.now + 0.02)
+    applied = list(link.bot.applied)
+    seqs = [a.seq for a in applied]
+    steps = [p.seq_ahead(b, a) for a, b in itertools.pairwise(seqs)]
+    assert all(1 <= s <= p.SEQ_WINDOW for s in steps)
+    # What the robot applied is what the host acknowledged, frame for frame.
+    acks = {(a.seq, a.left) for a in link.acks()}
+    assert acks <= {(a.seq, a.left) for a in applied}
+    stats = link.stats
+    assert stats.frames_acked > 120
+    if faults.corrupt:
+        assert stats.check_failures > 0
+    assert link.bot.counters.applied >= stats.frames_acked
+
+
+def test_echo_of_the_programming_port_is_ignored() -> None:
+    link = SimLink(FakeBot(firmware=Firmware(echo=True)))
+    link.handshake()
+    for _ in range(30):
+        link.send(760, 740)
+        link.advance(link.now + 0.02)
+    assert link.stats.echoes > 20
+    assert link.stats.frames_acked > 20 and link.stats.check_failures_host == 0
+
+
+def test_host_side_command_timeout_sends_stop() -> None:
+    link = SimLink(FakeBot(), LinkConfig(command_timeout_s=0.2))
+    link.handshake()
+    link.send(850, 650)
+    link.advance(link.now + 0.1)
+    assert link.bot.applied[-1].left == 850
+    link.advance(link.now + 0.4)  # the program stopped calling send()
+    assert link.bot.applied[-1].left == 750 and link.stats.host_stops == 1
