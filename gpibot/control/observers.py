@@ -29,10 +29,10 @@ measurement must be assumed to do something:
   signal linear between samples, with an O(dt^2) error otherwise, and it uses each sample the
   moment it arrives.
 - ``hold="zoh"``: the previous sample is held over the step, `y` is used from the next step
-  on. This is the classical zero-order hold; it delays the measurement by dt/2 on average plus
-  one step, which the high-gain observer turns into a large loss of margin at camera rates
-  (docs/control.md measures it: at 30 fps a loop that is stable with "foh" is unstable with
-  "zoh").
+  on. This is the classical zero-order hold; it delays the measurement by dt/2 on average,
+  which the high-gain observer turns into a large loss of margin at camera rates
+  (docs/math/discretisation.md measures it: at 30 fps a loop that is stable with "foh" is
+  unstable with "zoh").
 
 A missing measurement (``y=None``) predicts without correcting: the chain runs open-loop on
 `v` and the injection errors are frozen, which is the same as assuming the unseen

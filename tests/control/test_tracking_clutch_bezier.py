@@ -60,7 +60,7 @@ def test_sampled_closed_loop_tends_to_the_designed_roots(hold):
     # The observer alone is exact at any dt (test_observers). The whole sampled loop is not:
     # between samples the observer must assume how the measurement moved, and the
     # disturbance estimate absorbs whatever that assumption gets wrong. The controller's
-    # roots converge on the design as dt shrinks; docs/control.md quotes the figures.
+    # roots converge on the design as dt shrinks; docs/math/discretisation.md quotes them.
     coarse, fine = (controller_root_displacement(dt, hold) for dt in (1e-3, 5e-4))
     assert fine < coarse < (0.01 if hold == "foh" else 0.06)
 

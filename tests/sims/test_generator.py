@@ -86,8 +86,8 @@ def test_cli_json_has_the_promised_keys():
 
 
 def test_cli_json_of_a_diverged_run_is_still_json():
-    # A zero-order hold at 100 Hz loses this loop (docs/control.md); a recovery that never
-    # happens is infinite, and must print as null.
+    # A zero-order hold at 100 Hz loses this loop (docs/math/discretisation.md); a recovery
+    # that never happens is infinite, and must print as null.
     result = CliRunner().invoke(cli, ["sim", "generator", "--json", "--no-sweep", "--set",
                                       "dt=0.01", "--set", "observer.hold=zoh",
                                       "--set", "duration=6"])
@@ -134,3 +134,15 @@ def test_example_config_lists_the_defaults():
 
     path = Path(__file__).resolve().parents[2] / "configs" / "generator.yaml"
     assert config.load(GeneratorScenario, path) == GeneratorScenario()
+
+
+def test_lumped_disturbance_is_the_papers_eq_22():
+    p = GeneratorParams()
+    plant = SynchronousGenerator(p)
+    x, u, t = np.array([0.9, 0.3, 0.7]), np.array(0.1), 1.0
+    y, yd = x[0], x[1]
+    ydd = p.pm - p.b1 * yd - p.b2 * x[2] * np.sin(y)
+    eq22 = (-p.b1 * ydd + p.b3 * (p.pm - p.b1 * yd - ydd) * (1 - yd * np.cos(y)
+                                                               / (p.b3 * np.sin(y)))
+            - p.b3 * p.b2 * np.sin(y) * (p.x3_eq + plant.zeta(t)))
+    assert plant.lumped_disturbance(t, x, u) == pytest.approx(eq22, rel=1e-12)
