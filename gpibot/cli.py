@@ -18,7 +18,9 @@ class _Group(click.Group):
         try:
             return super().invoke(ctx)
         except GpibotError as exc:
-            raise click.ClickException(str(exc)) from None
+            error = click.ClickException(str(exc))
+            error.exit_code = 2  # the documented status of a GpibotError (errors.py)
+            raise error from None
 
 
 @click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})

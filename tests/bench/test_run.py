@@ -1,0 +1,198 @@
+"""End to end: `gpibot run` on the simulated bench (real time, short), then `gpibot replay`.
+
+The bench is the real stack: the synthetic camera, the tracker, the controller, the link
+over the fake robot's byte protocol, the session log. Runs are a few seconds of driving.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import scipy.io
+from click.testing import CliRunner
+
+from gpibot.cli import cli
+from gpibot.log import read_session
+from gpibot.log import schemas as topics
+
+REPO = Path(__file__).resolve().parents[2]
+SHORT = ("--set", "safety.clutch_s=0.2", "--set", "safety.detect_frames=3", "--set", "settle_s=1",
+         "--set", "safety.lost_link_s=1.0")
+
+
+def _run(args: list[str]) -> tuple[int, dict, str]:
+    result = CliRunner().invoke(cli, ["run", *args, "--json", "--quiet"])
+    assert result.exception is None or isinstance(result.exception, SystemExit), \
+        result.output
+    return result.exit_code, json.loads(result.stdout), result.stderr
+
+
+@pytest.fixture(scope="module")
+def session_log(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
+    path = tmp_path_factory.mktemp("run") / "s.mcap"
+    code, summary, _ = _run(["--duration", "3", "--log", str(path), "--trajectory", "circle",
+                             *SHORT])
+    assert code == 0, summary["ended"]
+    return path, summary
+
+
+def test_run_summary_has_the_documented_fields(session_log: tuple[Path, dict]) -> None:
+    path, s = session_log
+    assert s["ended"].startswith("finished") and not s["safety_stop"]
+    assert s["frames"] > 60  # 3 s at 30 fps, less start-up and scheduling
+    for key in ("mean", "rms", "max"):
+        assert key in s["tracking_error_mm"]
+    assert s["latency_ms"]["p50"] is not None and s["latency_ms"]["p95"] >= s["latency_ms"]["p50"]
+    link = s["link"]
+    assert link["frames_sent"] >= link["frames_acked"] > 50
+    assert link["check_failures"] == 0
+    assert "dropped_frames" in s and s["log"] == str(path)
+
+
+def test_log_holds_every_channel_config_and_version(session_log: tuple[Path, dict]) -> None:
+    path, s = session_log
+    log = read_session(path)
+    assert log.problem is None and log.complete
+    for topic in (topics.FRAME, topics.MEASUREMENT, topics.CONTROL_INPUT, topics.COMMAND,
+                  topics.ESTIMATE, topics.REFERENCE, topics.TRUTH, topics.LINK_ACK,
+                  topics.LINK_STATS, topics.EVENT):
+        assert log.topic(topic), topic
+    assert len(log.topic(topics.COMMAND)) == s["frames"]
+    kinds = [e["kind"] for e in log.topic(topics.EVENT)]
+    assert kinds[:6] == ["start", "link", "camera", "detect", "clutch", "go"]
+    assert kinds[-1] == "stop"
+    assert "trajectory:" in log.config_text() and log.metadata["gpibot"]["version"]
+    # Every command names its frame, and acknowledgements name the frame they came from.
+    frames = {c["frame"] for c in log.topic(topics.COMMAND)}
+    acked = {a["frame"] for a in log.topic(topics.LINK_ACK) if a["frame"] is not None}
+    assert acked and acked <= frames
+    f = log.topic(topics.FRAME)[10]
+    assert f["t_capture"] <= f["t_available"] <= f["t_start"] <= f["t_tracked"] \
+        <= f["t_controlled"] <= f["t_sent"]
+
+
+def test_replay_reproduces_the_logged_commands(session_log: tuple[Path, dict],
+                                               tmp_path: Path) -> None:
+    path, s = session_log
+    plot, mat = tmp_path / "r.png", tmp_path / "r.mat"
+    result = CliRunner().invoke(cli, ["replay", str(path), "--json", "--plot", str(plot),
+                                      "--export", "mat", "--out", str(mat)])
+    assert result.exit_code == 0, result.output
+    r = json.loads(result.stdout)
+    assert r["frames"] == s["frames"]
+    assert r["max_command_diff"] <= 1e-9 and r["pulse_mismatches"] == 0 and r["reproduces_log"]
+    assert r["tracking_error_mm"]["mean"] is not None
+    assert plot.stat().st_size > 10_000
+    m = scipy.io.loadmat(mat)
+    assert m["left"].shape == (s["frames"], 1) and "config" in m
+
+
+def test_replay_with_other_gains_changes_the_commands(session_log: tuple[Path, dict],
+                                                      tmp_path: Path) -> None:
+    path, _ = session_log
+    out = tmp_path / "r.csv"
+    result = CliRunner().invoke(cli, ["replay", str(path), "--json", "--set",
+                                      "controller.compensator.wn1=2.6", "--export", "csv",
+                                      "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    r = json.loads(result.stdout)
+    assert r["max_command_diff"] > 1e-3 and not r["reproduces_log"]
+    header = out.read_text().splitlines()[0].split(",")
+    assert header[:3] == ["frame", "t", "age"] and "left_logged" in header
+
+
+def test_bad_config_names_file_key_and_expectation(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("controller:\n  wheel_radius_m: -0.03\n")
+    result = CliRunner().invoke(cli, ["run", "--config", str(bad)])
+    assert result.exit_code == 2
+    assert f"{bad}: controller.wheel_radius_m: expected a number > 0, got -0.03" in result.output
+    bad.write_text("camera:\n  fsp: 30\n")
+    result = CliRunner().invoke(cli, ["run", "--config", str(bad)])
+    assert result.exit_code == 2 and "camera.fsp: unknown key" in result.output
+    result = CliRunner().invoke(cli, ["run", "--set", "time_quantum_s=0.001"])
+    assert result.exit_code == 2 and "time_quantum_s: expected a power of two" in result.output
+    result = CliRunner().invoke(cli, ["run", "--port", "/dev/ttyUSB9"])
+    assert result.exit_code == 2 and "link.url" in result.output
+
+
+def test_link_loss_stops_the_robot_and_exits_cleanly(tmp_path: Path) -> None:
+    path = tmp_path / "lost.mcap"
+    # The fake robot's link goes down 2 s after it opens and stays down for 3 s.
+    code, s, _ = _run(["--duration", "10", "--log", str(path), *SHORT,
+                       "--set", "sim.faults.disconnect_every_s=2",
+                       "--set", "sim.faults.disconnect_for_s=3"])
+    assert code == 1 and s["safety_stop"] and s["ended"].startswith("lost link")
+    log = read_session(path)
+    assert log.problem is None and log.complete  # closed properly
+    events = log.topic(topics.EVENT)
+    assert events[-1]["kind"] == "stop" and "lost link" in events[-1]["message"]
+
+
+def _spawn(log: Path) -> subprocess.Popen:
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    return subprocess.Popen([sys.executable, "-m", "gpibot.cli", "run", "--duration", "20",
+                             "--log", str(log), "--json", *SHORT],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=env, cwd=REPO)
+
+
+def _wait_for_go(proc: subprocess.Popen, timeout_s: float = 30.0) -> float:
+    """Read the child's stderr until the "go:" line; return when it came (monotonic)."""
+    deadline = time.monotonic() + timeout_s
+    assert proc.stderr is not None
+    while time.monotonic() < deadline:
+        line = proc.stderr.readline()
+        if line.startswith("go:"):
+            return time.monotonic()
+        if not line and proc.poll() is not None:
+            break
+    proc.kill()
+    pytest.fail(f"gpibot run did not reach go: {proc.stderr.read()}")
+
+
+def test_sigkill_mid_run_leaves_a_log_replay_reads(tmp_path: Path) -> None:
+    log = tmp_path / "killed.mcap"
+    proc = _spawn(log)
+    try:
+        went = _wait_for_go(proc)
+        time.sleep(3.0)  # drive for 3 s (a real process on the wall clock)
+        killed = time.monotonic()
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+    finally:
+        proc.kill()
+    driven = killed - went
+    session = read_session(log)
+    assert session.problem is not None and "truncated" in session.problem
+    result = CliRunner().invoke(cli, ["replay", str(log), "--json"])
+    assert result.exit_code == 0, result.output
+    r = json.loads(result.stdout)
+    assert r["max_command_diff"] <= 1e-9 and not r["log_intact"]
+    # At most the last second is lost (the writer closes a chunk every 0.5 s); the loop
+    # runs at about 30 fps, so allow for frames skipped under load.
+    assert r["frames"] >= 0.6 * 30 * (driven - 1.0), (r["frames"], driven)
+
+
+def test_sigterm_stops_the_robot_and_closes_the_log(tmp_path: Path) -> None:
+    log = tmp_path / "term.mcap"
+    proc = _spawn(log)
+    try:
+        _wait_for_go(proc)
+        time.sleep(1.0)
+        proc.send_signal(signal.SIGTERM)
+        out, _ = proc.communicate(timeout=15)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0
+    summary = json.loads(out)
+    assert summary["ended"].startswith("interrupted") and summary["frames"] > 10
+    session = read_session(log)
+    assert session.problem is None and session.topic(topics.EVENT)[-1]["kind"] == "stop"
