@@ -75,7 +75,9 @@ class Faults:
 
 @dataclass(frozen=True)
 class Applied:
-    """A command frame the firmware accepted: `left`/`right` after clamping, before trim."""
+    """A frame the firmware accepted: `left`/`right` after clamping, before trim.
+
+    A HELLO is recorded too, as the stop it applies."""
 
     t: float
     seq: int
@@ -295,6 +297,8 @@ class FakeBot:
             self.quiet = 0
             self._hello = True
             c.hellos += 1
+            self._events.append((self._t, Applied(self._t, self.last_seq, p.PULSE_STOP,
+                                                  p.PULSE_STOP)))
         else:
             self.status = (self.status & 0xF0) | outcome
             setattr(c, _COUNTER[outcome], getattr(c, _COUNTER[outcome]) + 1)

@@ -1,0 +1,164 @@
+"""The host link against the fake robot over real pseudo-terminals, in real time."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from gpibot.link import protocol as p
+from gpibot.link.core import LinkConfig
+from gpibot.link.fakebot import FakeBot, Faults
+from gpibot.link.link import Link
+from gpibot.link.ptyserver import PtyServer
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def wait_for(condition, timeout_s: float, what: str) -> None:
+    """Wait on real I/O done by other threads or processes, up to `timeout_s`."""
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.01)
+
+
+def serve(bot: FakeBot, link: Path | None = None) -> Iterator[PtyServer]:
+    server = PtyServer(bot, link=link)
+    thread = threading.Thread(target=server.serve, daemon=True)
+    thread.start()
+    try:
+        yield server
+    finally:
+        server.stop_event.set()
+        thread.join(timeout=5)
+        server.close()
+
+
+@pytest.fixture
+def faulty_robot() -> Iterator[PtyServer]:
+    bot = FakeBot(faults=Faults(seed=7, corrupt=0.01, drop=0.005), start=time.monotonic())
+    yield from serve(bot)
+
+
+def drive(link: Link, commands: list[tuple[int, int]]) -> None:
+    """Send each command once the previous one is acknowledged (or 1 s passed)."""
+    for k, (left, right) in enumerate(commands):
+        acked = link.stats.frames_acked
+        link.send(left, right, frame_id=k)
+        link.wait_acks(acked + 1, timeout_s=1.0)
+
+
+def test_link_over_a_pty_with_faults(faulty_robot: PtyServer) -> None:
+    bot = faulty_robot.bot
+    commands = [(p.PULSE_MIN + (17 * k) % 201, p.PULSE_MAX - (29 * k) % 201) for k in range(80)]
+    with Link.open(faulty_robot.path) as link:
+        assert link.handshake() == p.VERSION
+        drive(link, commands)
+        acks = link.acks()
+        stats = link.stats
+    # close() stopped the robot before letting go.
+    wait_for(lambda: bot.applied and bot.applied[-1].left == p.PULSE_STOP, 2.0, "a stop")
+    applied = list(bot.applied)
+    steps = [p.seq_ahead(b.seq, a.seq) for a, b in itertools.pairwise(applied)]
+    assert all(1 <= s <= p.SEQ_WINDOW for s in steps), "a command applied twice or out of order"
+    assert {(a.seq, a.left, a.right) for a in acks} <= {(a.seq, a.left, a.right) for a in applied}
+    assert stats.frames_acked > 50
+    assert bot.counters.bytes_corrupted > 0 and stats.check_failures > 0
+    rtt = stats.rtt_ms()
+    assert 20 < rtt["p50"] < 40
+
+
+HOST = """
+import sys
+from gpibot.link.link import Link
+link = Link.open(sys.argv[1])
+link.handshake()
+link.send(850, 650)
+link.wait_acks(5, timeout_s=5.0)
+print("driving", flush=True)
+while True:
+    link.wait_acks(10**9, timeout_s=1.0)
+    link.send(850, 650)
+"""
+
+
+def test_watchdog_stops_the_robot_when_the_host_dies() -> None:
+    bot = FakeBot(start=time.monotonic())
+    for server in serve(bot):
+        host = subprocess.Popen([sys.executable, "-c", HOST, server.path], cwd=ROOT,
+                                stdout=subprocess.PIPE, text=True)
+        try:
+            assert host.stdout.readline().strip() == "driving"
+            wait_for(lambda: bot.pulses and bot.pulses[-1].left == 850, 2.0, "driving")
+            host.send_signal(signal.SIGKILL)
+            host.wait(timeout=5)
+        finally:
+            host.kill()
+        last = bot.applied[-1]
+        wait_for(lambda: bot.pulses[-1].left == p.PULSE_STOP, 2.0, "the watchdog")
+        assert last.left == 850
+        stop = next(x for x in bot.pulses if x.t > last.t and x.left == p.PULSE_STOP)
+        # docs/protocol.md: 8 silent loops, ~0.33 s.
+        assert 0.25 < stop.t - last.t < 0.5
+        assert bot.stopped and bot.counters.watchdog_stops == 1
+
+
+def test_reconnect_after_a_dropped_link_sends_stop_first(tmp_path: Path) -> None:
+    rfcomm = tmp_path / "rfcomm0"
+    faults = Faults(disconnect_every_s=0.8, disconnect_for_s=0.5)
+    bot = FakeBot(faults=faults, start=time.monotonic())
+    for server in serve(bot, rfcomm):
+        config = LinkConfig(reconnect_s=0.05)
+        with Link.open(str(rfcomm), config) as link:
+            link.handshake()
+            deadline = time.monotonic() + 2.4
+            while time.monotonic() < deadline:
+                drive(link, [(850, 650)] * 5)
+            stats = link.stats
+        assert server.disconnects >= 1
+    assert stats.reconnects >= 1
+    applied = list(bot.applied)
+    gaps = [(a, b) for a, b in itertools.pairwise(applied) if b.t - a.t > 0.4]
+    assert gaps, "no disconnect happened while driving"
+    for before, after in gaps:
+        assert before.left == 850
+        assert (after.left, after.right) == (p.PULSE_STOP, p.PULSE_STOP)
+    assert bot.counters.watchdog_stops >= 1  # the robot stopped itself during the outage
+    steps = [p.seq_ahead(b.seq, a.seq) for a, b in itertools.pairwise(applied)]
+    assert all(1 <= s <= p.SEQ_WINDOW for s in steps)
+
+
+def test_fake_robot_command_and_link_check() -> None:
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    gpibot = [sys.executable, "-m", "gpibot.cli"]
+    robot = subprocess.Popen([*gpibot, "fake-robot", "--pty"], cwd=ROOT, env=env,
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        path = robot.stdout.readline().strip()
+        assert path.startswith("/dev/"), path
+        check = subprocess.run([*gpibot, "link", "check", path, "-n", "60", "--json",
+                                "--max-p95-ms", "500", "--max-loss", "0.3"],
+                               cwd=ROOT, capture_output=True, text=True, timeout=60,
+                               check=False)
+        assert check.returncode == 0, check.stdout + check.stderr
+        report = json.loads(check.stdout)
+        assert report["ok"] and report["firmware_version"] == p.VERSION
+        assert report["frames_acked"] >= 60 and report["frames_sent"] >= 60
+        assert set(report["rtt_ms"]) == {"p50", "p95", "max"}
+        assert report["check_failures"] == 0
+        robot.send_signal(signal.SIGTERM)
+        _, err = robot.communicate(timeout=5)
+        assert robot.returncode == 0
+        assert "fake robot: loops" in err and "Traceback" not in err
+    finally:
+        robot.kill()
