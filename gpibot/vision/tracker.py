@@ -349,20 +349,16 @@ def _refine_edges(grey: np.ndarray, quad: np.ndarray, cells: int,
                          cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(np.float64)
         dark = prof[:, :2].mean(axis=1, keepdims=True)
         light = prof[:, -2:].mean(axis=1, keepdims=True)
-        contrast = (light - dark).ravel()
         level = prof - (dark + light) / 2
-        edge_points = []
-        for j in np.flatnonzero(contrast > 10):
-            # Last dark-to-light crossing of the half-way level along the profile.
-            up = np.flatnonzero((level[j, :-1] < 0) & (level[j, 1:] >= 0))
-            if len(up) != 1:
-                continue
-            k = up[0]
-            frac = -level[j, k] / (level[j, k + 1] - level[j, k])
-            edge_points.append(base[j] + (offsets[k] + frac * 0.2) * n)
-        if len(edge_points) < 3:
+        # A usable profile has contrast and crosses the half-way level exactly once.
+        up = (level[:, :-1] < 0) & (level[:, 1:] >= 0)
+        ok = ((light - dark).ravel() > 10) & (up.sum(axis=1) == 1)
+        if ok.sum() < 3:
             return quad
-        e = np.array(edge_points)
+        rows = np.flatnonzero(ok)
+        k = up[rows].argmax(axis=1)
+        lo, hi = level[rows, k], level[rows, k + 1]
+        e = base[rows] + (offsets[k] + 0.2 * (-lo / (hi - lo)))[:, None] * n
         if camera is not None:
             e = _undistort_px(e, camera)
         mean = e.mean(axis=0)
