@@ -80,14 +80,15 @@ def test_link_over_a_pty_with_faults(faulty_robot: PtyServer) -> None:
 
 HOST = """
 import sys
+import time
 from gpibot.link.link import Link
 link = Link.open(sys.argv[1])
 link.handshake()
 link.send(850, 650)
 link.wait_acks(5, timeout_s=5.0)
 print("driving", flush=True)
-while True:
-    link.wait_acks(10**9, timeout_s=1.0)
+while True:  # a bench loop at 50 Hz, until it is killed
+    time.sleep(0.02)
     link.send(850, 650)
 """
 

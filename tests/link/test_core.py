@@ -1,0 +1,121 @@
+"""LinkCore's pacing and accounting, byte for byte, with explicit times (no I/O)."""
+
+from __future__ import annotations
+
+import pytest
+
+from gpibot.link import protocol as p
+from gpibot.link.core import LinkConfig, LinkCore, percentile
+
+CFG = LinkConfig(turnaround_s=0.001, resend_s=0.05, late_s=0.05, lost_s=0.25)
+
+
+def frames(data: bytes) -> list[p.Frame]:
+    return p.Decoder().feed(data)
+
+
+def status(seq: int, st: int = 0) -> bytes:
+    return p.encode_status(p.Status(seq, st))
+
+
+def running(t: float = 0.0) -> LinkCore:
+    core = LinkCore(CFG)
+    core.handshake(t)
+    core.receive(status(0, p.OUT_TIMEOUT | p.ST_BOOT | p.ST_STOPPED), t + 0.01)
+    (hello,) = frames(core.poll(t + 0.011))
+    core.receive(p.encode_version(p.Version(hello.seq, p.VERSION)), t + 0.03)
+    assert core.mode == "run" and core.version == p.VERSION
+    return core
+
+
+def test_silent_until_asked() -> None:
+    core = LinkCore(CFG)
+    assert core.poll(0.0) == b"" and core.poll(10.0) == b""
+
+
+def test_hello_waits_for_the_stamps_ready_and_the_turnaround() -> None:
+    core = LinkCore(CFG)
+    core.handshake(0.0)
+    assert core.poll(0.0) == b""
+    core.receive(status(0, p.ST_BOOT), 0.010)
+    assert core.poll(0.0105) == b""  # the Stamp is not listening yet
+    (hello,) = frames(core.poll(0.011))
+    assert hello.hello and (hello.left, hello.right) == (p.PULSE_STOP, p.PULSE_STOP)
+
+
+def test_hello_is_repeated_when_no_ready_is_heard() -> None:
+    core = LinkCore(CFG)
+    core.handshake(0.0)
+    assert core.poll(0.049) == b""
+    assert frames(core.poll(0.05))[0].hello
+
+
+def test_each_reply_is_answered_with_the_latest_command_and_a_fresh_seq() -> None:
+    core = running()
+    core.command(800, 700, "frame-1", 0.04)
+    core.command(810, 690, "frame-2", 0.041)
+    (cmd,) = frames(core.poll(0.031))
+    assert (cmd.left, cmd.right, cmd.flags) == (810, 690, 0)
+    assert core.poll(0.032) == b""  # nothing more until the next ready
+    core.receive(status(cmd.seq), 0.055)
+    (ack,) = core.acks
+    assert (ack.frame_id, ack.left, ack.rtt_s) == ("frame-2", 810, pytest.approx(0.024))
+    (again,) = frames(core.poll(0.056))
+    assert again.seq == p.next_seq(cmd.seq) and again.left == 810
+
+
+def test_lost_late_and_expired_frames() -> None:
+    core = running()
+    core.reset_stats()
+    seqs = []
+    for k in range(3):  # three transmissions, paced by the resend timer
+        (cmd,) = frames(core.poll(0.1 + 0.05 * k))
+        seqs.append(cmd.seq)
+    core.receive(status(seqs[2]), 0.3)  # the last one applied: the first two are lost
+    s = core.stats
+    assert (s.frames_sent, s.frames_acked, s.frames_lost, s.frames_late) == (3, 1, 2, 1)
+    core.poll(0.35)
+    core.poll(0.7)  # the one sent at 0.35 was never acknowledged
+    assert core.stats.frames_lost == 3
+
+
+def test_robot_outcomes_are_counted() -> None:
+    core = running()
+    core.reset_stats()
+    for st in (p.OUT_BAD_CHECK, p.OUT_TIMEOUT, p.OUT_STALE, p.OUT_TIMEOUT | p.ST_STOPPED,
+               p.OUT_APPLIED | p.ST_BOOT):
+        core.receive(status(0, st), 0.1)
+    s = core.stats
+    assert (s.check_failures_robot, s.robot_timeouts, s.robot_stale) == (1, 2, 1)
+    assert (s.robot_stops, s.robot_resets) == (1, 1)
+
+
+def test_reconnect_sends_stop_first_then_hello() -> None:
+    core = running()
+    core.command(850, 650, None, 0.04)
+    core.connection_lost(0.5)
+    assert core.poll(0.6) == b""
+    core.connection_restored(1.0)
+    core.receive(status(0), 1.01)
+    stop, hello = frames(core.poll(1.02))
+    assert (stop.left, stop.right, stop.hello) == (p.PULSE_STOP, p.PULSE_STOP, False)
+    assert hello.hello
+    core.receive(p.encode_version(p.Version(hello.seq, p.VERSION)), 1.05)
+    (cmd,) = frames(core.poll(1.06))
+    assert (cmd.left, cmd.right) == (p.PULSE_STOP, p.PULSE_STOP)  # until the next send()
+    assert core.stats.reconnects == 1
+
+
+def test_command_validation() -> None:
+    core = LinkCore(CFG)
+    with pytest.raises(ValueError, match="left pulse must be a whole number"):
+        core.command(900, 750, None, 0.0)
+    with pytest.raises(ValueError, match="right pulse"):
+        core.command(750, 700.5, None, 0.0)
+
+
+def test_percentile_matches_linear_interpolation() -> None:
+    data = sorted([3.0, 1.0, 2.0, 4.0])
+    assert percentile(data, 50) == 2.5
+    assert percentile(data, 95) == pytest.approx(3.85)
+    assert percentile([7.0], 95) == 7.0
