@@ -1,6 +1,6 @@
 """Measure the link figures quoted in docs/link.md, on the fake robot over a real pty.
 
-    python tools/link_figures.py [--count 500] [--trials 10] [--json]
+    python tools/link_figures.py [--count 500] [--trials 10] [--json] [--robot-args '...']
 
 1. Round trip and frames per second: ``gpibot link check`` against ``gpibot fake-robot
    --pty`` (both as subprocesses, as a user would run them).
@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import signal
 import statistics
 import subprocess
@@ -47,8 +48,8 @@ while True:  # a bench loop at 50 Hz, until it is killed
 """
 
 
-def link_check(count: int) -> dict:
-    robot = subprocess.Popen([*GPIBOT, "fake-robot", "--pty"], cwd=ROOT, text=True,
+def link_check(count: int, robot_args: list[str]) -> dict:
+    robot = subprocess.Popen([*GPIBOT, "fake-robot", "--pty", *robot_args], cwd=ROOT, text=True,
                              stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
     try:
         path = robot.stdout.readline().strip()
@@ -106,8 +107,10 @@ def main() -> None:
     parser.add_argument("--count", type=int, default=500)
     parser.add_argument("--trials", type=int, default=10)
     parser.add_argument("--json", action="store_true")
+    parser.add_argument("--robot-args", default="",
+                        help="extra options for gpibot fake-robot, e.g. '--delay-ms 10'")
     args = parser.parse_args()
-    check = link_check(args.count)
+    check = link_check(args.count, shlex.split(args.robot_args))
     silences = [silence_once() for _ in range(args.trials)]
     out = {
         "pty": {"rtt_ms": check["rtt_ms"], "frames_per_s": check["frames_per_s"],

@@ -32,9 +32,9 @@ class LinkConfig:
     turnaround_s: float = field(default=0.001, metadata=bounds(
         ge=0, doc="answer a reply no sooner than this: the Stamp enters SERIN ~0.25 ms after "
                   "its last reply byte, and bytes sent before that are lost"))
-    resend_s: float = field(default=0.05, metadata=bounds(
+    resend_s: float = field(default=0.08, metadata=bounds(
         gt=0, doc="send anyway after this long without sending (the Stamp's reply was lost)"))
-    late_s: float = field(default=0.05, metadata=bounds(gt=0, doc="acks slower than this are late"))
+    late_s: float = field(default=0.1, metadata=bounds(gt=0, doc="acks slower than this are late"))
     lost_s: float = field(default=0.25, metadata=bounds(
         gt=0, doc="a frame not acknowledged this long after sending is lost"))
     command_timeout_s: float = field(default=0.5, metadata=bounds(

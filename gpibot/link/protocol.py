@@ -33,8 +33,8 @@ PULSE_SPAN = PULSE_MAX - PULSE_MIN  # largest pulse byte on the wire: 200
 SEQ_MASK = 0x7F
 SEQ_WINDOW = 63
 FLAG_HELLO = 0x01
-SERIN_TIMEOUT_MS = 30
-WATCHDOG_LOOPS = 8
+SERIN_TIMEOUT_MS = 50
+WATCHDOG_LOOPS = 6
 
 # Outcome codes in the low nibble of the status byte.
 OUT_APPLIED = 0

@@ -109,7 +109,7 @@ def test_watchdog_stops_the_robot_when_the_host_dies() -> None:
         wait_for(lambda: bot.pulses[-1].left == p.PULSE_STOP, 2.0, "the watchdog")
         assert last.left == 850
         stop = next(x for x in bot.pulses if x.t > last.t and x.left == p.PULSE_STOP)
-        # docs/protocol.md: 8 silent loops, ~0.33 s.
+        # docs/protocol.md: 6 silent loops, ~0.37 s.
         assert 0.25 < stop.t - last.t < 0.5
         assert bot.stopped and bot.counters.watchdog_stops == 1
 

@@ -96,8 +96,8 @@ def test_watchdog_stops_after_documented_silence() -> None:
     link.advance(link.now + 1.0)
     stop = next(x.t for x in link.bot.pulses if x.t > last and x.left == 750)
     silence = stop - last
-    # 8 silent loops of ~42 ms (docs/protocol.md section 5).
-    assert 0.30 < silence < 0.38
+    # 6 silent loops of ~62 ms (docs/protocol.md section 5).
+    assert 0.34 < silence < 0.41
     assert link.bot.stopped and link.bot.counters.watchdog_stops == 1
     assert link.robot.stopped
 
