@@ -82,6 +82,7 @@ class Capture:
                  paced: bool, delay_s: float = 0.0) -> None:
         self.source, self.slot, self.clock = source, slot, clock
         self.paced, self.delay_s = paced, delay_s
+        self.missed = 0  # paced frame slots skipped because a read ran late
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="gpibot-capture", daemon=True)
 
@@ -114,7 +115,9 @@ class Capture:
                 if self.paced and now - (start + k * period) > period:
                     # Behind schedule (a slow render): skip slots, as a camera drops frames,
                     # rather than deliver a burst of stale ones.
-                    k = math.ceil((now - start) / period)
+                    behind = math.ceil((now - start) / period)
+                    self.missed += behind - k
+                    k = behind
                 due = start + k * period if self.paced else now
                 # Publish held frames that come due before the next read.
                 while pending and pending[0].t + self.delay_s <= max(due, now):

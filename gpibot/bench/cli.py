@@ -14,7 +14,7 @@ from typing import Any
 import click
 from threadpoolctl import threadpool_limits
 
-from gpibot.bench.config import load_run_config
+from gpibot.bench.config import documented_yaml, load_run_config
 from gpibot.bench.session import run_session
 from gpibot.bench.status import StatusLine
 from gpibot.jsonout import dumps
@@ -44,6 +44,18 @@ def single_threaded_blas() -> Iterator[None]:
         yield
 
 
+@contextlib.contextmanager
+def prompt_thread_switches(interval_s: float = 0.0005) -> Iterator[None]:
+    """Let a waiting thread take the interpreter within `interval_s` instead of the default
+    5 ms: the control thread wakes for a new frame while the capture thread renders."""
+    previous = sys.getswitchinterval()
+    sys.setswitchinterval(interval_s)
+    try:
+        yield
+    finally:
+        sys.setswitchinterval(previous)
+
+
 @click.command("run")
 @click.option("--config", "config_path", type=click.Path(dir_okay=False, path_type=Path),
               help="YAML run configuration (configs/bench_sim.yaml, boebot_serial.yaml, "
@@ -65,10 +77,12 @@ def single_threaded_blas() -> Iterator[None]:
 @click.option("--status/--no-status", default=None,
               help="Status line on stderr (default: when stderr is a terminal).")
 @click.option("--quiet", "-q", is_flag=True, help="No progress messages on stderr.")
+@click.option("--print-config", is_flag=True,
+              help="Print the resolved configuration, every key documented, and exit.")
 def run_command(config_path: Path | None, camera: str | None, port: str | None,
                 trajectory: str | None, duration: float | None, log_path: str | None,
                 video: bool, overrides: tuple[str, ...], as_json: bool, status: bool | None,
-                quiet: bool) -> None:
+                quiet: bool, print_config: bool) -> None:
     """Drive the robot along a trajectory with the GPI controller, at the camera rate.
 
     With no options: the simulated bench in real time (the synthetic camera filming the
@@ -80,6 +94,10 @@ def run_command(config_path: Path | None, camera: str | None, port: str | None,
                "duration_s": duration, "log.path": log_path, "log.video": video or None}
     given = tuple(f"{k}={_yaml(v)}" for k, v in options.items() if v is not None)
     cfg = load_run_config(config_path, given + overrides)
+    if print_config:
+        click.echo(documented_yaml(cfg, f"gpibot run configuration ({config_path or 'defaults'})"
+                                        ), nl=False)
+        return
     if status is None:
         status = sys.stderr.isatty()
 
@@ -87,7 +105,7 @@ def run_command(config_path: Path | None, camera: str | None, port: str | None,
         if not quiet:
             click.echo(msg, err=True)
 
-    with stop_on_signals() as stop, single_threaded_blas():
+    with stop_on_signals() as stop, single_threaded_blas(), prompt_thread_switches():
         result = run_session(cfg, stop=stop, status=StatusLine(status), say=say,
                              command_line=shlex.join(["gpibot", *sys.argv[1:]]))
     if as_json:

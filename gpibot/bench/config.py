@@ -9,11 +9,16 @@ configs/boebot_bluetooth.yaml). Every mistake names the file, the key and what w
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
-from gpibot.config import ConfigError, bounds, build, load_yaml, replace_path
+import yaml
+
+from gpibot.config import ConfigError, bounds, build, load_yaml, replace_path, to_dict
 from gpibot.control.unicycle import UnicycleConfig
 from gpibot.link.core import LinkConfig
 from gpibot.link.fakebot import Faults, Firmware
@@ -95,6 +100,9 @@ class SimBenchConfig:
         gt=0, doc="floor width the image spans (m)"))
     camera_xy_m: tuple[float, float] = field(default=(0.75, 0.75), metadata=bounds(
         doc="floor point under the lens (m)"))
+    marker_size_m: float = field(default=0.1, metadata=bounds(
+        gt=0, doc="side of the ArUco marker on the robot (m): 19 px at 352 px over 1.9 m; an "
+                  "8 cm one (15 px) is lost in ~3 % of frames"))
     marker_supersample: int = field(default=2, metadata=bounds(
         ge=1, le=32, doc="antialiasing inside the robot's footprint: 2 renders a 352x288 "
                          "frame in ~20 ms with sub-millimetre tracking; 8 takes ~100 ms"))
@@ -172,3 +180,33 @@ def apply_overrides(cfg: RunConfig, overrides: tuple[str, ...]) -> RunConfig:
             raise ConfigError(f"--set: expected KEY=VALUE, got {item!r}")
         cfg = replace_path(cfg, key.strip(), value.strip())
     return cfg
+
+
+def documented_yaml(cfg: RunConfig, header: str = "") -> str:
+    """`cfg` as YAML with every key's description as a comment (`gpibot run --print-config`).
+
+    Loads back to `cfg` exactly: values are written in YAML flow style from `to_dict`.
+    """
+    lines = [f"# {line}" if line else "#" for line in header.splitlines()]
+    _emit(cfg, 0, lines)
+    return "\n".join(lines) + "\n"
+
+
+def _emit(obj: Any, indent: int, lines: list[str]) -> None:
+    pad = "  " * indent
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        doc = f.metadata.get("doc", "") if f.metadata else ""
+        if dataclasses.is_dataclass(value):
+            para = " ".join((type(value).__doc__ or "").strip().split("\n\n")[0].split())
+            title = re.split(r"\.\s+(?=[A-Z])", para)[0].rstrip(".")
+            lines.append(_comment(f"{pad}{f.name}:", doc or title))
+            _emit(value, indent + 1, lines)
+            continue
+        text = yaml.safe_dump(to_dict(value), default_flow_style=True, width=1000).strip()
+        text = text.removesuffix("\n...").removesuffix("...").strip()
+        lines.append(_comment(f"{pad}{f.name}: {text}", doc))
+
+
+def _comment(line: str, doc: str) -> str:
+    return f"{line:<44} # {doc}" if doc else line

@@ -131,6 +131,7 @@ class _Loop:
         self.link: Link | None = None
         self.source: FrameSource | None = None
         self.bench: SimBench | None = None
+        self.capture: Capture | None = None
         self.t_go: float | None = None
         self._last_stats = -math.inf
         self._last_ack = -math.inf
@@ -167,6 +168,7 @@ class _Loop:
                               paced=not isinstance(self.source, DeviceSource),
                               delay_s=cfg.sim.frame_delay_s if cfg.simulated else 0.0)
             capture.start()
+            self.capture = capture
             assert self.link is not None
             link = self.link
             processor = FrameProcessor(measurer, self.controller,
@@ -413,6 +415,8 @@ class _Loop:
 
     def summary(self) -> dict[str, Any]:
         dropped = self.source.stats.dropped if self.source is not None else 0
+        if self.capture is not None:
+            dropped += self.capture.missed
         return self.metrics.summary(dropped, self._final_stats)
 
     def _status(self, now: float) -> None:

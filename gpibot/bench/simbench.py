@@ -47,7 +47,8 @@ class SimBench:
         self.url = f"fakebot://{self.name}"
         cx, cy = cfg.sim.camera_xy_m
         scene = (f"field_of_view_m={cfg.sim.field_of_view_m!r}&camera_xy_m=[{cx!r},{cy!r}]"
-                 f"&marker_supersample={cfg.sim.marker_supersample}")
+                 f"&marker_supersample={cfg.sim.marker_supersample}"
+                 f"&marker.size_m={cfg.sim.marker_size_m!r}")
         _, _, query = cfg.camera.source.partition("?")
         self.camera_url = f"sim://?{scene}" + (f"&{query}" if query else "")
 

@@ -1,0 +1,137 @@
+# gpibot run: the simulated bench. Every value shown is the default (the tests check that
+# this file loads to exactly the built-in defaults), so `gpibot run` and
+# `gpibot run --config configs/bench_sim.yaml` are the same run; delete what you do not change.
+# Regenerate with `gpibot run --print-config`. Units: m, s, rad, rad/s, px; pulse widths in
+# PULSOUT units of 2 us (750 = 1.5 ms = stop). The bench: the synthetic camera (sim://) films
+# the simulated Boe-Bot (sim.robot), which the fake robot (fakebot://) drives through the
+# firmware's byte protocol (docs/protocol.md). See docs/run.md.
+controller:                                  # Everything the controller needs besides the reference
+  observer:                                  # The velocity observers, one per axis (eq. 34-35)
+    injection: integral                      # integral (m = 1, eq. 34) or plain (m = 0, Fig. 8)
+    model: input                             # paper: n=1, p=2, v=0; input: n=2, p=1, v = commanded acceleration
+    mu1: 1.8
+    sigma1: 3.0                              # rad/s
+    mu2: 2.3
+    sigma2: 4.0                              # rad/s
+    plain_pole: 4.0                          # third root of the plain observer (rad/s)
+  compensator:                               # The GPI compensator of eq. 33, the same for both axes: closed loop ``(s^2 + 2 zeta1 wn1 s + wn1^2)(s^2 + 2 zeta2 wn2 s + wn2^2)`` (section 4.3)
+    zeta1: 1.2
+    wn1: 1.8                                 # rad/s
+    zeta2: 1.5
+    wn2: 1.9                                 # rad/s
+  wheel_radius_m: 0.033                      # wheel radius R (m); never the paper's 0.7 typo
+  wheelbase_m: 0.105                         # distance between the wheels L (m), measured per robot
+  wheel_speed_limit_rad_s: 4.4               # saturation of each commanded wheel speed (rad/s)
+  reference_headroom: 0.8                    # share of the wheel limit a reference may use; the rest is feedback's
+  min_speed_m_s: 0.02                        # speed scale of the regularised gain matrix and the held heading (m/s)
+  speed_source: commanded                    # speed in the gain matrix: the controller's own u1, or |v_hat| (eq. 32)
+  start_blend_s: 5.0                         # shortest time over which the start offset fades out of the reference (s)
+  start_blend_speed_m_s: 0.02                # fastest the start offset may fade (m/s); longer fades for larger offsets
+  latency_s: 0.0                             # measurement age assumed when a step does not give one (s)
+  predict_latency: true                      # predict the estimates over the measurement age (off: the paper)
+  feedback: estimated                        # position fed to the compensator: the measurement (eq. 33) or the observer's
+  servo:                                     # Measured transfer tables of both wheels (PULSOUT units -> rad/s, forward positive)
+    left_pulses: [650, 660, 670, 680, 690, 700, 710, 720, 730, 740, 750, 760, 770, 780, 790, 800, 810, 820, 830, 840, 850] # left wheel (P13) table: pulse widths, 2 us units
+    left_speeds_rad_s: [-4.9413, -4.8901, -4.8086, -4.6803, -4.4805, -4.1757, -3.724, -3.0831, -2.2277, -1.1747, 0.0, 1.1747, 2.2277, 3.0831, 3.724, 4.1757, 4.4805, 4.6803, 4.8086, 4.8901, 4.9413] # left wheel speed at each pulse width, forward positive (rad/s)
+    right_pulses: [650, 660, 670, 680, 690, 700, 710, 720, 730, 740, 750, 760, 770, 780, 790, 800, 810, 820, 830, 840, 850] # right wheel (P12) table: pulse widths, 2 us units
+    right_speeds_rad_s: [4.9413, 4.8901, 4.8086, 4.6803, 4.4805, 4.1757, 3.724, 3.0831, 2.2277, 1.1747, -0.0, -1.1747, -2.2277, -3.0831, -3.724, -4.1757, -4.4805, -4.6803, -4.8086, -4.8901, -4.9413] # right wheel speed at each pulse width, forward positive (rad/s)
+trajectory:                                  # Which reference, and its parameters
+  kind: rose
+  centre_m: [0.75, 0.75]
+  ramp_s: 10.0                               # time for the closed curves to accelerate from rest to full rate (s)
+  rose:                                      # The rose of section 4.3 (m, rad/s, rad)
+    amplitude_m: 0.6
+    omega_rad_s: 0.05
+    eta_rad: 0.0
+  lemniscate:                                # A figure eight 2A wide and A tall (m, rad/s)
+    amplitude_m: 0.6
+    omega_rad_s: 0.1
+  circle:                                    # A counter-clockwise circle (m, rad/s)
+    radius_m: 0.5
+    omega_rad_s: 0.15
+  line:                                      # A straight rest-to-rest move (m, s)
+    start_m: [0.25, 0.5]
+    end_m: [1.25, 1.0]
+    t1_s: 2.0
+    t2_s: 40.0
+arena_m: [0.0, 1.5, 0.0, 1.5]                # x_min, x_max, y_min, y_max the reference must stay in (m)
+camera:                                      # Where frames come from and how old they may be
+  source: sim://                             # camera: device (0, /dev/video2), video file, image folder, or sim:// (the synthetic camera filming the simulated robot)
+  width: 352                                 # requested width, px
+  height: 288                                # requested height, px
+  fps: 30.0                                  # frame rate, Hz
+  floor: ''                                  # floor calibration file (gpibot calibrate floor); empty only for sim://, which uses the synthetic camera's true calibration
+  tracker: ''                                # tracker config file (configs/tracker_*.yaml); empty: the default ArUco marker, or for sim:// the marker the synthetic camera draws
+  latency_s: 0.0                             # age a frame already has when the host receives it (exposure, transfer), added to each measurement's age (s)
+  max_age_s: 0.25                            # a measurement older than this when the controller runs is not used (s)
+link:                                        # How the host talks to the robot
+  url: fakebot://                            # serial device (/dev/ttyUSB0, /dev/rfcomm0, COM5) or URL (socket://, fakebot://)
+  baud: 9600
+  turnaround_s: 0.001                        # answer a reply no sooner than this: the Stamp enters SERIN ~0.25 ms after its last reply byte, and bytes sent before that are lost
+  resend_s: 0.05                             # send anyway after this long without sending (the Stamp's reply was lost)
+  late_s: 0.05                               # acks slower than this are late
+  lost_s: 0.25                               # a frame not acknowledged this long after sending is lost
+  command_timeout_s: 0.5                     # send stop if the program does not call send() for this long
+  handshake_timeout_s: 2.0
+  reconnect_s: 0.5                           # between reopen attempts
+  close_timeout_s: 0.3                       # on close, keep sending stop until acknowledged, at most this long
+  dtr: false                                 # assert DTR and RTS; false because DTR resets a Stamp on its programming port
+safety:                                      # When the loop stops the robot, and how it starts
+  lost_tracking_s: 1.0                       # stop if no frame has given a position for this long (s)
+  lost_link_s: 0.5                           # stop if the port is gone or nothing was acknowledged for this long (s)
+  link_check_round_trips: 5                  # stop-command round trips the link must complete before the start
+  detect_frames: 5                           # consecutive frames that must find the robot before the start
+  detect_timeout_s: 5.0                      # give up if the robot is not found within this long (s)
+  clutch_s: 0.5                              # hold still, tracked, this long before go (s)
+  max_still_motion_m: 0.02                   # largest movement of the robot allowed while held still (m)
+log:                                         # The session log (MCAP)
+  path: sessions/{start}.mcap                # where to write; {start} becomes the UTC start time; empty: no log
+  video: false                               # also store every camera frame (JPEG)
+  flush_s: 0.5                               # close a chunk this often: a crash loses at most this much (s)
+sim:                                         # The simulated bench behind sim:// and fakebot://: the true robot, where it is put down, the scene the synthetic camera films, and the fake robot's firmware and faults
+  robot:                                     # The true robot, deliberately not the controller's nominal model (configs/boebot.yaml)
+    wheel_radius_left_m: 0.0334              # m
+    wheel_radius_right_m: 0.0329             # m
+    wheelbase_m: 0.106                       # distance between the wheels' contact points (m)
+    left:                                    # One continuous-rotation servo's true transfer curve and lag
+      stop_pulse: 752.0                      # pulse width that really stops it (2 us units); 750 when trimmed
+      top_speed_rad_s: 5.1                   # wheel speed at the ends of the range (rad/s); 48 RPM = 5.03
+      reverse_scale: 0.97                    # backward top speed relative to forward
+      softness_units: 42.0                   # tanh scale of the curve (2 us units)
+      deadband_units: 2.0                    # half-width around the stop pulse with no motion (2 us units)
+      lag_s: 0.06                            # first-order lag (s)
+    right:                                   # One continuous-rotation servo's true transfer curve and lag
+      stop_pulse: 747.5                      # pulse width that really stops it (2 us units); 750 when trimmed
+      top_speed_rad_s: 4.85                  # wheel speed at the ends of the range (rad/s); 48 RPM = 5.03
+      reverse_scale: 1.02                    # backward top speed relative to forward
+      softness_units: 42.0                   # tanh scale of the curve (2 us units)
+      deadband_units: 2.0                    # half-width around the stop pulse with no motion (2 us units)
+      lag_s: 0.07                            # first-order lag (s)
+    slip_std: 0.02                           # std of the multiplicative ground-speed noise per wheel
+    slip_time_s: 0.3                         # correlation time of the slip noise (s)
+  placement_error: [0.005, -0.004, 0.03]     # robot's start pose minus the trajectory's start pose (m, m, rad)
+  seed: 0                                    # seeds the robot's slip noise
+  frame_delay_s: 0.03                        # a rendered frame reaches the host this long after its exposure (camera latency, s)
+  field_of_view_m: 1.9                       # floor width the image spans (m)
+  camera_xy_m: [0.75, 0.75]                  # floor point under the lens (m)
+  marker_size_m: 0.1                         # side of the ArUco marker on the robot (m): 19 px at 352 px over 1.9 m; an 8 cm one (15 px) is lost in ~3 % of frames
+  marker_supersample: 2                      # antialiasing inside the robot's footprint: 2 renders a 352x288 frame in ~20 ms with sub-millimetre tracking; 8 takes ~100 ms
+  corner_refinement: contour                 # tracker corner refinement on the synthetic frames (when camera.tracker is empty): contour measures 0.26 mm mean error in ~0.2 ms here, edge 0.31 mm in ~0.9 ms (docs/bench.md)
+  roi_half_px: 24                            # tracker search window half-size around the prediction (px)
+  firmware:                                  # The build-time constants of the flashed firmware that the fake robot runs
+    trim_left: 0                             # TrimL, PULSOUT units
+    trim_right: 0                            # TrimR, PULSOUT units
+    serin_timeout_ms: 30
+    watchdog_loops: 8
+    version: 1
+    echo: false                              # programming port (P16): every byte the host sends comes straight back
+  faults:                                    # Seeded fault injection
+    seed: 0
+    corrupt: 0.0                             # one bit flipped
+    drop: 0.0                                # byte lost
+    delay_s: 0.0                             # extra one-way latency
+    disconnect_every_s: 0.0                  # transports drop the link this often (0: never)
+    disconnect_for_s: 0.5
+duration_s: 30.0                             # run this long after go (s); 0: the trajectory's horizon
+settle_s: 5.0                                # tracking errors in the summary count from this time after go (s)
+time_quantum_s: 0.0009765625                 # controller times and ages are rounded to this; a power of two (s), 0: off

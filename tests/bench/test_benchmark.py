@@ -1,0 +1,27 @@
+"""`gpibot bench` in miniature: the structure of its report, on few frames."""
+
+from __future__ import annotations
+
+import json
+
+from click.testing import CliRunner
+
+from gpibot.cli import cli
+
+
+def test_bench_reports_every_stage_and_replay_speed() -> None:
+    result = CliRunner().invoke(cli, ["bench", "--frames", "20", "--size", "160x120",
+                                      "--replay-frames", "200", "--json"])
+    assert result.exit_code == 0, result.output
+    r = json.loads(result.stdout)
+    (size,) = r["sizes"]
+    assert (size["width"], size["height"], size["frames"]) == (160, 120, 20)
+    for stage in ("decode", "track", "control", "send", "log", "host"):
+        assert 0 < size[stage]["median_ms"] <= size[stage]["p99_ms"]
+    assert r["replay"]["frames"] == 200 and r["replay"]["max_command_diff"] == 0.0
+    assert r["replay"]["frames_per_s"] > 0 and "host_median_ms_le_1" in r["targets"]
+
+
+def test_bench_rejects_a_bad_size() -> None:
+    result = CliRunner().invoke(cli, ["bench", "--size", "big"])
+    assert result.exit_code == 2 and "WIDTHxHEIGHT" in result.output

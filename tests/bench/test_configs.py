@@ -1,0 +1,43 @@
+"""The example run configurations and the documented dump of a configuration."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import yaml
+
+from gpibot.bench.config import RunConfig, apply_overrides, documented_yaml, load_run_config
+from gpibot.config import ConfigError, build, load_yaml
+
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+
+
+def test_bench_sim_yaml_is_exactly_the_defaults() -> None:
+    assert load_run_config(CONFIGS / "bench_sim.yaml") == RunConfig()
+
+
+@pytest.mark.parametrize("name", ["boebot_serial.yaml", "boebot_bluetooth.yaml"])
+def test_hardware_configs_parse_and_name_a_robot_port(name: str) -> None:
+    cfg = build(RunConfig, load_yaml(CONFIGS / name), name)
+    assert not cfg.simulated and cfg.camera.floor and cfg.camera.tracker
+    assert cfg.link.url.startswith("/dev/")
+    # They need a floor calibration that only the user can make: the error says so.
+    with pytest.raises(ConfigError, match="camera.floor: no such file"):
+        load_run_config(CONFIGS / name)
+
+
+def test_documented_dump_loads_back_to_the_same_config() -> None:
+    cfg = apply_overrides(RunConfig(), ("trajectory.kind=line", "sim.placement_error=[0, 0, 0.1]",
+                                        "camera.source='sim://?noise_sigma=3'"))
+    text = documented_yaml(cfg, "a header")
+    assert text.startswith("# a header\n")
+    assert build(RunConfig, yaml.safe_load(text)) == cfg
+    assert "# run this long after go (s)" in text
+
+
+def test_overrides_are_validated_like_the_file() -> None:
+    with pytest.raises(ConfigError, match="safety.lost_link_s: expected a number > 0"):
+        load_run_config(None, ("safety.lost_link_s=0",))
+    with pytest.raises(ConfigError, match="expected KEY=VALUE"):
+        load_run_config(None, ("duration_s",))
