@@ -1,7 +1,7 @@
 # gpibot run: the simulated bench. Every value shown is the default (the tests check that
 # this file loads to exactly the built-in defaults), so `gpibot run` and
 # `gpibot run --config configs/bench_sim.yaml` are the same run; delete what you do not change.
-# Regenerate with `gpibot run --print-config`. Units: m, s, rad, rad/s, px; pulse widths in
+# Regenerate with `python tools/bench_config.py`. Units: m, s, rad, rad/s, px; pulse widths in
 # PULSOUT units of 2 us (750 = 1.5 ms = stop). The bench: the synthetic camera (sim://) films
 # the simulated Boe-Bot (sim.robot), which the fake robot (fakebot://) drives through the
 # firmware's byte protocol (docs/protocol.md). See docs/run.md.
@@ -68,8 +68,8 @@ link:                                        # How the host talks to the robot
   url: fakebot://                            # serial device (/dev/ttyUSB0, /dev/rfcomm0, COM5) or URL (socket://, fakebot://)
   baud: 9600
   turnaround_s: 0.001                        # answer a reply no sooner than this: the Stamp enters SERIN ~0.25 ms after its last reply byte, and bytes sent before that are lost
-  resend_s: 0.05                             # send anyway after this long without sending (the Stamp's reply was lost)
-  late_s: 0.05                               # acks slower than this are late
+  resend_s: 0.08                             # send anyway after this long without sending (the Stamp's reply was lost)
+  late_s: 0.1                                # acks slower than this are late
   lost_s: 0.25                               # a frame not acknowledged this long after sending is lost
   command_timeout_s: 0.5                     # send stop if the program does not call send() for this long
   handshake_timeout_s: 2.0
@@ -121,8 +121,8 @@ sim:                                         # The simulated bench behind sim://
   firmware:                                  # The build-time constants of the flashed firmware that the fake robot runs
     trim_left: 0                             # TrimL, PULSOUT units
     trim_right: 0                            # TrimR, PULSOUT units
-    serin_timeout_ms: 30
-    watchdog_loops: 8
+    serin_timeout_ms: 50
+    watchdog_loops: 6
     version: 1
     echo: false                              # programming port (P16): every byte the host sends comes straight back
   faults:                                    # Seeded fault injection

@@ -14,7 +14,8 @@ CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
 
 def test_bench_sim_yaml_is_exactly_the_defaults() -> None:
-    assert load_run_config(CONFIGS / "bench_sim.yaml") == RunConfig()
+    assert load_run_config(CONFIGS / "bench_sim.yaml") == RunConfig(), \
+        "a default changed: regenerate the file with `python tools/bench_config.py`"
 
 
 @pytest.mark.parametrize("name", ["boebot_serial.yaml", "boebot_bluetooth.yaml"])
