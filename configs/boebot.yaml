@@ -24,7 +24,8 @@ controller:                  # what the host runs (gpibot/control/unicycle.py)
   reference_headroom: 0.8    # a reference may use 80 % of that limit; the rest is feedback's
   min_speed_m_s: 0.02        # speed scale of the regularised gain matrix and held heading
   speed_source: commanded    # speed in the gain matrix: commanded (u1) or estimated (|v_hat|)
-  start_blend_s: 5.0         # the start offset fades out of the reference over this time
+  start_blend_s: 5.0         # the start offset fades out of the reference over at least this
+  start_blend_speed_m_s: 0.02  # ... and no faster than this (a 0.2 m offset takes 32 s)
   latency_s: 0.0             # measurement age assumed when a frame does not carry one
   predict_latency: true      # predict estimates over the measurement age (false: the paper)
   feedback: estimated        # position into eq. 33: estimated (observer) or measured (paper)

@@ -174,7 +174,8 @@ def fit(pulses: np.ndarray, speeds: np.ndarray, step: int = 10) -> tuple[tuple[i
     (rad/s, forward positive), in any order and with repeats. Speeds are averaged per pulse
     width, made monotonic (pool-adjacent-violators: measurement noise must not fold the
     curve back), speeds within 0.02 rad/s of zero become exact zeros (the deadband), and the
-    result is resampled every `step` units over the measured range.
+    result is resampled every `step` units over the measured range (dropping the repeats of
+    a flat stretch away from zero).
     """
     p = np.asarray(pulses, dtype=float)
     w = np.asarray(speeds, dtype=float)
@@ -186,8 +187,12 @@ def fit(pulses: np.ndarray, speeds: np.ndarray, step: int = 10) -> tuple[tuple[i
     mono = forward * _isotonic(forward * mean)
     mono[np.abs(mono) < 0.02] = 0.0
     grid = np.arange(math.ceil(up[0] / step) * step, up[-1] + 1, step)
-    return tuple(int(g) for g in grid), tuple(round(float(v), 4)
-                                              for v in np.interp(grid, up, mono))
+    values = np.round(np.interp(grid, up, mono), 4)
+    # Pooled blocks are flat; a table must rise strictly except in the deadband, so keep
+    # only the first pulse of each flat stretch away from zero.
+    keep = [0] + [k for k in range(1, len(grid))
+                  if values[k] == 0 or forward * (values[k] - values[k - 1]) > 0]
+    return tuple(int(grid[k]) for k in keep), tuple(float(values[k]) for k in keep)
 
 
 def _isotonic(y: np.ndarray) -> np.ndarray:

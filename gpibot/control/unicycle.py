@@ -21,13 +21,19 @@ Paper versus this implementation (all selectable in `UnicycleConfig`):
 
 - Gain matrix. The paper writes M^-1 with the estimated velocity v_hat. Written with a
   heading h = v_hat/|v_hat| and a signed speed sigma, ``u1' = h . nu`` and
-  ``u2 = (h x nu) / sigma``: identical to eq. 32 whenever the robot moves forward faster than
-  `min_speed_m_s`, and defined at rest (see start and stop below) and when reversing.
+  ``u2 = (h x nu) / sigma``: eq. 32 when sigma = |v_hat| and the robot moves forward, and
+  defined at rest (see start below) and when reversing.
 - Start from rest (M is singular at V = 0). Every trajectory here starts at rest, the robot
-  is placed facing its departure direction, and the controller knows that heading (`reset`).
-  Below `min_speed_m_s` the heading blends continuously from the velocity estimate to a held
-  heading, which is dead-reckoned from the controller's own turn-rate command, and the speed
-  in the denominator is floored at `min_speed_m_s`, so u2 stays bounded.
+  is placed facing its departure direction (within about 1 rad), and the controller assumes
+  that heading (`reset` takes a measured one). The reference starts where the first
+  measurement puts the robot and the offset fades out by the rest-to-rest profile
+  (`start_blend_s`, `start_blend_speed_m_s`), so nothing asks a robot at rest to move
+  sideways. The inverse is regularised, ``u2 = (h x nu) sigma / (sigma^2 + eps^2)`` with
+  ``eps = min_speed_m_s``: at rest it asks for no turn, above a few eps it is eq. 32. The
+  heading h is dead-reckoned from the controller's own turn-rate command below eps and
+  blends continuously into the direction of v_hat between eps and 2 eps, where v_hat stops
+  being mostly noise. The speed sigma is the controller's own u1 (`speed_source`), which is
+  noise-free and is what M really contains; the paper's |v_hat| is selectable.
 - Stops. Once a reference is at rest for good (`Trajectory.rest_after`) and the robot has
   slowed below `min_speed_m_s`, the controller parks: zero wheel speeds, u1 reset to 0,
   compensator frozen. A unicycle cannot remove a sideways error at rest with smooth feedback
@@ -36,9 +42,11 @@ Paper versus this implementation (all selectable in `UnicycleConfig`):
   difference (the turn rate, i.e. the heading correction) is kept and the common part (u1)
   reduced; only if turning alone exceeds the limit is the turn rate scaled. The u1 integrator
   is then set to the achieved u1 (no windup of the dynamic extension), and each compensator
-  is conditioned on the achieved nu (Hanus): it is fed the error that would have produced
-  the achieved output. Its anti-windup dynamics have the compensator's zeros, the roots of
-  ``k2 s^2 + k1 s + k0``, which are stable for any Hurwitz design.
+  is conditioned on the achieved ``nu_a = u1'_a h + u1_a u2_a h_perp`` (what eq. 30 makes of
+  the saturated, regularised command) by Hanus' method: it is fed the error that would have
+  produced nu_a. The anti-windup dynamics have the compensator's zeros, the roots of
+  ``k2 s^2 + k1 s + k0``, stable for any Hurwitz design. The same conditioning keeps the
+  sideways integral from winding up while the regularised inverse cannot turn at rest.
 - Latency. A pose that is `age` seconds old updates the observer at its own time; with
   `predict_latency` the estimates are then predicted to now through the observer's model
   (and, for `model="input"`, the accelerations the controller itself commanded meanwhile),
@@ -141,7 +149,9 @@ class UnicycleConfig:
         choices=("commanded", "estimated"),
         doc="speed in the gain matrix: the controller's own u1, or |v_hat| (eq. 32)"))
     start_blend_s: float = field(default=5.0, metadata=bounds(
-        ge=0, doc="time over which the start offset is blended out of the reference (s)"))
+        ge=0, doc="shortest time over which the start offset fades out of the reference (s)"))
+    start_blend_speed_m_s: float = field(default=0.02, metadata=bounds(
+        gt=0, doc="fastest the start offset may fade (m/s); longer fades for larger offsets"))
     latency_s: float = field(default=0.0, metadata=bounds(
         ge=0, le=1, doc="measurement age assumed when a step does not give one (s)"))
     predict_latency: bool = field(default=True, metadata=bounds(
@@ -193,20 +203,50 @@ class Command:
     mode: str
 
 
+_PROFILE_PEAK_SLOPE = float(np.max(RestToRest(0.0, 1.0, 0.0, 1.0).derivatives(
+    np.linspace(0.0, 1.0, 2001), 1)[:, 1]))
+"""Peak of rho' for the rest-to-rest profile over a unit time: a fade of d metres over T
+seconds moves at most d * this / T m/s."""
+
+
+def saturate_wheels(u1: float, u2: float, wheel_radius_m: float, wheelbase_m: float,
+                    limit_rad_s: float) -> tuple[float, float, bool]:
+    """Limit the wheel pair of (u1 m/s, u2 rad/s) to +-limit_rad_s, keeping the turn rate.
+
+    The wheels are ``(u1 -+ L u2 / 2) / R``. The pair is shifted: u2 (their difference, the
+    heading correction) is kept and u1 (their mean) reduced until both fit. Only when turning
+    alone needs more than the limit is u2 scaled down to it, with u1 = 0. Returns
+    ``(u1, u2, saturated)``.
+    """
+    half = wheelbase_m * u2 / (2 * wheel_radius_m)
+    saturated = False
+    if abs(half) > limit_rad_s:
+        half = math.copysign(limit_rad_s, half)
+        u2 = half * 2 * wheel_radius_m / wheelbase_m
+        saturated = True
+    room = (limit_rad_s - abs(half)) * wheel_radius_m
+    if abs(u1) > room:
+        u1 = math.copysign(room, u1)
+        saturated = True
+    return u1, u2, saturated
+
+
 class GPICompensator:
     """Eq. 33 for both axes as a state-space system, stepped exactly with e held.
 
     ``C(s) = (k2 s^2 + k1 s + k0) / (s^2 + k3 s) = k2 + ((k1 - k2 k3) s + k0) / (s^2 + k3 s)``,
-    realised as ``w1' = w2``, ``w2' = -k3 w2 + e``, output ``k0 w1 + (k1 - k2 k3) w2 + k2 e``.
-    w1 is the integral state. State shape (2, 2): one row per axis.
+    realised as ``w2' = -k3 w2 + e``, ``w1' = w2``, output ``(k1 - k2 k3) w2 + k0 w1 + k2 e``.
+    w1 is the integral state. State shape (2, 2): one row per axis, columns (w2, w1); in that
+    order A is lower triangular, which keeps scipy's expm on its fast general path (it takes
+    a slow exact path for upper triangular matrices).
     """
 
     def __init__(self, poly: np.ndarray) -> None:
         self.gains = hurwitz_gains(poly, 4, "Boe-Bot tracking controller")
         k0, k1, k2, k3 = self.gains
-        self.A = np.array([[0.0, 1.0], [0.0, -k3]])
-        self.B = np.array([[0.0], [1.0]])
-        self.C = np.array([k0, k1 - k2 * k3])
+        self.A = np.array([[-k3, 0.0], [1.0, 0.0]])
+        self.B = np.array([[1.0], [0.0]])
+        self.C = np.array([k1 - k2 * k3, k0])
         self.D = float(k2)
         self._hold = ExactHold(self.A, self.B)
         self.state = np.zeros((2, 2))
@@ -240,8 +280,11 @@ class UnicycleController:
         self.observer = GPIObserver(n, p, config.observer.polynomial(), m=m, batch=(2,),
                                     name=f"Boe-Bot {config.observer.injection} observer")
         # Prediction over the latency runs the observer's chain open-loop on a copy of its
-        # state, so the observer itself only ever sees real measurements.
-        self._chain = ExactHold(self.observer.F_open, self.observer.G_open[:, :1])
+        # state, so the observer itself only ever sees real measurements. The chain is kept
+        # in reversed state order: the integrator chain is then lower triangular, which keeps
+        # scipy's expm off its slow path for upper triangular matrices.
+        self._chain = ExactHold(self.observer.F_open[::-1, ::-1],
+                                self.observer.G_open[::-1, :1])
         self.compensator = GPICompensator(config.compensator.polynomial())
         self.reset()
 
@@ -337,7 +380,9 @@ class UnicycleController:
         u1_dot = float(h @ nu)
         u2 = float(h[0] * nu[1] - h[1] * nu[0]) * sigma / (sigma * sigma + eps * eps)
         u1_old = self._u1
-        u1, u2, saturated = self._saturate(u1_old + u1_dot * dt, u2)
+        c = self.config
+        u1, u2, saturated = saturate_wheels(u1_old + u1_dot * dt, u2, c.wheel_radius_m,
+                                            c.wheelbase_m, c.wheel_speed_limit_rad_s)
         u1_dot_a = (u1 - u1_old) / dt if dt > 0 else u1_dot
         # What the kinematics make of it (eq. 30 differentiated): the sideways part is u1 u2,
         # which the regularised inverse deliberately leaves short at low speed.
@@ -358,8 +403,10 @@ class UnicycleController:
         # The robot is never exactly on the start mark. Rather than asking a unicycle at rest
         # for a sideways correction it cannot make, the reference starts where the robot is
         # and the offset fades out by the rest-to-rest profile while the robot moves.
-        blend = self.config.start_blend_s
         self._offset = y - ref[:, 0]
+        distance = float(np.hypot(*self._offset))
+        blend = max(self.config.start_blend_s,
+                    _PROFILE_PEAK_SLOPE * distance / self.config.start_blend_speed_m_s)
         self._blend = RestToRest(t, t + blend, 1.0, 0.0) if blend > 0 else None
         self.observer.reset(y)
         self._obs_t = t - age
@@ -396,11 +443,11 @@ class UnicycleController:
 
     def _predict(self, t0: float, t1: float) -> np.ndarray:
         """The observer state run open-loop from t0 to t1 (s) through the commands: (2, N)."""
-        state = self.observer.state.copy()
+        state = self.observer.state[:, ::-1]
         for a, b, nu in self._segments(t0, t1) or [(t0, t1, np.zeros(2))]:
             Phi, Gamma, _ = self._chain(b - a)
             state = state @ Phi.T + np.multiply.outer(nu, Gamma[:, 0])
-        return state
+        return state[:, ::-1]
 
     def _segments(self, t0: float, t1: float) -> list[tuple[float, float, np.ndarray]]:
         """Pieces (a, b, nu) of [t0, t1] over which one achieved nu was in force; empty for
@@ -440,19 +487,3 @@ class UnicycleController:
         norm = float(np.hypot(*blended))
         h = blended / norm if norm > 0 else self._h
         return h, (self._u1 if self.config.speed_source == "commanded" else sign * speed)
-
-    def _saturate(self, u1: float, u2: float) -> tuple[float, float, bool]:
-        """Limit the wheel pair keeping the turn rate; returns (u1, u2, saturated)."""
-        R, L, W = self.config.wheel_radius_m, self.config.wheelbase_m, \
-            self.config.wheel_speed_limit_rad_s
-        half = L * u2 / (2 * R)
-        saturated = False
-        if abs(half) > W:
-            half = math.copysign(W, half)
-            u2 = half * 2 * R / L
-            saturated = True
-        room = (W - abs(half)) * R
-        if abs(u1) > room:
-            u1 = math.copysign(room, u1)
-            saturated = True
-        return u1, u2, saturated

@@ -1,0 +1,172 @@
+"""The section 4 controller: designed polynomials, saturation, replay, missing frames."""
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+from gpibot.control.trajectory import Line, rose
+from gpibot.control.unicycle import (
+    CompensatorDesign,
+    GPICompensator,
+    ObserverDesign,
+    UnicycleConfig,
+    UnicycleController,
+    paper_design,
+    saturate_wheels,
+)
+from gpibot.errors import DesignError, SignalError
+
+
+def sampled_loop(comp: GPICompensator, dt: float) -> np.ndarray:
+    """The controller's discrete compensator around a double integrator driven by nu held
+    over each frame (exact ZOH): the tracking-error dynamics, state [e, e', w]."""
+    Phi, Gamma, _ = comp._hold(dt)
+    feedback = -np.concatenate(([comp.D, 0.0], comp.C))  # nu_k = -(C w_k + D e_k)
+    M = np.zeros((4, 4))
+    M[:2, :2] = [[1.0, dt], [0.0, 1.0]]
+    M[:2] += np.outer([dt * dt / 2, dt], feedback)
+    M[2:, 2:] = Phi
+    M[2:, 0] = Gamma[:, 0]
+    return M
+
+
+def test_continuous_closed_loop_has_the_designed_polynomial():
+    poly = CompensatorDesign().polynomial()
+    comp = GPICompensator(poly)
+    # e'' = -C(s) e with the compensator's own state-space matrices.
+    F = np.zeros((4, 4))
+    F[0, 1] = 1.0
+    F[1, 0], F[1, 2:] = -comp.D, -comp.C
+    F[2:, 2:], F[2:, 0] = comp.A, comp.B[:, 0]
+    assert np.allclose(np.poly(F), poly, rtol=1e-12)
+    # The paper's numbers: (s^2 + 4.32 s + 3.24)(s^2 + 5.7 s + 3.61).
+    assert np.allclose(poly, [1, 10.02, 31.474, 34.0632, 11.6964])
+
+
+@pytest.mark.parametrize("dt", [1 / 10, 1 / 15, 1 / 30, 1 / 100, 1 / 1000])
+def test_discretised_closed_loop_matches_the_design_to_second_order(dt):
+    poly = CompensatorDesign().polynomial()
+    comp = GPICompensator(poly)
+    Phi, _, _ = comp._hold(dt)
+    assert np.allclose(Phi, expm(comp.A * dt), rtol=1e-12, atol=1e-14)
+    designed = np.real(np.poly(np.exp(np.roots(poly) * dt)))
+    sampled = np.poly(sampled_loop(comp, dt))
+    # The sampled loop's characteristic polynomial is the designed one mapped by z = e^(s dt)
+    # up to O(dt^2) (the constant is about 47 for the paper's poles), and it is stable.
+    assert np.abs(sampled - designed).max() < 50 * dt * dt
+    assert np.abs(np.linalg.eigvals(sampled_loop(comp, dt))).max() < 1.0
+
+
+@pytest.mark.parametrize("injection", ["integral", "plain"])
+@pytest.mark.parametrize("model", ["paper", "input"])
+def test_observer_error_polynomial_is_the_designed_one(injection, model):
+    design = ObserverDesign(injection=injection, model=model)
+    ctrl = UnicycleController(UnicycleConfig(observer=design), rose())
+    obs = ctrl.observer
+    n, p, m = design.orders()
+    assert (obs.n, obs.p, obs.m) == (n, p, m)
+    assert np.allclose(np.poly(obs.F), design.polynomial(), rtol=1e-9)
+    dt = 1 / 30
+    z = np.sort_complex(np.linalg.eigvals(obs.transition(dt)))
+    assert np.allclose(z, np.sort_complex(np.exp(np.roots(design.polynomial()) * dt)),
+                       atol=1e-9)
+
+
+def test_paper_observer_is_eq_34():
+    design = ObserverDesign(model="paper")
+    assert design.orders() == (1, 2, 1)
+    # (s^2 + 2 (1.8)(3) s + 9)(s^2 + 2 (2.3)(4) s + 16)
+    assert np.allclose(design.polynomial(), np.polymul([1, 10.8, 9], [1, 18.4, 16]))
+
+
+def test_saturation_keeps_the_turn_rate_and_shifts_the_pair():
+    R, L, W = 0.033, 0.105, 4.0
+    u1, u2, sat = saturate_wheels(0.2, 1.0, R, L, W)
+    assert sat and u2 == 1.0
+    wheels = np.array([u1 - L * u2 / 2, u1 + L * u2 / 2]) / R
+    assert np.max(np.abs(wheels)) == pytest.approx(W)
+    # Turning alone beyond the limit: spin at the limit, no forward motion.
+    u1, u2, sat = saturate_wheels(0.1, 10.0, R, L, W)
+    assert sat and u1 == 0.0 and L * u2 / (2 * R) == pytest.approx(W)
+    assert saturate_wheels(0.05, 0.3, R, L, W) == (0.05, 0.3, False)
+
+
+def drive(ctrl, steps, seed=0, drop_every=7):
+    """Feed a controller a noisy, jittery, lossy measurement sequence of a robot that
+    sits on the reference: returns the commands."""
+    rng = np.random.default_rng(seed)
+    t, out = 0.0, []
+    for k in range(steps):
+        t += 1 / 30 + rng.normal(0, 0.003)
+        ref = ctrl.trajectory.derivatives(t - 0.05, 0)[:, 0]
+        meas = None if k % drop_every == 3 else ref + rng.normal(0, 0.002, 2)
+        out.append(ctrl.step(t, meas, 0.05 + rng.normal(0, 0.002)))
+    return out
+
+
+@pytest.mark.parametrize("config", [UnicycleConfig(), paper_design(UnicycleConfig())],
+                         ids=["default", "paper"])
+def test_replay_is_bit_for_bit(config):
+    a = drive(UnicycleController(config, rose()), 300)
+    b = drive(UnicycleController(config, rose()), 300)
+    for ca, cb in zip(a, b, strict=True):
+        assert ca.wheel_speeds == cb.wheel_speeds and ca.pulses == cb.pulses
+        assert np.array_equal(ca.position, cb.position)
+        assert np.array_equal(ca.velocity, cb.velocity)
+    assert any(c.mode == "run" for c in a)
+
+
+def test_waits_for_a_first_measurement_then_runs_through_lost_frames():
+    ctrl = UnicycleController(UnicycleConfig(), rose())
+    first = ctrl.step(0.0, None)
+    assert first.mode == "waiting" and first.pulses == ctrl.servo.stop_pulses
+    cmds = drive(ctrl, 120, drop_every=2)  # every other frame lost
+    assert all(c.mode == "run" for c in cmds)
+    assert all(np.all(np.isfinite(c.position)) for c in cmds)
+
+
+def test_stop_parks_at_once_and_reset_starts_again():
+    ctrl = UnicycleController(UnicycleConfig(), rose())
+    drive(ctrl, 60)
+    ctrl.stop()
+    c = ctrl.step(10.0, np.array([0.75, 0.76]), 0.05)
+    assert c.mode == "stopped" and c.wheel_speeds == (0.0, 0.0)
+    assert c.pulses == ctrl.servo.stop_pulses
+    ctrl.reset()
+    assert ctrl.step(10.1, np.array([0.75, 0.76]), 0.05).mode == "run"
+
+
+def test_parks_at_the_end_of_a_rest_to_rest_move():
+    line = Line((0.2, 0.2), (0.3, 0.2), t1=0.5, t2=10.0)
+    ctrl = UnicycleController(UnicycleConfig(), line)
+    cmd = None
+    for k in range(400):
+        t = k / 30
+        cmd = ctrl.step(t, line.derivatives(t, 0)[:, 0], 0.0)
+    assert cmd.mode == "rest" and cmd.wheel_speeds == (0.0, 0.0)
+
+
+@pytest.mark.parametrize("bad", [dict(t=math.nan, measurement=None),
+                                 dict(t=1.0, measurement=np.array([np.nan, 0.0])),
+                                 dict(t=1.0, measurement=np.zeros(3)),
+                                 dict(t=1.0, measurement=None, age=-0.1)])
+def test_bad_input_is_a_signal_error(bad):
+    ctrl = UnicycleController(UnicycleConfig(), rose())
+    ctrl.step(0.0, np.array([0.75, 0.75]))
+    with pytest.raises(SignalError):
+        ctrl.step(**bad)
+
+
+def test_time_must_not_go_backwards():
+    ctrl = UnicycleController(UnicycleConfig(), rose())
+    ctrl.step(1.0, np.array([0.75, 0.75]))
+    with pytest.raises(SignalError, match="non-decreasing"):
+        ctrl.step(0.5, np.array([0.75, 0.75]))
+
+
+def test_wheel_limit_beyond_the_servo_map_is_refused():
+    with pytest.raises(DesignError, match="servo map"):
+        UnicycleController(replace(UnicycleConfig(), wheel_speed_limit_rad_s=6.0), rose())
