@@ -278,10 +278,14 @@ class Tracker:
 
 def _hue_mask(hsv: np.ndarray, hue: int, tol: int, s_min: int, v_min: int) -> np.ndarray:
     """uint8 mask of pixels within `tol` of `hue` on OpenCV's circular 0..179 hue scale."""
-    diff = np.abs(hsv[:, :, 0].astype(np.int16) - hue)
-    diff = np.minimum(diff, 180 - diff)
-    ok = (diff <= tol) & (hsv[:, :, 1] >= s_min) & (hsv[:, :, 2] >= v_min)
-    return ok.astype(np.uint8) * 255
+    lo, hi = hue - tol, hue + tol
+    mask = cv2.inRange(hsv, (max(lo, 0), s_min, v_min), (min(hi, 179), 255, 255))
+    # The hue circle wraps at 180: a range that crosses it is two ranges.
+    if lo < 0:
+        mask |= cv2.inRange(hsv, (lo + 180, s_min, v_min), (179, 255, 255))
+    if hi > 179:
+        mask |= cv2.inRange(hsv, (0, s_min, v_min), (hi - 180, 255, 255))
+    return mask
 
 
 def _coverage_centroid(image: np.ndarray, mask: np.ndarray, contour: np.ndarray,

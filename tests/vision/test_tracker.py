@@ -138,3 +138,13 @@ def test_bad_tracker_configs_name_the_file_and_key(tmp_path):
     path.write_text("tracker:\n  roi_half_px: -3\n")
     with pytest.raises(ConfigError, match=r"tracker: roi_half_px: expected a number >= 0"):
         load_tracker(path)
+
+
+@pytest.mark.parametrize("hue", [3, 110, 176])
+def test_disc_hues_across_the_wrap_of_the_hue_circle(hue):
+    marker = MarkerConfig(kind="disc", size_m=0.06, disc_hsv=(hue, 210, 200))
+    cam = SyntheticCamera(RenderConfig(marker=marker, clutter=0, supersample=2))
+    shot = cam.render(POSE)
+    found = Tracker(TrackerConfig(marker=marker)).track(shot.image)
+    assert isinstance(found, Detection)
+    assert np.hypot(*np.subtract(found.centre_px, shot.marker_px)) < 0.3
