@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import fcntl
 import glob as globmod
+import logging
 import math
 import os
 import struct
@@ -40,6 +41,8 @@ import numpy as np
 from gpibot.config import ConfigError, replace_path
 from gpibot.errors import GpibotError
 from gpibot.vision.render import OUT_OF_VIEW, Pose, RenderConfig, SyntheticCamera
+
+_log = logging.getLogger(__name__)
 
 Clock = Callable[[], float]
 """A source of time in seconds."""
@@ -122,6 +125,8 @@ class FrameSource(ABC):
             s.longest_gap_s = max(s.longest_gap_s, gap)
             if gap > self.stall_s:
                 s.stalls += 1
+                _log.warning("%s: no frame for %.0f ms (stall %d)", self.url, gap * 1e3,
+                             s.stalls)
         self._last = (frame.index, frame.t)
         return frame
 

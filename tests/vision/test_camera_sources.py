@@ -77,11 +77,12 @@ def test_dropped_frames_are_counted_from_sequence_gaps():
     assert src.stats.longest_gap_s >= 2 / 30 - 1e-9
 
 
-def test_stalls_are_gaps_longer_than_the_limit():
+def test_stalls_are_gaps_longer_than_the_limit(caplog):
     clock = StepClock([0.0, 0.033, 0.066, 0.9, 0.933, 2.5])
     src = SimSource(clock=clock, stall_s=0.5)
     for _ in range(6):
         src.read()
+    assert "sim://: no frame for 834 ms (stall 1)" in caplog.text
     assert src.stats.stalls == 2
     assert src.stats.longest_gap_s == pytest.approx(1.567)
     assert str(src.stats) == "6 frames, 0 dropped, 2 stalls, longest gap 1567 ms"
