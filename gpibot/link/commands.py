@@ -34,8 +34,9 @@ def link_group() -> None:
               help="seconds to wait for the firmware's version reply")
 @click.option("--max-loss", default=0.05, show_default=True, type=click.FloatRange(0, 1),
               help="largest acceptable fraction of frames never acknowledged")
-@click.option("--max-p95-ms", default=60.0, show_default=True, type=float,
-              help="largest acceptable 95th-percentile round trip, ms")
+@click.option("--max-p95-ms", default=100.0, show_default=True, type=float,
+              help="largest acceptable 95th-percentile round trip, ms (about three camera "
+                   "frames at 30 fps)")
 @click.option("--max-check-failures", default=0.02, show_default=True,
               type=click.FloatRange(0, 1),
               help="largest acceptable check failures (both ends) per frame sent")
@@ -60,7 +61,7 @@ def check_command(port: str, count: int, baud: int, handshake_timeout: float, ma
 
 def run_check(port: str, *, count: int = 200, baud: int = p.BAUD,
               handshake_timeout_s: float = 2.0, max_loss: float = 0.05,
-              max_p95_ms: float = 60.0, max_check_failures: float = 0.02) -> dict[str, Any]:
+              max_p95_ms: float = 100.0, max_check_failures: float = 0.02) -> dict[str, Any]:
     """Run the link self-test against `port`; return the report (see ``gpibot link check``)."""
     try:
         config = build(LinkConfig, {"url": port, "baud": baud,

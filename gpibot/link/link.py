@@ -78,8 +78,13 @@ class Link:
             version = self._core.version
             decoder = self._core.decoder
             echoes = self._core.stats.echoes
+            robot = self._core.robot
         if version is None:
-            if echoes and decoder.frames == echoes:
+            if robot is not None:
+                hint = ("the robot replies but never hears us in time: the round trip is longer "
+                        "than its SERIN timeout (raise SerinMs in the firmware), or its receive "
+                        "line is not connected")
+            elif echoes and decoder.frames == echoes:
                 hint = ("only our own frames came back: a loopback, or the programming port "
                         "with the Stamp not running gpibot.bs2")
             elif decoder.frames or decoder.garbage_bytes:
