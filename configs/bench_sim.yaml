@@ -117,7 +117,7 @@ sim:                                         # The simulated bench behind sim://
   marker_size_m: 0.1                         # side of the ArUco marker on the robot (m): 19 px at 352 px over 1.9 m; an 8 cm one (15 px) is lost in ~3 % of frames
   marker_supersample: 2                      # antialiasing inside the robot's footprint: 2 renders a 352x288 frame in ~20 ms with sub-millimetre tracking; 8 takes ~100 ms
   corner_refinement: contour                 # tracker corner refinement on the synthetic frames (when camera.tracker is empty): contour measures 0.26 mm mean error in ~0.2 ms here, edge 0.31 mm in ~0.9 ms (docs/bench.md)
-  roi_half_px: 24                            # tracker search window half-size around the prediction (px)
+  roi_half_px: 24                            # tracker search window half-size around the prediction, px at 352 px wide (scaled with the image width: the marker grows with it)
   firmware:                                  # The build-time constants of the flashed firmware that the fake robot runs
     trim_left: 0                             # TrimL, PULSOUT units
     trim_right: 0                            # TrimR, PULSOUT units

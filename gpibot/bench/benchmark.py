@@ -117,7 +117,7 @@ def bench_size(cfg: RunConfig, width: int, height: int, frames: int, seed: int =
         os.write(slave, p.encode_command(p.Command(seq[0], left, right, 0)))
 
     measurer = VisionMeasurer(FloorCalibration(camera.intrinsics, camera.pose),
-                              sim_tracker(cfg, render.marker))
+                              sim_tracker(cfg, render.marker, width))
     controller = UnicycleController(cfg.controller, cfg.trajectory.build())
     proc = FrameProcessor(measurer, controller, send, clock, quantum=cfg.time_quantum_s,
                           camera_latency_s=0.0, max_age_s=cfg.camera.max_age_s)

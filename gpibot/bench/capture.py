@@ -89,6 +89,12 @@ class Capture:
     def start(self) -> None:
         self._thread.start()
 
+    def join(self, timeout_s: float) -> bool:
+        """Wait up to `timeout_s` (s) for the thread to end (a finite source exhausted);
+        True if it has."""
+        self._thread.join(timeout=timeout_s)
+        return not self._thread.is_alive()
+
     def stop(self) -> None:
         """Stop reading; returns when the thread has ended (bounded by one frame read)."""
         self._stop.set()

@@ -112,7 +112,8 @@ class SimBenchConfig:
             "empty): contour measures 0.26 mm mean error in ~0.2 ms here, edge 0.31 mm in "
             "~0.9 ms (docs/bench.md)"))
     roi_half_px: int = field(default=24, metadata=bounds(
-        ge=0, doc="tracker search window half-size around the prediction (px)"))
+        ge=0, doc="tracker search window half-size around the prediction, px at 352 px "
+                  "wide (scaled with the image width: the marker grows with it)"))
     firmware: Firmware = field(default_factory=Firmware)
     faults: Faults = field(default_factory=Faults)
 

@@ -62,6 +62,10 @@ from gpibot.vision.tracker import FiducialSettings, TrackerConfig
 Clock = Callable[[], float]
 
 
+class _StopRequestedError(Exception):
+    """Ctrl-C or SIGTERM: the caller set the `stop` event."""
+
+
 class SafetyStopError(GpibotError):
     """The loop stopped the robot because something went wrong (lost tracking, link...)."""
 
@@ -181,8 +185,8 @@ class _Loop:
             safety = False
         except SafetyStopError as exc:
             reason = str(exc)
-        except KeyboardInterrupt:
-            reason, safety = "interrupted (Ctrl-C)", False
+        except (_StopRequestedError, KeyboardInterrupt):
+            reason, safety = "interrupted (Ctrl-C or SIGTERM)", False
         except BaseException as exc:
             reason = f"{type(exc).__name__}: {exc}"
             self._shutdown(capture, reason)
@@ -219,7 +223,7 @@ class _Loop:
             floor = SimBench.floor(source)  # type: ignore[arg-type]
             marker = source.camera.config.marker  # type: ignore[attr-defined]
             tracker = (load(TrackerConfig, cam.tracker, "tracker") if cam.tracker
-                       else sim_tracker(cfg, marker))
+                       else sim_tracker(cfg, marker, source.size[0]))
         else:
             source = open_source(cam.source, width=cam.width, height=cam.height, fps=cam.fps,
                                  clock=self.clock)
@@ -354,7 +358,7 @@ class _Loop:
 
     def _check_stop(self) -> None:
         if self.stop.is_set():
-            raise KeyboardInterrupt
+            raise _StopRequestedError
 
     def _check_health(self, slot: FrameSlot) -> None:
         """Collect acknowledgements; raise `SafetyStopError` if link, camera or log failed."""
@@ -424,6 +428,8 @@ class _Loop:
             return
         assert self.link is not None and self.t_go is not None and self.source is not None
         m, s = self.metrics, self.link.stats
+        dropped = self.source.stats.dropped + m.skipped + (self.capture.missed if self.capture
+                                                           else 0)
         recent = m.errors_m[-30:]
         err = f"{1e3 * float(np.mean(recent)):.1f} mm" if recent else "--"
         rtt = s.rtt_ms()["p50"]
@@ -431,12 +437,14 @@ class _Loop:
         self.status.show(f"t {now - self.t_go:5.1f}/{self.duration:g} s  {fps:4.1f} fps  "
                          f"error {err} ({m.error_source})  rtt "
                          f"{'--' if rtt is None else f'{rtt:.0f} ms'}  lost "
-                         f"{s.frames_lost}  dropped {self.source.stats.dropped + m.skipped}")
+                         f"{s.frames_lost}  dropped {dropped}")
 
 
-def sim_tracker(cfg: RunConfig, marker: MarkerConfig) -> TrackerConfig:
-    """The tracker for the synthetic camera: its own marker, the bench's refinement."""
-    return TrackerConfig(marker=marker, roi_half_px=cfg.sim.roi_half_px,
+def sim_tracker(cfg: RunConfig, marker: MarkerConfig, width_px: int) -> TrackerConfig:
+    """The tracker for the synthetic camera: its own marker, the bench's refinement and
+    search window (scaled to an image `width_px` wide)."""
+    roi = round(cfg.sim.roi_half_px * width_px / 352)
+    return TrackerConfig(marker=marker, roi_half_px=roi,
                          fiducial=FiducialSettings(corner_refinement=cfg.sim.corner_refinement))
 
 

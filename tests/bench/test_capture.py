@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import itertools
+import time
+from pathlib import Path
 
+import cv2
 import numpy as np
 
-from gpibot.bench.capture import FrameSlot
+from gpibot.bench.capture import Capture, FrameSlot
 from gpibot.bench.step import quantise
-from gpibot.vision.camera import Frame
+from gpibot.vision.camera import Frame, open_source
 
 
 def _frame(k: int) -> Frame:
@@ -44,3 +47,17 @@ def test_quantised_differences_are_exact() -> None:
     assert len(steps) < 20
     assert max(abs(a - b) for a, b in zip(t, tq, strict=True)) <= q / 2
     assert quantise(0.123, 0.0) == 0.123
+
+
+def test_capture_never_waits_for_the_loop(tmp_path: Path) -> None:
+    for k in range(12):
+        cv2.imwrite(str(tmp_path / f"f{k:02d}.png"), np.full((8, 8, 3), k, np.uint8))
+    slot = FrameSlot()
+    source = open_source(str(tmp_path), fps=1000.0)
+    capture = Capture(source, slot, time.monotonic, paced=False)
+    capture.start()
+    # Nobody takes a frame until the source is exhausted: the capture thread runs on.
+    assert capture.join(timeout_s=10.0)
+    d = slot.take(0.0)
+    assert slot.closed and slot.error is None
+    assert d is not None and d.frame.index == 11 and d.skipped == 11
