@@ -24,13 +24,12 @@ import threading
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from gpibot.link import protocol as p
+from gpibot.link.fakebot import FakeBot
+from gpibot.link.ptyserver import PtyServer
+from gpibot.link.sim import SimLink
 
-from gpibot.link import protocol as p  # noqa: E402
-from gpibot.link.fakebot import FakeBot  # noqa: E402
-from gpibot.link.ptyserver import PtyServer  # noqa: E402
-from gpibot.link.sim import SimLink  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 GPIBOT = [sys.executable, "-m", "gpibot.cli"]
 HOST = """

@@ -14,6 +14,11 @@ Faults (`Faults`) corrupt, drop and delay bytes in either direction, seeded. The
 records what it applied and the pulse train it emitted (timestamped), and hands each
 loop's pulses to an optional plant (`PulseSink`).
 
+Modelling choices, where the Stamp's behaviour is not documented: a byte whose start bit
+began before ``SERIN`` started is lost whole (the real UART might read its tail as a garbage
+byte, which the check would reject); ``WAIT`` restarts its match on a byte equal to the
+first sync byte (exact for two distinct sync bytes); every statement costs the same.
+
 Time is whatever the caller says it is: ``receive(data, t)`` and ``run_until(t)`` take
 times in seconds, so the same machine runs in simulated time (tests, ``gpibot sim``) and in
 real time (the ``fakebot://`` port, ``gpibot fake-robot --pty``).
