@@ -14,6 +14,7 @@ when `LinkConfig.resend_s` passes without sending.
 from __future__ import annotations
 
 import math
+import numbers
 from collections import OrderedDict, deque
 from dataclasses import dataclass, field
 from typing import Any
@@ -152,10 +153,12 @@ class LinkCore:
     def command(self, left: int, right: int, frame_id: Any, t: float) -> None:
         """Make (left, right) pulse widths, PULSOUT units 650..850, the latest command."""
         for name, pulse in (("left", left), ("right", right)):
-            if not (isinstance(pulse, int) and p.PULSE_MIN <= pulse <= p.PULSE_MAX):
+            # numbers.Integral admits numpy integers, which a controller may well produce.
+            if isinstance(pulse, bool) or not isinstance(pulse, numbers.Integral) or \
+                    not p.PULSE_MIN <= pulse <= p.PULSE_MAX:
                 raise ValueError(f"{name} pulse must be a whole number of PULSOUT units in "
                                  f"{p.PULSE_MIN}..{p.PULSE_MAX}, got {pulse!r}")
-        self._cmd = (left, right, frame_id)
+        self._cmd = (int(left), int(right), frame_id)
         self._cmd_t = t
 
     def stop(self, t: float) -> None:

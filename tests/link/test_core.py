@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from gpibot.link import protocol as p
@@ -112,6 +113,9 @@ def test_command_validation() -> None:
         core.command(900, 750, None, 0.0)
     with pytest.raises(ValueError, match="right pulse"):
         core.command(750, 700.5, None, 0.0)
+    with pytest.raises(ValueError, match="left pulse"):
+        core.command(True, 750, None, 0.0)
+    core.command(np.int64(800), np.int16(700), None, 0.0)  # what a numpy controller produces
 
 
 def test_percentile_matches_linear_interpolation() -> None:
