@@ -131,8 +131,11 @@ def _describe(r: dict[str, Any]) -> str:
 
 
 @click.command(name="fake-robot")
-@click.option("--pty", "use_pty", is_flag=True, required=True,
+@click.option("--pty", "use_pty", is_flag=True,
               help="serve on a pseudo-terminal; its path is the first line printed")
+@click.option("--tcp", "tcp", default=None, metavar="[HOST:]PORT",
+              help="serve on TCP instead (socket://HOST:PORT, printed as the first line); "
+                   "port 0 picks a free one")
 @click.option("--link", "link_path", type=click.Path(dir_okay=False), default=None,
               help="also make this symlink to the pty, kept across simulated disconnects")
 @click.option("--seed", default=0, show_default=True, type=int, help="fault injection seed")
@@ -148,25 +151,44 @@ def _describe(r: dict[str, Any]) -> str:
 @click.option("--trim-left", default=0, type=click.IntRange(-50, 50))
 @click.option("--trim-right", default=0, type=click.IntRange(-50, 50))
 @click.option("--echo", is_flag=True, help="echo the host's bytes, like the programming port")
-def fake_robot_command(use_pty: bool, link_path: str | None, seed: int, corrupt: float,
-                       drop: float, delay_ms: float, disconnect_every: float,
+def fake_robot_command(use_pty: bool, tcp: str | None, link_path: str | None, seed: int,
+                       corrupt: float, drop: float, delay_ms: float, disconnect_every: float,
                        disconnect_for: float, trim_left: int, trim_right: int,
                        echo: bool) -> None:
-    """Run the firmware-faithful fake robot in real time until killed (SIGINT, SIGTERM)."""
-    from gpibot.link.ptyserver import PtyServer
+    """Run the firmware-faithful fake robot in real time until killed (SIGINT, SIGTERM).
 
+    The first line printed is what to give the host: a device path (--pty) or a
+    socket:// URL (--tcp).
+    """
+    from gpibot.link.ptyserver import PtyServer
+    from gpibot.link.tcpserver import TcpServer
+
+    if use_pty == (tcp is not None):
+        raise GpibotError("fake-robot: give exactly one of --pty or --tcp [HOST:]PORT")
     if disconnect_every and not link_path:
-        raise GpibotError("--disconnect-every needs --link PATH: each reconnect makes a new "
-                          "pty, and the host must find it under a stable name")
+        raise GpibotError("--disconnect-every needs --pty and --link PATH: each reconnect "
+                          "makes a new pty, and the host must find it under a stable name")
     faults = Faults(seed=seed, corrupt=corrupt, drop=drop, delay_s=delay_ms / 1000,
                     disconnect_every_s=disconnect_every, disconnect_for_s=disconnect_for)
     firmware = Firmware(trim_left=trim_left, trim_right=trim_right, echo=echo)
     bot = FakeBot(firmware=firmware, faults=faults, start=time.monotonic(), record=10_000)
-    server = PtyServer(bot, link=link_path)
+    server: PtyServer | TcpServer
+    if tcp is None:
+        server = PtyServer(bot, link=link_path)
+        where = server.path
+    else:
+        host, _, port = tcp.rpartition(":")
+        if not port.isdigit() or int(port) > 65535:
+            raise GpibotError(f"fake-robot --tcp {tcp}: expected [HOST:]PORT with PORT 0..65535")
+        try:
+            server = TcpServer(bot, host or "127.0.0.1", int(port))
+        except OSError as exc:
+            raise GpibotError(f"fake-robot --tcp {tcp}: cannot listen: {exc}") from None
+        where = server.url
     previous = signal.signal(signal.SIGTERM, lambda *_: server.stop_event.set())
     thread = threading.Thread(target=server.serve, name="fake-robot", daemon=True)
     try:
-        click.echo(server.path)
+        click.echo(where)
         sys.stdout.flush()
         thread.start()
         while thread.is_alive():
@@ -178,5 +200,6 @@ def fake_robot_command(use_pty: bool, link_path: str | None, seed: int, corrupt:
         signal.signal(signal.SIGTERM, previous)
         server.close()
     counts = asdict(bot.counters)
-    counts["disconnects"] = server.disconnects
+    if isinstance(server, PtyServer):
+        counts["disconnects"] = server.disconnects
     click.echo("fake robot: " + ", ".join(f"{k} {v}" for k, v in counts.items()), err=True)

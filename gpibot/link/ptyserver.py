@@ -25,6 +25,38 @@ from pathlib import Path
 from gpibot.link.fakebot import FakeBot
 
 
+def exchange(bot: FakeBot, fd: int, clock: Callable[[], float]) -> bool:
+    """One step of serving `bot` on the non-blocking descriptor `fd`.
+
+    Waits (at most 5 ms, less if the robot has a byte due) for input, hands it to the robot
+    stamped with the time it was read, and writes what the robot has sent by now. Returns
+    False if the far end has closed the stream (end of file), True otherwise.
+    """
+    now = clock()
+    due = bot.next_output_time()
+    timeout = 0.005 if due is None else min(0.005, max(0.0, due - now))
+    readable, _, _ = select.select([fd], [], [], timeout)
+    now = clock()
+    alive = True
+    if readable:
+        try:
+            data = os.read(fd, 4096)
+            alive = bool(data)
+        except OSError as exc:
+            # EIO on a pty master: nobody has the slave open right now; nothing was sent.
+            if exc.errno not in (errno.EIO, errno.EAGAIN):
+                raise
+            data = b""
+        if data:
+            bot.receive(data, now)
+    out = bytes(b for _, b in bot.run_until(now))
+    if out:
+        # Like a serial line with nobody listening: what does not fit is lost.
+        with contextlib.suppress(BlockingIOError, OSError):
+            os.write(fd, out)
+    return alive
+
+
 class PtyServer:
     """A fake robot on a pty. `path` is what the host opens (the symlink, if `link`)."""
 
@@ -84,22 +116,4 @@ class PtyServer:
                 self._open()
                 next_drop = self.clock() + f.disconnect_every_s
                 continue
-            due = self.bot.next_output_time()
-            timeout = 0.005 if due is None else min(0.005, max(0.0, due - now))
-            readable, _, _ = select.select([self._master], [], [], timeout)
-            now = self.clock()
-            if readable:
-                try:
-                    data = os.read(self._master, 4096)
-                except OSError as exc:
-                    # EIO: nobody has the slave open right now; nothing was sent.
-                    if exc.errno not in (errno.EIO, errno.EAGAIN):
-                        raise
-                    data = b""
-                if data:
-                    self.bot.receive(data, now)
-            out = bytes(b for _, b in self.bot.run_until(now))
-            if out:
-                # Like a serial line with nobody listening: what does not fit is lost.
-                with contextlib.suppress(BlockingIOError, OSError):
-                    os.write(self._master, out)
+            exchange(self.bot, self._master, self.clock)

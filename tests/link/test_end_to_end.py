@@ -20,6 +20,7 @@ from gpibot.link.core import LinkConfig
 from gpibot.link.fakebot import FakeBot, Faults
 from gpibot.link.link import Link
 from gpibot.link.ptyserver import PtyServer
+from gpibot.link.tcpserver import TcpServer
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -163,3 +164,23 @@ def test_fake_robot_command_and_link_check() -> None:
         assert "fake robot: loops" in err and "Traceback" not in err
     finally:
         robot.kill()
+
+
+def test_link_over_tcp_with_socket_url() -> None:
+    bot = FakeBot(faults=Faults(seed=4, corrupt=0.005), start=time.monotonic())
+    server = TcpServer(bot)
+    thread = threading.Thread(target=server.serve, daemon=True)
+    thread.start()
+    try:
+        with Link.open(server.url) as link:
+            assert link.handshake() == p.VERSION
+            drive(link, [(800, 700)] * 30)
+            stats = link.stats
+    finally:
+        server.stop_event.set()
+        thread.join(timeout=5)
+        server.close()
+    assert stats.frames_acked >= 25
+    assert bot.applied[-1].left == p.PULSE_STOP  # close() stopped it
+    steps = [p.seq_ahead(b.seq, a.seq) for a, b in itertools.pairwise(bot.applied)]
+    assert all(1 <= s <= p.SEQ_WINDOW for s in steps)
