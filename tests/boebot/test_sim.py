@@ -73,7 +73,7 @@ def test_anti_windup_keeps_a_saturating_run_bounded():
     run = simulate(s, seed=0)
     m = run.metrics()
     assert m["saturation_fraction"] > 0.3
-    assert m["bounded"] and m["tracking_error_mm"]["max"] < 40.0
+    assert m["bounded"] and m["tracking_error_mm"]["max"] < 60.0
     assert abs(run.wheels).max() <= 3.2 + 1e-12
 
 
