@@ -29,6 +29,7 @@ File format (YAML, read back with `load_camera` and `load_floor`)::
 from __future__ import annotations
 
 import datetime as dt
+import logging
 import math
 import re
 from collections.abc import Callable, Iterable, Sequence
@@ -51,6 +52,8 @@ from gpibot.vision.geometry import (
 )
 from gpibot.vision.marker import MarkerConfig, MarkerLayout
 from gpibot.vision.tracker import FiducialSettings, Tracker, TrackerConfig
+
+_log = logging.getLogger(__name__)
 
 
 class CalibrationError(GpibotError):
@@ -120,13 +123,31 @@ def find_chessboard(image: np.ndarray, board: Board, *, fast: bool = False,
     found, corners = cv2.findChessboardCorners(grey, board.pattern, flags=flags)
     if not found:
         return None
-    pts = corners.reshape(-1, 2)
-    grid = pts.reshape(board.rows, board.cols, 2)
+    # findChessboardCorners occasionally puts one corner a whole square off; such a view
+    # would poison the calibration.
+    bend = grid_bend(corners.reshape(-1, 2), board)
+    if bend > 0.5:
+        _log.warning("chessboard found, but a corner is off the grid by %.1f squares; view "
+                     "skipped", bend / 2)
+        return None
+    grid = corners.reshape(board.rows, board.cols, 2)
     spacing = min(np.linalg.norm(np.diff(grid, axis=1), axis=2).min(),
                   np.linalg.norm(np.diff(grid, axis=0), axis=2).min())
     half = subpix_half or int(max(2, min(11, math.floor(spacing / 2) - 1)))
     refined = cv2.cornerSubPix(grey, corners, (half, half), (-1, -1), _SUBPIX_CRITERIA)
     return refined.reshape(-1, 2).astype(np.float64)
+
+
+def grid_bend(corners: np.ndarray, board: Board) -> float:
+    """The largest second difference of the corner grid along its rows and columns, in units
+    of the median corner spacing. Perspective and lens distortion bend a grid slowly (0.07 to
+    0.2 on OpenCV's sample images); a corner one square off gives about 2."""
+    grid = np.asarray(corners, dtype=np.float64).reshape(board.rows, board.cols, 2)
+    steps = np.concatenate([np.linalg.norm(np.diff(grid, axis=1), axis=2).ravel(),
+                            np.linalg.norm(np.diff(grid, axis=0), axis=2).ravel()])
+    bends = [np.linalg.norm(grid[:, :-2] - 2 * grid[:, 1:-1] + grid[:, 2:], axis=2).ravel(),
+             np.linalg.norm(grid[:-2] - 2 * grid[1:-1] + grid[2:], axis=2).ravel()]
+    return float(np.concatenate(bends).max() / np.median(steps))
 
 
 # -- camera calibration --------------------------------------------------------------------

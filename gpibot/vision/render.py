@@ -61,6 +61,20 @@ class FloorBoard:
 
 
 @dataclass(frozen=True)
+class HeldBoard:
+    """A chessboard held up in front of the camera, for camera calibration: ``cols`` x
+    ``rows`` inner corners, in a new seeded pose every frame (tilted up to ``tilt_deg``
+    about both its axes, turned at random, its centre ``distance_m`` from the lens and placed
+    so that, untilted, its paper would stay in view). ``cols = 0``: none."""
+
+    cols: int = field(default=0, metadata=bounds(ge=0, doc="inner corners along x"))
+    rows: int = field(default=0, metadata=bounds(ge=0, doc="inner corners along y"))
+    square_m: float = field(default=0.03, metadata=bounds(gt=0, doc="square side, m"))
+    distance_m: float = field(default=0.7, metadata=bounds(gt=0, doc="from the lens, m"))
+    tilt_deg: float = field(default=35.0, metadata=bounds(ge=0, lt=80, doc="largest tilt"))
+
+
+@dataclass(frozen=True)
 class RenderConfig:
     """The synthetic camera and the scene it looks at.
 
@@ -97,6 +111,7 @@ class RenderConfig:
         ge=0, lt=1, doc="relative amplitude of the floor's low-frequency mottling"))
     clutter: int = field(default=8, metadata=bounds(ge=0, doc="objects strewn on the floor"))
     board: FloorBoard = field(default_factory=FloorBoard)
+    held_board: HeldBoard = field(default_factory=HeldBoard)
     floor_markers: str = field(default="", metadata=bounds(
         doc="marker layout file (see marker.load_marker_layout) to lay on the floor"))
     blur_sigma_px: float = field(default=0.6, metadata=bounds(ge=0, doc="optics blur, px"))
@@ -174,6 +189,8 @@ class SyntheticCamera:
         img = self._floor.copy()
         for p in (pose, *others):
             self._paint_robot(img, p)
+        if cfg.held_board.cols > 0 and cfg.held_board.rows > 0:
+            self._paint_held_board(img, frame_index)
         rng = np.random.default_rng([cfg.seed, frame_index])
         gain = (1.0 + cfg.light_change * math.sin(2 * math.pi * t / cfg.light_period_s)
                 + cfg.flicker * rng.standard_normal())
@@ -352,6 +369,75 @@ class SyntheticCamera:
         col[need] = self._floor_colour(rays_to_plane(norm[need], self.pose, 0.0))
         patch = col.reshape(h, s, w, s, 3).mean(axis=(1, 3))
         view = img[y0:y0 + h, x0:x0 + w]
+        view[touched] = patch[touched]
+
+    def held_board_pose(self, frame_index: int) -> tuple[np.ndarray, np.ndarray]:
+        """The held board's board-to-camera rotation (3, 3) and translation (3,) (m) in frame
+        `frame_index`; its inner corner (0, 0) is the board frame's origin."""
+        b = self.config.held_board
+        rng = np.random.default_rng([self.config.seed, 0xB0, frame_index])
+        tilt = np.radians(b.tilt_deg) * rng.uniform(-1, 1, 2)
+        # Untilted and unturned, the board's axes are the camera's (x right, y down, z away
+        # from the lens), so it reads unmirrored; it is turned in its plane, then tilted.
+        turn, _ = cv2.Rodrigues(np.array([0.0, 0.0, rng.uniform(-math.pi, math.pi)]))
+        tip, _ = cv2.Rodrigues(np.array([tilt[0], tilt[1], 0.0]))
+        rot = tip @ turn
+        centre_local = np.array([(b.cols - 1) * b.square_m / 2, (b.rows - 1) * b.square_m / 2,
+                                 0.0])
+        k = self.intrinsics
+        half = (b.cols + 3) * b.square_m / 2 * k.fx / b.distance_m  # px, the paper's reach
+        u = rng.uniform(min(half, k.width / 2), max(k.width - half, k.width / 2))
+        v = rng.uniform(min(half, k.height / 2), max(k.height - half, k.height / 2))
+        ray = np.array([(u - k.cx) / k.fx, (v - k.cy) / k.fy, 1.0])
+        centre = ray * b.distance_m
+        return rot, centre - rot @ centre_local
+
+    def held_board_corners_px(self, frame_index: int) -> np.ndarray:
+        """The true pixel positions of the held board's inner corners in frame `frame_index`,
+        row by row, shape (cols*rows, 2)."""
+        b = self.config.held_board
+        rot, t = self.held_board_pose(frame_index)
+        grid = np.mgrid[0:b.cols, 0:b.rows].T.reshape(-1, 2) * b.square_m
+        obj = np.column_stack([grid, np.zeros(len(grid))])
+        img, _ = cv2.projectPoints(obj, cv2.Rodrigues(rot)[0], t, self.intrinsics.matrix,
+                                   self.intrinsics.dist_array)
+        return img.reshape(-1, 2)
+
+    def _paint_held_board(self, img: np.ndarray, frame_index: int) -> None:
+        cfg, b = self.config, self.config.held_board
+        rot, t = self.held_board_pose(frame_index)
+        sq = b.square_m
+        paper = np.array([[-2, -2, 0], [b.cols + 1, -2, 0], [b.cols + 1, b.rows + 1, 0],
+                          [-2, b.rows + 1, 0]], dtype=np.float64) * sq
+        px, _ = cv2.projectPoints(paper, cv2.Rodrigues(rot)[0], t, self.intrinsics.matrix,
+                                  self.intrinsics.dist_array)
+        px = px.reshape(-1, 2)
+        x0, y0 = max(int(px[:, 0].min()) - 2, 0), max(int(px[:, 1].min()) - 2, 0)
+        x1 = min(int(np.ceil(px[:, 0].max())) + 3, cfg.width)
+        y1 = min(int(np.ceil(px[:, 1].max())) + 3, cfg.height)
+        if x1 <= x0 or y1 <= y0:
+            return
+        s = cfg.supersample
+        w, h = x1 - x0, y1 - y0
+        norm = undistort_normalized(self._samples(x0, y0, w, h, s), self.intrinsics)
+        rays = np.column_stack([norm, np.ones(len(norm))])
+        n = rot[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            depth = (n @ t) / (rays @ n)
+        local = (rays * depth[:, None] - t) @ rot  # rows: R^T (X - t)
+        bx, by = local[:, 0] / sq, local[:, 1] / sq
+        on_paper = (depth > 0) & (bx >= -2) & (bx < b.cols + 1) & (by >= -2) & (by < b.rows + 1)
+        touched = on_paper.reshape(h, s, w, s).any(axis=(1, 3))
+        if not touched.any():
+            return
+        black = ((bx >= -1) & (bx < b.cols) & (by >= -1) & (by < b.rows)
+                 & ((np.floor(bx) + np.floor(by)) % 2 == 0))
+        grey = np.where(black, 20.0, _WHITE)
+        # Samples off the paper show what is behind it: the floor as already rendered.
+        behind = np.repeat(np.repeat(img[y0:y1, x0:x1], s, axis=0), s, axis=1).reshape(-1, 3)
+        col = np.where(on_paper[:, None], grey[:, None], behind)
+        patch = col.reshape(h, s, w, s, 3).mean(axis=(1, 3))
+        view = img[y0:y1, x0:x1]
         view[touched] = patch[touched]
 
     def _tile_rays(self, i: int, j: int) -> np.ndarray:

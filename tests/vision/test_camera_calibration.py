@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+import cv2
+import numpy as np
 import pytest
 from click.testing import CliRunner
 
@@ -12,9 +14,12 @@ from gpibot.errors import GpibotError
 from gpibot.vision.calibration import (
     Board,
     calibrate_camera,
+    find_chessboard,
+    grid_bend,
     load_camera,
     views_from_images,
 )
+from gpibot.vision.render import RenderConfig
 
 
 @pytest.fixture(scope="module")
@@ -106,3 +111,31 @@ def test_too_few_views_and_bad_boards_are_clear_errors(left):
                                       "7x5", "--square", "0.025", "--out", "/dev/null"])
     assert result.exit_code != 0 and "at least 3 views" in result.output
     assert views_from_images(left[:1], wrong)[0] == []
+
+
+def test_a_corner_off_the_grid_is_caught(left):
+    board = Board.parse("9x6", 0.025)
+    corners = find_chessboard(cv2.imread(left[0], cv2.IMREAD_GRAYSCALE), board)
+    assert grid_bend(corners, board) < 0.15
+    spacing = np.linalg.norm(corners[1] - corners[0])
+    moved = corners.copy()
+    moved[4] += (0.5 * spacing, spacing)  # one square down and half across, as OpenCV did
+    assert grid_bend(moved, board) > 1.0
+
+
+def test_live_calibration_of_the_synthetic_camera_finds_its_true_intrinsics(tmp_path):
+    """A chessboard held at varied angles in front of the synthetic camera: the calibration
+    must recover the renderer's true intrinsics (the check against ground truth that OpenCV's
+    sample images cannot give)."""
+    url = ("sim://?held_board.cols=9&held_board.rows=6&held_board.square_m=0.03"
+           "&held_board.distance_m=0.6&robot=none&supersample=2&clutter=2")
+    result = CliRunner().invoke(cli, ["calibrate", "camera", "--camera", url, "--board", "9x6",
+                                      "--square", "0.03", "--views", "15", "--json",
+                                      "--out", str(tmp_path / "sim.yaml")])
+    assert result.exit_code == 0, result.output
+    got = json.loads(result.stdout)
+    true = RenderConfig().intrinsics()
+    assert got["views_used"] == 15 and got["rms_px"] < 0.15
+    assert abs(got["fx"] - true.fx) < 1.0
+    assert abs(got["cx"] - true.cx) < 1.0 and abs(got["cy"] - true.cy) < 1.0
+    assert abs(got["dist"][0] - true.dist[0]) < 0.01
