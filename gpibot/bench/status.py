@@ -9,8 +9,10 @@ from typing import TextIO
 class StatusLine:
     """Writes `show(text)` over the previous line on `stream` when `enabled`."""
 
-    def __init__(self, enabled: bool, stream: TextIO = sys.stderr, period_s: float = 0.5) -> None:
-        self.enabled, self.stream, self.period_s = enabled, stream, period_s
+    def __init__(self, enabled: bool, stream: TextIO | None = None,
+                 period_s: float = 0.5) -> None:
+        # sys.stderr is looked up now, not at import, so a redirected stderr is honoured.
+        self.enabled, self.stream, self.period_s = enabled, stream or sys.stderr, period_s
         self._next = 0.0
         self._width = 0
 

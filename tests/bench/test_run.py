@@ -6,6 +6,7 @@ over the fake robot's byte protocol, the session log. Runs are a few seconds of 
 
 from __future__ import annotations
 
+import base64
 import json
 import os
 import signal
@@ -14,6 +15,8 @@ import sys
 import time
 from pathlib import Path
 
+import cv2
+import numpy as np
 import pytest
 import scipy.io
 from click.testing import CliRunner
@@ -21,6 +24,8 @@ from click.testing import CliRunner
 from gpibot.cli import cli
 from gpibot.log import read_session
 from gpibot.log import schemas as topics
+from gpibot.vision.calibration import FloorCalibration, save_floor
+from gpibot.vision.render import OUT_OF_VIEW, RenderConfig, SyntheticCamera
 
 REPO = Path(__file__).resolve().parents[2]
 SHORT = ("--set", "safety.clutch_s=0.2", "--set", "safety.detect_frames=3", "--set", "settle_s=1",
@@ -37,9 +42,11 @@ def _run(args: list[str]) -> tuple[int, dict, str]:
 @pytest.fixture(scope="module")
 def session_log(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
     path = tmp_path_factory.mktemp("run") / "s.mcap"
-    code, summary, _ = _run(["--duration", "3", "--log", str(path), "--trajectory", "circle",
-                             *SHORT])
+    code, summary, stderr = _run(["--duration", "3", "--log", str(path), "--trajectory",
+                                  "circle", "--video", "--status", *SHORT])
     assert code == 0, summary["ended"]
+    # The status line: rewritten in place with a carriage return.
+    assert "\r" in stderr and " fps " in stderr and "rtt" in stderr
     return path, summary
 
 
@@ -69,6 +76,11 @@ def test_log_holds_every_channel_config_and_version(session_log: tuple[Path, dic
     assert kinds[:6] == ["start", "link", "camera", "detect", "clutch", "go"]
     assert kinds[-1] == "stop"
     assert "trajectory:" in log.config_text() and log.metadata["gpibot"]["version"]
+    image = log.topic(topics.IMAGE)[0]
+    assert image["format"] == "jpeg"
+    pixels = cv2.imdecode(np.frombuffer(base64.b64decode(image["data"]), np.uint8),
+                          cv2.IMREAD_COLOR)
+    assert pixels.shape == (288, 352, 3)
     # Every command names its frame, and acknowledgements name the frame they came from.
     frames = {c["frame"] for c in log.topic(topics.COMMAND)}
     acked = {a["frame"] for a in log.topic(topics.LINK_ACK) if a["frame"] is not None}
@@ -196,3 +208,27 @@ def test_sigterm_stops_the_robot_and_closes_the_log(tmp_path: Path) -> None:
     assert summary["ended"].startswith("interrupted") and summary["frames"] > 10
     session = read_session(log)
     assert session.problem is None and session.topic(topics.EVENT)[-1]["kind"] == "stop"
+
+
+def test_lost_tracking_stops_the_robot(tmp_path: Path) -> None:
+    """A real-camera configuration: an image folder, a floor calibration file, the fake robot
+    without a plant. The marker is in view for 3 s, then gone."""
+    scene = RenderConfig(supersample=1, marker_supersample=2, clutter=0)
+    camera = SyntheticCamera(scene)
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    for k in range(150):
+        pose = (0.1, 0.05, 0.3) if k < 90 else OUT_OF_VIEW
+        cv2.imwrite(str(frames / f"{k:04d}.png"), camera.render(pose, k / 30, frame_index=k).image)
+    floor = tmp_path / "floor.yaml"
+    save_floor(floor, FloorCalibration(camera.intrinsics, camera.pose))
+    path = tmp_path / "lost.mcap"
+    settings = [f"camera.floor={floor}", "trajectory.kind=line", "arena_m=[-1, 1, -1, 1]",
+                "trajectory.line.start_m=[0.1, 0.05]", "trajectory.line.end_m=[0.6, 0.05]"]
+    code, s, _ = _run(["--camera", str(frames), "--port", "fakebot://", "--duration", "20",
+                       "--log", str(path), *SHORT,
+                       *(arg for item in settings for arg in ("--set", item))])
+    assert code == 1 and s["safety_stop"] and s["ended"].startswith("lost tracking"), s["ended"]
+    assert s["frames_tracked"] > 30 and s["tracking_error_source"] == "measurement"
+    events = read_session(path).topic(topics.EVENT)
+    assert events[-1]["kind"] == "stop" and "lost tracking" in events[-1]["message"]
