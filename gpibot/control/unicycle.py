@@ -185,9 +185,10 @@ class Command:
     right) PULSOUT widths (2 us units) from the servo map; saturated: the wheel pair was
     limited. position, velocity: the estimates (m, m/s), shape (2,), at time t (predicted
     over the measurement age when enabled); reference: shape (2, 3), x*, x*', x*'' (m, m/s,
-    m/s^2); nu: achieved auxiliary inputs (m/s^2), shape (2,); u1 (m/s) and u2 (rad/s): the
-    unicycle inputs; mode: "waiting" (no measurement yet), "run", "rest" (parked at the end of
-    a move) or "stopped" (by `stop`).
+    m/s^2) as tracked, the trajectory plus the fading start offset; nu: achieved auxiliary
+    inputs (m/s^2), shape (2,); u1 (m/s) and u2 (rad/s): the unicycle inputs; mode:
+    "waiting" (no measurement yet), "run", "rest" (parked at the end of a move) or
+    "stopped" (by `stop`).
     """
 
     t: float
@@ -380,9 +381,9 @@ class UnicycleController:
         u1_dot = float(h @ nu)
         u2 = float(h[0] * nu[1] - h[1] * nu[0]) * sigma / (sigma * sigma + eps * eps)
         u1_old = self._u1
-        c = self.config
-        u1, u2, saturated = saturate_wheels(u1_old + u1_dot * dt, u2, c.wheel_radius_m,
-                                            c.wheelbase_m, c.wheel_speed_limit_rad_s)
+        cfg = self.config
+        u1, u2, saturated = saturate_wheels(u1_old + u1_dot * dt, u2, cfg.wheel_radius_m,
+                                            cfg.wheelbase_m, cfg.wheel_speed_limit_rad_s)
         u1_dot_a = (u1 - u1_old) / dt if dt > 0 else u1_dot
         # What the kinematics make of it (eq. 30 differentiated): the sideways part is u1 u2,
         # which the regularised inverse deliberately leaves short at low speed.
@@ -392,7 +393,7 @@ class UnicycleController:
         self._u1, self._u2, self._h = u1, u2, h
         self._record(t, nu_a)
 
-        R, L = self.config.wheel_radius_m, self.config.wheelbase_m
+        R, L = cfg.wheel_radius_m, cfg.wheelbase_m
         wheels = ((u1 - L * u2 / 2) / R, (u1 + L * u2 / 2) / R)
         return Command(t, wheels, self.servo.pulses(*wheels), saturated, pos, vel, ref, nu_a,
                        u1, u2, "run")
