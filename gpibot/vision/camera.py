@@ -405,8 +405,9 @@ class SimSource(FrameSource):
     """The synthetic camera as a frame source.
 
     Frame n is rendered at time ``clock()`` (or n / fps) with the robot at ``poses(t)``, and
-    carries that pose as `Frame.truth`. `drop` is the probability that a frame is lost (its
-    sequence number is skipped), drawn from a generator seeded by the scene's seed.
+    carries that pose as `Frame.truth`; with ``exposure_s`` > 0 the robot is also blurred
+    along ``poses`` over an exposure centred on t. `drop` is the probability that a frame is
+    lost (its sequence number is skipped), drawn from a generator seeded by the scene's seed.
     """
 
     def __init__(self, config: RenderConfig | None = None, *, poses: PoseProvider | None = None,
@@ -475,6 +476,11 @@ class SimSource(FrameSource):
         while self._drop and self._rng.random() < self._drop:
             self._index += 1
         t = self._clock() if self._clock else self._index / self.fps
-        pose = self._poses(t)
-        shot = self.camera.render(pose, t, frame_index=self._index)
+        cfg = self.camera.config
+        path: list[Pose] = []
+        if cfg.exposure_s > 0:
+            # The frame's time stamp is the middle of its exposure.
+            offsets = np.linspace(-0.5, 0.5, cfg.exposure_samples) * cfg.exposure_s
+            path = [self._poses(t + dt) for dt in offsets]
+        shot = self.camera.render(self._poses(t), t, frame_index=self._index, path=path)
         return Frame(shot.image, t, self._index, shot.pose)

@@ -123,6 +123,10 @@ class RenderConfig:
     light_period_s: float = field(default=7.0, metadata=bounds(gt=0, doc="its period, s"))
     flicker: float = field(default=0.02, metadata=bounds(
         ge=0, lt=1, doc="frame-to-frame random brightness change"))
+    exposure_s: float = field(default=0.0, metadata=bounds(
+        ge=0, doc="exposure time for motion blur, s (0: instantaneous); see `render`'s path"))
+    exposure_samples: int = field(default=5, metadata=bounds(
+        ge=2, le=64, doc="robot poses averaged over the exposure"))
     supersample: int = field(default=4, metadata=bounds(ge=1, le=16, doc="floor AA factor"))
     marker_supersample: int = field(default=4, metadata=bounds(
         ge=1, le=32, doc="AA factor inside the robot's footprint"))
@@ -181,14 +185,23 @@ class SyntheticCamera:
         self._rays: dict[tuple[int, int], np.ndarray] = {}
 
     def render(self, pose: Pose, t: float = 0.0, *, frame_index: int = 0,
-               others: Sequence[Pose] = ()) -> Rendered:
+               others: Sequence[Pose] = (), path: Sequence[Pose] = ()) -> Rendered:
         """Render the robot at `pose` (x m, y m, theta rad) at time `t` (s), plus robots at
         `others` (to make ambiguous frames). `frame_index` seeds this frame's noise and
-        flicker, so a frame is the same whichever order frames are rendered in."""
+        flicker, so a frame is the same whichever order frames are rendered in.
+
+        `path`, if given, is where the robot was during the exposure (evenly spaced poses):
+        the image is their average, i.e. motion blur; `pose` stays the truth (the pose at
+        `t`, normally mid-exposure).
+        """
         cfg = self.config
-        img = self._floor.copy()
-        for p in (pose, *others):
-            self._paint_robot(img, p)
+        if path:
+            img = np.zeros_like(self._floor)
+            for p in path:
+                img += self._scene_at(p, others)
+            img /= len(path)
+        else:
+            img = self._scene_at(pose, others)
         if cfg.held_board.cols > 0 and cfg.held_board.rows > 0:
             self._paint_held_board(img, frame_index)
         rng = np.random.default_rng([cfg.seed, frame_index])
@@ -205,6 +218,12 @@ class SyntheticCamera:
         px = plane_to_pixels(centre[None], self.intrinsics, self.pose, cfg.marker.height_m)[0]
         return Rendered(out, (float(pose[0]), float(pose[1]), float(pose[2])),
                         (float(px[0]), float(px[1])))
+
+    def _scene_at(self, pose: Pose, others: Sequence[Pose]) -> np.ndarray:
+        img = self._floor.copy()
+        for p in (pose, *others):
+            self._paint_robot(img, p)
+        return img
 
     def marker_corners_px(self, pose: Pose) -> np.ndarray:
         """The true pixel positions of the fiducial's outer corners, in OpenCV's order

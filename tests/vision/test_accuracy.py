@@ -10,13 +10,14 @@ cannot calibrate focal length).
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
 import pytest
 
 from gpibot.vision.calibration import Board, calibrate_floor, floor_points_from_chessboard
-from gpibot.vision.camera import SimSource
+from gpibot.vision.camera import SimSource, circle_poses
 from gpibot.vision.marker import MarkerConfig
 from gpibot.vision.pipeline import VisionMeasurer
 from gpibot.vision.render import FloorBoard, RenderConfig, SyntheticCamera
@@ -85,3 +86,21 @@ def test_tracking_a_moving_robot_uses_the_search_window(floor):
         if frame.index == 14:
             break
     assert searched[0] == "frame" and set(searched[1:]) == {"roi"}
+
+
+@pytest.mark.parametrize("kind", ["aruco", "disc"])
+def test_motion_blur_at_top_speed(kind, floor):
+    """A whole 1/30 s exposure at the Boe-Bot's top speed (0.17 m/s, 1.3 px of smear): the
+    frame is stamped mid-exposure, and the blurred marker still measures to within 2 mm."""
+    marker = MARKERS[kind]
+    poses = circle_poses(0.35, 0.17)
+    blurred = SimSource(RenderConfig(marker=marker, exposure_s=1 / 30), poses=poses)
+    sharp = SimSource(RenderConfig(marker=marker), poses=poses)
+    measurer = VisionMeasurer(floor, TrackerConfig(marker=marker))
+    errors = []
+    for frame, still in itertools.islice(zip(blurred, sharp, strict=True), 12):
+        assert not np.array_equal(frame.image, still.image)
+        m = measurer.measure(frame)
+        assert m.found, m.reason
+        errors.append(math.dist(m.xy_m, frame.truth[:2]) * 1e3)
+    assert np.mean(errors) <= 2.0
