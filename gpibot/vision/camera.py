@@ -21,7 +21,6 @@ and tests are deterministic.
 
 from __future__ import annotations
 
-import fcntl
 import glob as globmod
 import logging
 import math
@@ -216,7 +215,7 @@ class DeviceSource(FrameSource):
             listing = ("; it offers: " + ", ".join(modes)) if modes else ""
             raise CameraError(f"camera {url!r} will not give {width}x{height} @ {fps:g} fps: "
                               f"it gave {got[0]}x{got[1]} @ {got_fps:g} fps{listing}")
-        self._cap = cap
+        self._cap: cv2.VideoCapture | None = cap
         self._size = (width, height)
         self._index = -1
         self._t_prev: float | None = None
@@ -226,6 +225,8 @@ class DeviceSource(FrameSource):
         return self._size
 
     def _next(self) -> Frame | None:
+        if self._cap is None:
+            return None
         for _ in range(self._max_failures):
             ok, image = self._cap.read()
             t = self._clock()
@@ -279,8 +280,10 @@ def _v4l2_modes(path: str) -> list[str]:
     when the device cannot be asked (not Linux, busy, not V4L2)."""
     modes: list[str] = []
     try:
+        import fcntl  # POSIX only, and only needed here
+
         fd = os.open(path, os.O_RDWR | os.O_NONBLOCK)
-    except OSError:
+    except (ImportError, OSError):
         return modes
     try:
         for fi in range(64):

@@ -118,10 +118,11 @@ class Detection:
 
 @dataclass(frozen=True)
 class Missing:
-    """No usable marker in this frame, and why."""
+    """No usable marker in this frame, and why; `ambiguous` if there were several."""
 
     reason: str
     searched: str = "frame"
+    ambiguous: bool = False
 
 
 class Tracker:
@@ -156,7 +157,7 @@ class Tracker:
             x1, y1 = min(u + half + 1, w), min(v + half + 1, h)
             if x1 - x0 > 8 and y1 - y0 > 8:
                 found = self._find(image[y0:y1, x0:x1], (x0, y0), "roi")
-                if isinstance(found, Detection) or found.reason.startswith("ambiguous"):
+                if isinstance(found, Detection) or found.ambiguous:
                     return found
         return self._find(image, (0, 0), "frame")
 
@@ -200,10 +201,14 @@ class Tracker:
             self._detectors[longest_side] = det
         return det
 
-    def detect_all(self, image: np.ndarray) -> tuple[list[np.ndarray], list[int]]:
+    def detect_all(self, image: np.ndarray, origin: tuple[int, int] = (0, 0)
+                   ) -> tuple[list[np.ndarray], list[int]]:
         """Every fiducial of the configured dictionary in `image`: corners, each (4, 2) px in
         OpenCV's order and pixel convention (centres at integers, also for the "apriltag"
-        refinement), and ids. For calibration from floor markers and for tests."""
+        refinement), and ids. For calibration from floor markers and for tests.
+
+        `image` may be a crop whose top-left pixel is `origin` in the full frame; corners are
+        returned in full-frame pixels (the camera model applies to those)."""
         if self.config.marker.kind != "aruco":
             raise GpibotError("detect_all needs a fiducial marker (kind: aruco)")
         checked = self._check(image)
@@ -214,17 +219,18 @@ class Tracker:
         if ids is None:
             return [], []
         method = self.config.fiducial.corner_refinement
+        shift = np.asarray(origin, dtype=np.float64)
         quads = [c.reshape(4, 2).astype(np.float64) for c in corners]
         if method == "apriltag":
             quads = [q - _APRILTAG_PIXEL_SHIFT for q in quads]
         elif method == "edge":
             cells = self._dictionary.markerSize + 2
-            quads = [_refine_edges(grey, q, cells, self.camera) for q in quads]
-        return quads, [int(i) for i in ids.ravel()]
+            quads = [_refine_edges(grey, q, cells, self.camera, shift) for q in quads]
+        return [q + shift for q in quads], [int(i) for i in ids.ravel()]
 
     def _find_fiducial(self, image: np.ndarray, origin: tuple[int, int],
                        searched: str) -> Detection | Missing:
-        corners, ids = self.detect_all(image)
+        corners, ids = self.detect_all(image, origin)
         want = self.config.marker.marker_id
         hits = [(c, i) for c, i in zip(corners, ids, strict=True) if want < 0 or i == want]
         if not hits:
@@ -233,9 +239,8 @@ class Tracker:
             return Missing(f"no {label} in the {searched}{seen}", searched)
         if len(hits) > 1:
             label = "markers" if want < 0 else f"markers with id {want}"
-            return Missing(f"ambiguous: {len(hits)} {label} in the {searched}", searched)
+            return Missing(f"ambiguous: {len(hits)} {label} in the {searched}", searched, True)
         c, marker_id = hits[0]
-        c = c + np.asarray(origin, dtype=np.float64)
         centre = _diagonal_crossing(c)
         forward = (c[1] + c[2] - c[0] - c[3]) / 2
         return Detection(
@@ -268,7 +273,7 @@ class Tracker:
             return Missing(f"no disc of hue {hue} in the {searched}", searched)
         if len(blobs) > 1:
             return Missing(f"ambiguous: {len(blobs)} discs of hue {hue} in the {searched}",
-                           searched)
+                           searched, True)
         contour, area = blobs[0]
         centre = _coverage_centroid(image, mask, contour)
         u, v = centre[0] + origin[0], centre[1] + origin[1]
@@ -323,14 +328,15 @@ def _diagonal_crossing(c: np.ndarray) -> np.ndarray:
 
 
 def _refine_edges(grey: np.ndarray, quad: np.ndarray, cells: int,
-                  camera: CameraIntrinsics | None) -> np.ndarray:
+                  camera: CameraIntrinsics | None, origin: np.ndarray) -> np.ndarray:
     """Corners (4, 2) of a dark square on a light margin from sub-pixel edge positions.
 
     Each side is probed along its normal at points between 20 % and 80 % of its length; the
     edge is where the profile crosses half-way between the dark and the light level (with a
     symmetric blur that is the true edge, whatever the blur's width). The probe reaches 0.6
     of a cell either side, so it stays within the black border and the white margin. A side
-    that cannot be measured leaves the quad as OpenCV found it.
+    that cannot be measured leaves the quad as OpenCV found it. `quad` and the result are in
+    the pixels of `grey`, whose top-left pixel is `origin` in the frame `camera` describes.
     """
     centre = quad.mean(axis=0)
     side = float(np.mean(np.linalg.norm(quad - np.roll(quad, -1, axis=0), axis=1)))
@@ -364,7 +370,7 @@ def _refine_edges(grey: np.ndarray, quad: np.ndarray, cells: int,
         lo, hi = level[rows, k], level[rows, k + 1]
         e = base[rows] + (offsets[k] + 0.2 * (-lo / (hi - lo)))[:, None] * n
         if camera is not None:
-            e = _undistort_px(e, camera)
+            e = _undistort_px(e + origin, camera)
         mean = e.mean(axis=0)
         _, _, vt = np.linalg.svd(e - mean)
         lines.append((mean, vt[0]))
@@ -377,7 +383,7 @@ def _refine_edges(grey: np.ndarray, quad: np.ndarray, cells: int,
         s_, _ = np.linalg.solve(m, b - a)
         out[i] = a + s_ * da
     if camera is not None:
-        out = _distort_px(out, camera)
+        out = _distort_px(out, camera) - origin
     if np.abs(out - quad).max() > reach * 2:
         return quad
     return out

@@ -37,7 +37,7 @@ def scene(kind, aruco_scene, disc_scene):
 
 @pytest.fixture(scope="module")
 def tracker(scene):
-    return Tracker(TrackerConfig(marker=scene.config.marker))
+    return Tracker(TrackerConfig(marker=scene.config.marker), scene.intrinsics)
 
 
 def test_finds_the_marker_where_it_was_drawn(scene, tracker):
@@ -86,7 +86,8 @@ def test_no_marker_is_missing(scene, tracker, kind):
 def test_two_markers_are_ambiguous_not_averaged(scene, tracker):
     shot = scene.render(POSE, others=[(-0.3, 0.2, 2.0)])
     found = tracker.track(shot.image)
-    assert isinstance(found, Missing) and found.reason.startswith("ambiguous: 2")
+    assert isinstance(found, Missing) and found.ambiguous
+    assert found.reason.startswith("ambiguous: 2")
 
 
 def test_search_window_and_fall_back(scene, tracker):
