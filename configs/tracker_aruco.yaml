@@ -8,7 +8,7 @@ tracker:
     size_m: 0.08            # outer black border, m
     height_m: 0.09          # marker surface above the floor, m (measure it)
     offset_m: [0.0, 0.0]    # marker centre from the axle midpoint, robot frame (x fwd, y left), m
-  roi_half_px: 40           # search window half side around the last fix, px
+  roi_half_px: 40           # search window half side around the last fix, px (~2x the marker)
   fiducial:
     corner_refinement: edge # edge | subpix | contour | apriltag | none
     pixels_per_cell: 8
