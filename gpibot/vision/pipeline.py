@@ -81,6 +81,7 @@ class VisionMeasurer:
                               "axle midpoint (offset [0, 0]); use a fiducial for an offset mark")
         self._last_px: tuple[float, float] | None = None
         self._last_theta: float | None = None
+        self._last_size_px = 0.0
 
     @classmethod
     def from_files(cls, floor_path: str | Path,
@@ -122,12 +123,15 @@ class VisionMeasurer:
                                  f"camera to {w}x{h}")
         hint = (self.predicted_pixel(predict_xy, predict_theta) if predict_xy is not None
                 else self._last_px)
-        found = self.tracker.track(image, hint)
+        # The window must hold the marker whatever the resolution: at least twice its size.
+        half = max(self.tracker.config.roi_half_px, round(2 * self._last_size_px))
+        found = self.tracker.track(image, hint, half)
         if not isinstance(found, Detection):
             self._last_px = None
             return Measurement(frame.t, frame.index, None, None, None, None, found.reason,
                                found.searched)
         self._last_px = found.centre_px
+        self._last_size_px = math.sqrt(found.area_px)
         xy, theta = self._to_floor(found)
         self._last_theta = theta
         return Measurement(frame.t, frame.index, xy, theta, found.centre_px, found.marker_id,

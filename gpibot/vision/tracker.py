@@ -91,8 +91,8 @@ class TrackerConfig:
 
     marker: MarkerConfig = field(default_factory=MarkerConfig)
     roi_half_px: int = field(default=40, metadata=bounds(
-        ge=0, doc="half side of the search window around the prediction, px; 0: always "
-                  "search the whole frame"))
+        ge=0, doc="half side of the search window around the prediction, px (the pipeline "
+                  "widens it to twice the marker's size); 0: always search the whole frame"))
     fiducial: FiducialSettings = field(default_factory=FiducialSettings)
     disc: DiscSettings = field(default_factory=DiscSettings)
 
@@ -139,17 +139,18 @@ class Tracker:
             self._dictionary = aruco_dictionary(m.dictionary)
             self._detectors: dict[int, cv2.aruco.ArucoDetector] = {}
 
-    def track(self, image: np.ndarray | None,
-              predicted_px: tuple[float, float] | None = None) -> Detection | Missing:
+    def track(self, image: np.ndarray | None, predicted_px: tuple[float, float] | None = None,
+              half_px: int | None = None) -> Detection | Missing:
         """Find the marker in `image` ((H, W, 3) uint8 BGR, or (H, W) grey for fiducials).
 
-        With `predicted_px` (u, v) and a non-zero `roi_half_px`, search that window first and
-        the whole frame only if it yields nothing; an ambiguous window is not retried.
+        With `predicted_px` (u, v) and a non-zero `roi_half_px`, search that window first (of
+        half side `half_px` if given, else `roi_half_px`) and the whole frame only if it yields
+        nothing; an ambiguous window is not retried.
         """
         image = self._check(image)
         if image is None:
             return Missing("empty frame")
-        half = self.config.roi_half_px
+        half = self.config.roi_half_px and (half_px or self.config.roi_half_px)
         if predicted_px is not None and half > 0 and all(map(math.isfinite, predicted_px)):
             h, w = image.shape[:2]
             u, v = round(predicted_px[0]), round(predicted_px[1])

@@ -16,7 +16,12 @@ import math
 import numpy as np
 import pytest
 
-from gpibot.vision.calibration import Board, calibrate_floor, floor_points_from_chessboard
+from gpibot.vision.calibration import (
+    Board,
+    FloorCalibration,
+    calibrate_floor,
+    floor_points_from_chessboard,
+)
 from gpibot.vision.camera import SimSource, circle_poses
 from gpibot.vision.marker import MarkerConfig
 from gpibot.vision.pipeline import VisionMeasurer
@@ -104,3 +109,12 @@ def test_motion_blur_at_top_speed(kind, floor):
         assert m.found, m.reason
         errors.append(math.dist(m.xy_m, frame.truth[:2]) * 1e3)
     assert np.mean(errors) <= 2.0
+
+
+def test_search_window_grows_with_the_marker_at_1280x720():
+    """An 8 cm marker is 68 px wide at 1280x720: the configured 40 px window is widened to
+    twice the marker's size, so tracking stays in the window."""
+    source = SimSource(RenderConfig(width=1280, height=720, supersample=1))
+    measurer = VisionMeasurer(FloorCalibration(source.camera.intrinsics, source.camera.pose))
+    searched = [measurer.measure(frame).searched for frame in itertools.islice(source, 5)]
+    assert searched == ["frame", "roi", "roi", "roi", "roi"]
