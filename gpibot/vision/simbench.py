@@ -2,8 +2,9 @@
 takes them, by rendering an overhead frame and running the real tracker and calibration.
 
 `gpibot sim boebot --vision` uses `RenderedTracker` instead of the plant's noise model, so
-the controller sees the real measurement errors: quantisation, blur, noise, distortion
-residuals, the marker's parallax correction, and frames the tracker cannot read.
+the controller sees the real measurement errors: quantisation, blur, noise, calibration
+errors, distortion residuals, the marker's parallax correction, and frames the tracker
+cannot read.
 """
 
 from __future__ import annotations
@@ -15,13 +16,24 @@ import numpy as np
 from gpibot.vision.calibration import (
     Board,
     FloorCalibration,
+    View,
+    calibrate_camera,
     calibrate_floor,
+    find_chessboard,
     floor_points_from_chessboard,
 )
 from gpibot.vision.camera import Frame
+from gpibot.vision.geometry import CameraIntrinsics
 from gpibot.vision.marker import MarkerConfig
 from gpibot.vision.pipeline import Measurement, VisionMeasurer
-from gpibot.vision.render import OUT_OF_VIEW, FloorBoard, Pose, RenderConfig, SyntheticCamera
+from gpibot.vision.render import (
+    OUT_OF_VIEW,
+    FloorBoard,
+    HeldBoard,
+    Pose,
+    RenderConfig,
+    SyntheticCamera,
+)
 from gpibot.vision.tracker import TrackerConfig
 
 MARKERS = {
@@ -43,10 +55,27 @@ def arena_scene(arena_m: tuple[float, float, float, float], marker: MarkerConfig
                         camera_xy_m=((x0 + x1) / 2, (y0 + y1) / 2), marker=marker, seed=seed)
 
 
-def calibrate_scene_floor(scene: RenderConfig, squares: tuple[int, int] = (9, 6)) -> \
-        FloorCalibration:
+def calibrate_scene_camera(scene: RenderConfig, views: int = 15) -> CameraIntrinsics:
+    """The camera calibration a user would make of `scene`'s camera: a 9x6 board of 3.5 cm
+    squares held 0.6 m from the lens at varied angles, `views` views."""
+    board = Board(9, 6, 0.035)
+    held = SyntheticCamera(replace(scene, held_board=HeldBoard(9, 6, 0.035, 0.6), clutter=2,
+                                   supersample=2))
+    found: list[View] = []
+    for k in range(4 * views):
+        corners = find_chessboard(held.render(OUT_OF_VIEW, frame_index=k).image, board)
+        if corners is not None:
+            found.append(View(f"held board {k}", corners))
+        if len(found) == views:
+            break
+    return calibrate_camera(found, board, (scene.width, scene.height)).intrinsics
+
+
+def calibrate_scene_floor(scene: RenderConfig, camera: CameraIntrinsics | None = None,
+                          squares: tuple[int, int] = (9, 6)) -> FloorCalibration:
     """The floor calibration a user would make of `scene`: a chessboard laid at the centre of
-    the view, photographed with no robot in the way, with the camera's true intrinsics."""
+    the view, photographed with no robot in the way, through the intrinsics `camera`
+    (default: the camera's true ones)."""
     cols, rows = squares
     square = scene.field_of_view_m / 18
     cx, cy = scene.camera_xy_m
@@ -54,21 +83,27 @@ def calibrate_scene_floor(scene: RenderConfig, squares: tuple[int, int] = (9, 6)
     board = SyntheticCamera(replace(scene, board=FloorBoard(cols, rows, square, origin),
                                     clutter=0))
     image = board.render(OUT_OF_VIEW).image
-    pix, flo = floor_points_from_chessboard(image, Board(cols, rows, square), board.intrinsics,
+    camera = camera or board.intrinsics
+    pix, flo = floor_points_from_chessboard(image, Board(cols, rows, square), camera,
                                             (origin[0], origin[1], 0.0))
-    return calibrate_floor(pix, flo, board.intrinsics)
+    return calibrate_floor(pix, flo, camera)
 
 
 class RenderedTracker:
     """Call with (t s, true pose (x m, y m, theta rad)): returns the measured axle midpoint
-    (m), shape (2,), or None when the tracker reports the frame missing."""
+    (m), shape (2,), or None when the tracker reports the frame missing.
+
+    Set up as a user sets up the bench: the camera is calibrated from held-board views and
+    the floor from a board on the floor, both rendered; nothing is taken from the renderer's
+    truth."""
 
     def __init__(self, arena_m: tuple[float, float, float, float], marker: str = "aruco", *,
                  seed: int = 0, width: int = 352, height: int = 288) -> None:
         self.scene = arena_scene(arena_m, MARKERS[marker], width=width, height=height,
                                  seed=seed)
         self.camera = SyntheticCamera(self.scene)
-        self.measurer = VisionMeasurer(calibrate_scene_floor(self.scene),
+        intrinsics = calibrate_scene_camera(self.scene)
+        self.measurer = VisionMeasurer(calibrate_scene_floor(self.scene, intrinsics),
                                        TrackerConfig(marker=self.scene.marker))
         self.frames = 0
         self.last: Measurement | None = None

@@ -11,7 +11,13 @@ from click.testing import CliRunner
 
 from gpibot.cli import cli
 from gpibot.vision.geometry import plane_to_pixels
-from gpibot.vision.simbench import MARKERS, RenderedTracker, arena_scene, calibrate_scene_floor
+from gpibot.vision.simbench import (
+    MARKERS,
+    RenderedTracker,
+    arena_scene,
+    calibrate_scene_camera,
+    calibrate_scene_floor,
+)
 
 
 @pytest.mark.parametrize("marker", ["aruco", "disc"])
@@ -44,3 +50,10 @@ def test_sim_boebot_with_vision():
     assert report["frames"] > 50 and report["frames_dropped"] <= 2
     assert report["bounded"]
     assert math.isfinite(report["tracking_error_mm"]["mean"])
+
+
+def test_scene_camera_calibration_is_close_to_the_truth():
+    scene = arena_scene((0.0, 1.5, 0.0, 1.5), MARKERS["aruco"])
+    got, true = calibrate_scene_camera(scene), scene.intrinsics()
+    assert abs(got.fx - true.fx) < 1.5
+    assert abs(got.cx - true.cx) < 1.5 and abs(got.cy - true.cy) < 1.5
