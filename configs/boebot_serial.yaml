@@ -28,7 +28,7 @@ link:
                                # (docs/protocol.md section 4.1), or every reply waits 16 ms
 safety:
   lost_tracking_s: 0.5         # the robot moves up to 9 cm in that time at full speed
-  lost_link_s: 0.5             # the Stamp's own watchdog stops it after ~0.33 s of silence
+  lost_link_s: 0.5             # the Stamp's own watchdog stops it on silence (docs/protocol.md 5)
 log:
   path: sessions/{start}.mcap
   video: true                  # keep the frames: replaying the tracker needs them

@@ -54,6 +54,8 @@ class SessionMetrics:
         self.saturated += saturated
         self.host_s.append(host_s)
         self._capture[index] = t_capture
+        if len(self._capture) > 1000:  # never acknowledged (a link down): forget the oldest
+            del self._capture[next(iter(self._capture))]
         if error_m is not None and t_ctrl >= self.settle_s and math.isfinite(error_m):
             self.errors_m.append(error_m)
 

@@ -44,7 +44,8 @@ def plot(result: ReplayResult, path: Path, title: str = "") -> None:
     ax.legend(fontsize=8, loc="best", framealpha=0.6)
     ax = axes[0, 1]
     for i, name in enumerate(("x1", "x2")):
-        ax.plot(t, 1e3 * (r.measured[:, i] - ref[:, i, 0]), lw=0.8, label=f"{name} - {name}*")
+        ax.plot(t, 1e3 * (r.measured[:, i] - r.reference_then[:, i]), lw=0.8,
+                label=f"{name} - {name}* (at capture)")
     ax.axvline(r.config.settle_s, color="grey", lw=0.8, ls=":", label="settled")
     ax.set(title="tracking errors (Fig. 7)", xlabel="t [s]", ylabel="error [mm]")
     ax.legend(fontsize=8)

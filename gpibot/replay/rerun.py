@@ -35,7 +35,9 @@ class ReplayResult:
     """Per replayed frame, shapes (K, ...). NaN marks what a frame did not have.
 
     t: controller time (s); measured: (K, 2) the measurement fed back (m); age (s);
-    reference: (K, 2, 3) position, velocity, acceleration; estimate, velocity: (K, 2)
+    reference: (K, 2, 3) position, velocity, acceleration the controller tracked at t;
+    reference_then: (K, 2) the trajectory's position when the measurement was taken
+    (t - age), what errors are measured against; estimate, velocity: (K, 2)
     observer position (m) and velocity (m/s); wheels, logged_wheels: (K, 2) replayed and
     logged wheel speeds (rad/s); pulses, logged_pulses: (K, 2); truth: (K, 2) true position
     (simulated bench) or None; saturated: (K,).
@@ -48,6 +50,7 @@ class ReplayResult:
     measured: np.ndarray
     age: np.ndarray
     reference: np.ndarray
+    reference_then: np.ndarray
     estimate: np.ndarray
     velocity: np.ndarray
     wheels: np.ndarray
@@ -73,7 +76,7 @@ class ReplayResult:
         """The --json object of `gpibot replay`."""
         after = self.t >= self.config.settle_s
         have = after & np.all(np.isfinite(self.measured), axis=1)
-        err = np.hypot(*(self.measured[have] - self.reference[have, :, 0]).T)
+        err = np.hypot(*(self.measured[have] - self.reference_then[have]).T)
         out: dict[str, Any] = {
             "frames": self.frames,
             "max_command_diff": self.max_command_diff,
@@ -82,7 +85,7 @@ class ReplayResult:
             "reproduces_log": (not self.overrides) and self.max_command_diff <= 1e-9,
             "overrides": list(self.overrides),
             "tracking_error_mm": error_stats_mm(err),
-            "tracking_error_source": "measurement against the replayed reference",
+            "tracking_error_source": "measurement against the trajectory at its capture time",
             "tracking_error_after_s": self.config.settle_s,
             "saturated_frames": int(np.sum(self.saturated)),
             "replay_frames_per_s": self.frames / self.elapsed_s if self.elapsed_s > 0 else None,
@@ -90,7 +93,7 @@ class ReplayResult:
         if self.truth is not None:
             ok = after & np.all(np.isfinite(self.truth), axis=1)
             out["logged_truth_error_mm"] = error_stats_mm(
-                np.hypot(*(self.truth[ok] - self.reference[ok, :, 0]).T))
+                np.hypot(*(self.truth[ok] - self.reference_then[ok]).T))
         return out
 
 
@@ -122,7 +125,8 @@ def replay(session: Session, overrides: tuple[str, ...] = (),
     if not inputs:
         raise LogError(f"{session.path}: no controller steps in the log (the session ended "
                        "before go, or the log was cut before its first second)")
-    controller = UnicycleController(cfg.controller, cfg.trajectory.build())
+    trajectory = cfg.trajectory.build()
+    controller = UnicycleController(cfg.controller, trajectory)
     K = len(inputs)
     out = {k: np.full(shape, np.nan) for k, shape in (
         ("t", (K,)), ("measured", (K, 2)), ("age", (K,)), ("reference", (K, 2, 3)),
@@ -154,7 +158,10 @@ def replay(session: Session, overrides: tuple[str, ...] = (),
         if progress is not None and j % 1000 == 999:
             progress(j + 1)
     elapsed = time.perf_counter() - start
+    # Errors compare where the robot was seen with where it should have been at that moment
+    # (as `gpibot run` does), not with the reference the controller tracked a latency later.
+    then = trajectory.derivatives(out["t"] - out["age"], 0)[..., 0]
     return ReplayResult(cfg, tuple(overrides), frame, out["t"], out["measured"], out["age"],
-                        out["reference"], out["estimate"], out["velocity"], out["wheels"],
+                        out["reference"], then, out["estimate"], out["velocity"], out["wheels"],
                         out["logged_wheels"], pulses, logged_pulses, saturated,
                         out["truth"] if truth else None, elapsed)
