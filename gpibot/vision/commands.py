@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import glob as globmod
-import json
 import math
 
 import click
@@ -11,6 +10,7 @@ import cv2
 import numpy as np
 
 from gpibot.errors import GpibotError
+from gpibot.jsonout import dumps
 from gpibot.vision.calibration import (
     Board,
     CalibrationError,
@@ -104,7 +104,7 @@ def calibrate_camera_cmd(images: str | None, camera_url: str | None, board: str,
     cal = calibrate_camera(views, b, size, flags=flags, drop_outliers=drop_outliers)
     save_camera(out, cal)
     if as_json:
-        click.echo(json.dumps({**cal.summary(), "out": out}))
+        click.echo(dumps({**cal.summary(), "out": out}))
         return
     k = cal.intrinsics
     click.echo(f"{len(cal.view_errors)} views of a {b.cols}x{b.rows} board, "
@@ -174,7 +174,7 @@ def calibrate_floor_cmd(camera_cal: str, image: str | None, camera_url: str | No
     cal = calibrate_floor(pix, flo, cam)
     save_floor(out, cal, source)
     if as_json:
-        click.echo(json.dumps({**cal.summary(), "source": source, "out": out}))
+        click.echo(dumps({**cal.summary(), "source": source, "out": out}))
         return
     c = cal.pose.camera_centre
     click.echo(f"{cal.points} floor points ({source})")
