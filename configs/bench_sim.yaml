@@ -23,6 +23,7 @@ controller:                                  # Everything the controller needs b
   wheelbase_m: 0.105                         # distance between the wheels L (m), measured per robot
   wheel_speed_limit_rad_s: 4.4               # saturation of each commanded wheel speed (rad/s)
   reference_headroom: 0.8                    # share of the wheel limit a reference may use; the rest is feedback's
+  max_curvature_per_m: 20.0                  # largest commanded path curvature |u2 / u1| (1/m): no spinning on the spot
   min_speed_m_s: 0.02                        # speed scale of the regularised gain matrix and the held heading (m/s)
   speed_source: commanded                    # speed in the gain matrix: the controller's own u1, or |v_hat| (eq. 32)
   start_blend_s: 5.0                         # shortest time over which the start offset fades out of the reference (s)
@@ -116,6 +117,7 @@ sim:                                         # The simulated bench behind sim://
   camera_xy_m: [0.75, 0.75]                  # floor point under the lens (m)
   marker_size_m: 0.1                         # side of the ArUco marker on the robot (m): 19 px at 352 px over 1.9 m; an 8 cm one (15 px) is lost in ~3 % of frames
   marker_supersample: 2                      # antialiasing inside the robot's footprint: 2 renders a 352x288 frame in ~20 ms with sub-millimetre tracking; 8 takes ~100 ms
+  calibration: rendered                      # rendered: calibrate camera and floor from rendered board views, as a user would (~5 s at start, real calibration error); exact: the renderer's own model
   corner_refinement: contour                 # tracker corner refinement on the synthetic frames (when camera.tracker is empty): contour measures 0.26 mm mean error in ~0.2 ms here, edge 0.31 mm in ~0.9 ms (docs/bench.md)
   roi_half_px: 24                            # tracker search window half-size around the prediction, px at 352 px wide (scaled with the image width: the marker grows with it)
   firmware:                                  # The build-time constants of the flashed firmware that the fake robot runs

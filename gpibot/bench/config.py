@@ -106,6 +106,10 @@ class SimBenchConfig:
     marker_supersample: int = field(default=2, metadata=bounds(
         ge=1, le=32, doc="antialiasing inside the robot's footprint: 2 renders a 352x288 "
                          "frame in ~20 ms with sub-millimetre tracking; 8 takes ~100 ms"))
+    calibration: str = field(default="rendered", metadata=bounds(
+        choices=("rendered", "exact"),
+        doc="rendered: calibrate camera and floor from rendered board views, as a user "
+            "would (~5 s at start, real calibration error); exact: the renderer's own model"))
     corner_refinement: str = field(default="contour", metadata=bounds(
         choices=("edge", "none", "subpix", "contour", "apriltag"),
         doc="tracker corner refinement on the synthetic frames (when camera.tracker is "

@@ -27,6 +27,7 @@ from __future__ import annotations
 import contextlib
 import math
 import sys
+import tempfile
 import threading
 import time
 from collections.abc import Callable
@@ -53,7 +54,7 @@ from gpibot.link.core import LinkStats
 from gpibot.link.link import Link
 from gpibot.log import schemas as topics
 from gpibot.log.writer import SessionWriter
-from gpibot.vision.calibration import load_floor
+from gpibot.vision.calibration import load_floor, save_floor
 from gpibot.vision.camera import DeviceSource, FrameSource, open_source
 from gpibot.vision.marker import MarkerConfig
 from gpibot.vision.pipeline import VisionMeasurer
@@ -165,8 +166,10 @@ class _Loop:
         try:
             if cfg.simulated:
                 self.bench = SimBench(cfg, self.trajectory, self.clock)
-            self._start_link()
+            # The camera first: a calibration may take seconds, and the link check should
+            # be fresh when the robot is looked for.
             self.source, measurer = self._open_camera()
+            self._start_link()
             slot = FrameSlot()
             capture = Capture(self.source, slot, self.clock,
                               paced=not isinstance(self.source, DeviceSource),
@@ -220,7 +223,9 @@ class _Loop:
         cfg, cam = self.cfg, self.cfg.camera
         if self.bench is not None:
             source: FrameSource = self.bench.open_camera(cfg)
-            floor = SimBench.floor(source)  # type: ignore[arg-type]
+            if cfg.sim.calibration == "rendered":
+                self.say("calibrating the synthetic camera from rendered board views ...")
+            floor = SimBench.floor(source, cfg.sim.calibration)  # type: ignore[arg-type]
             marker = source.camera.config.marker  # type: ignore[attr-defined]
             tracker = (load(TrackerConfig, cam.tracker, "tracker") if cam.tracker
                        else sim_tracker(cfg, marker, source.size[0]))
@@ -229,7 +234,14 @@ class _Loop:
                                  clock=self.clock)
             floor = load_floor(cam.floor)
             tracker = load(TrackerConfig, cam.tracker, "tracker") if cam.tracker else None
-        self.event("camera", f"camera: {source!r}", source=source.url)
+        self.event("camera", f"camera: {source!r}, floor calibration residual "
+                   f"{floor.residual_rms_mm:.2f} mm rms", source=source.url,
+                   floor_residual_rms_mm=floor.residual_rms_mm)
+        if self.log is not None:
+            with tempfile.TemporaryDirectory() as tmp:
+                save_floor(Path(tmp) / "floor.yaml", floor, source=cam.floor or source.url)
+                self.log.attach("floor.yaml", (Path(tmp) / "floor.yaml").read_bytes(),
+                                "application/yaml")
         return source, VisionMeasurer(floor, tracker)
 
     def _detect_and_clutch(self, processor: FrameProcessor, slot: FrameSlot) -> None:

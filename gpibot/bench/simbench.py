@@ -24,6 +24,7 @@ from gpibot.plants.boebot import BoeBot
 from gpibot.vision.calibration import FloorCalibration
 from gpibot.vision.camera import SimSource
 from gpibot.vision.render import Pose
+from gpibot.vision.simbench import calibrate_scene_camera, calibrate_scene_floor
 
 _names = itertools.count()
 
@@ -59,9 +60,15 @@ class SimBench:
                                   clock=self._clock, poses=self.pose)
 
     @staticmethod
-    def floor(source: SimSource) -> FloorCalibration:
-        """The synthetic camera's true calibration (a perfect `gpibot calibrate floor`)."""
-        return FloorCalibration(source.camera.intrinsics, source.camera.pose)
+    def floor(source: SimSource, how: str) -> FloorCalibration:
+        """The floor calibration of the synthetic camera: "rendered" calibrates the camera
+        from held-board views and the floor from a board laid on it, all rendered, as a
+        user calibrates the bench (so the measurements carry calibration error); "exact" is
+        the renderer's own model (a perfect `gpibot calibrate floor`)."""
+        if how == "exact":
+            return FloorCalibration(source.camera.intrinsics, source.camera.pose)
+        scene = source.camera.config
+        return calibrate_scene_floor(scene, calibrate_scene_camera(scene))
 
     def _advance_to(self, t: float) -> None:
         dt = t - self.t0 - self.plant.t

@@ -29,7 +29,7 @@ from gpibot.vision.render import OUT_OF_VIEW, RenderConfig, SyntheticCamera
 
 REPO = Path(__file__).resolve().parents[2]
 SHORT = ("--set", "safety.clutch_s=0.2", "--set", "safety.detect_frames=3", "--set", "settle_s=1",
-         "--set", "safety.lost_link_s=1.0")
+         "--set", "safety.lost_link_s=1.0", "--set", "sim.calibration=exact")
 
 
 def _run(args: list[str]) -> tuple[int, dict, str]:
@@ -43,7 +43,9 @@ def _run(args: list[str]) -> tuple[int, dict, str]:
 def session_log(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
     path = tmp_path_factory.mktemp("run") / "s.mcap"
     code, summary, stderr = _run(["--duration", "3", "--log", str(path), "--trajectory",
-                                  "circle", "--video", "--status", *SHORT])
+                                  "circle", "--video", "--status", *SHORT,
+                                  # The default: calibrated from rendered views, as a user would.
+                                  "--set", "sim.calibration=rendered"])
     assert code == 0, summary["ended"]
     # The status line: rewritten in place with a carriage return.
     assert "\r" in stderr and " fps " in stderr and "rtt" in stderr
@@ -73,9 +75,10 @@ def test_log_holds_every_channel_config_and_version(session_log: tuple[Path, dic
         assert log.topic(topic), topic
     assert len(log.topic(topics.COMMAND)) == s["frames"]
     kinds = [e["kind"] for e in log.topic(topics.EVENT)]
-    assert kinds[:6] == ["start", "link", "camera", "detect", "clutch", "go"]
+    assert kinds[:6] == ["start", "camera", "link", "detect", "clutch", "go"]
     assert kinds[-1] == "stop"
     assert "trajectory:" in log.config_text() and log.metadata["gpibot"]["version"]
+    assert b"floor:" in log.attachments["floor.yaml"]
     image = log.topic(topics.IMAGE)[0]
     assert image["format"] == "jpeg"
     pixels = cv2.imdecode(np.frombuffer(base64.b64decode(image["data"]), np.uint8),
