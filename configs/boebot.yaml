@@ -22,6 +22,8 @@ controller:                  # what the host runs (gpibot/control/unicycle.py)
   wheelbase_m: 0.105         # L: measure yours (reported 95..108 mm; the paper says 0.125)
   wheel_speed_limit_rad_s: 4.4   # saturation of each wheel command; the servos top out ~5
   reference_headroom: 0.8    # a reference may use 80 % of that limit; the rest is feedback's
+  max_curvature_per_m: 20.0  # commanded |u2/u1| at most this (5 cm radius): no spinning on
+                             #   the spot; references may use 80 % (the rose needs 5.4)
   min_speed_m_s: 0.02        # speed scale of the regularised gain matrix and held heading
   speed_source: commanded    # speed in the gain matrix: commanded (u1) or estimated (|v_hat|)
   start_blend_s: 5.0         # the start offset fades out of the reference over at least this

@@ -250,6 +250,9 @@ class Limits:
     arena: tuple[float, float, float, float] | None = None
     wheel_speed_source: str = "wheel speed limit"
     """Where the wheel-speed limit comes from, for the error message."""
+    curvature_per_m: float | None = None
+    """Largest path curvature |u2 / u1| the reference may have (1/m), or None."""
+    curvature_source: str = "curvature limit"
 
 
 @dataclass(frozen=True)
@@ -281,11 +284,26 @@ def wheel_speeds(derivs: np.ndarray, wheel_radius_m: float, wheelbase_m: float) 
     return np.stack(((u1 - half) / wheel_radius_m, (u1 + half) / wheel_radius_m), axis=-1)
 
 
+def curvature(derivs: np.ndarray) -> np.ndarray:
+    """Signed path curvature ``(x' x x'') / |x'|^3`` (1/m) from derivatives (..., 2, >= 3).
+
+    Where the reference is at rest the path's curvature is the limit along the path, which
+    this formula cannot see; it returns 0 there (below 1e-6 m/s).
+    """
+    v = derivs[..., :, 1]
+    a = derivs[..., :, 2]
+    speed = np.hypot(v[..., 0], v[..., 1])
+    cross = v[..., 0] * a[..., 1] - v[..., 1] * a[..., 0]
+    moving = speed > 1e-6
+    return np.where(moving, cross / np.where(moving, speed, 1.0) ** 3, 0.0)
+
+
 def check_feasible(traj: Trajectory, limits: Limits, step_s: float = 0.01) -> Feasibility:
     """Refuse a reference the robot cannot follow, before anything runs.
 
     Samples `traj` every `step_s` seconds over its horizon (one loop after the ramp, or the
-    whole move) and checks the wheel speeds (exact, from flatness) and the arena. Raises
+    whole move) and checks the arena, the curvature and the wheel speeds (exact, from
+    flatness). Raises
     `TrajectoryError` naming the limit, the first time and position where it is crossed and
     how to fit (the largest omega, or the shortest move). Returns the peak and the margin.
     """
@@ -301,6 +319,16 @@ def check_feasible(traj: Trajectory, limits: Limits, step_s: float = 0.01) -> Fe
                 f"trajectory {traj.name}: leaves the arena x in [{x0:g}, {x1:g}] m, "
                 f"y in [{y0:g}, {y1:g}] m at t={t[k]:.2f} s (x={pos[k, 0]:.3f} m, "
                 f"y={pos[k, 1]:.3f} m); reduce the amplitude or move the centre")
+    if limits.curvature_per_m is not None:
+        kappa = np.abs(curvature(d))
+        if np.any(kappa > limits.curvature_per_m):
+            k = int(np.argmax(kappa > limits.curvature_per_m))
+            raise TrajectoryError(
+                f"trajectory {traj.name}: turns with a curvature of {kappa[k]:.3g} 1/m "
+                f"(radius {1 / kappa[k]:.3g} m) at t={t[k]:.2f} s (x={pos[k, 0]:.3f} m, "
+                f"y={pos[k, 1]:.3f} m), above the {limits.curvature_source} of "
+                f"{limits.curvature_per_m:.3g} 1/m; the curvature does not depend on speed: "
+                f"make the curve larger")
     w = np.abs(wheel_speeds(d, limits.wheel_radius_m, limits.wheelbase_m))
     peak_per_t = w.max(axis=-1)
     k_peak = int(np.argmax(peak_per_t))

@@ -143,6 +143,8 @@ class UnicycleConfig:
         gt=0, doc="saturation of each commanded wheel speed (rad/s)"))
     reference_headroom: float = field(default=0.8, metadata=bounds(
         gt=0, le=1, doc="share of the wheel limit a reference may use; the rest is feedback's"))
+    max_curvature_per_m: float = field(default=20.0, metadata=bounds(
+        gt=0, doc="largest commanded path curvature |u2 / u1| (1/m): no spinning on the spot"))
     min_speed_m_s: float = field(default=0.02, metadata=bounds(
         gt=0, doc="speed scale of the regularised gain matrix and the held heading (m/s)"))
     speed_source: str = field(default="commanded", metadata=bounds(
@@ -167,7 +169,10 @@ class UnicycleConfig:
                       self.wheel_speed_limit_rad_s * self.reference_headroom, arena,
                       f"reference limit (controller.wheel_speed_limit_rad_s "
                       f"{self.wheel_speed_limit_rad_s:g} x controller.reference_headroom "
-                      f"{self.reference_headroom:g})")
+                      f"{self.reference_headroom:g})",
+                      self.max_curvature_per_m * self.reference_headroom,
+                      f"controller.max_curvature_per_m {self.max_curvature_per_m:g} x "
+                      f"controller.reference_headroom {self.reference_headroom:g}")
 
 
 def paper_design(config: UnicycleConfig) -> UnicycleConfig:
@@ -382,8 +387,13 @@ class UnicycleController:
         u2 = float(h[0] * nu[1] - h[1] * nu[0]) * sigma / (sigma * sigma + eps * eps)
         u1_old = self._u1
         cfg = self.config
-        u1, u2, saturated = saturate_wheels(u1_old + u1_dot * dt, u2, cfg.wheel_radius_m,
-                                            cfg.wheelbase_m, cfg.wheel_speed_limit_rad_s)
+        u1 = u1_old + u1_dot * dt
+        # Turning much tighter than any reference would is never needed, and turning on the
+        # spot at low speed is what makes the heading unobservable: cap the curvature.
+        cap = cfg.max_curvature_per_m * abs(u1)
+        u2 = min(max(u2, -cap), cap)
+        u1, u2, saturated = saturate_wheels(u1, u2, cfg.wheel_radius_m, cfg.wheelbase_m,
+                                            cfg.wheel_speed_limit_rad_s)
         u1_dot_a = (u1 - u1_old) / dt if dt > 0 else u1_dot
         # What the kinematics make of it (eq. 30 differentiated): the sideways part is u1 u2,
         # which the regularised inverse deliberately leaves short at low speed.

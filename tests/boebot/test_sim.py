@@ -78,12 +78,22 @@ def test_anti_windup_keeps_a_saturating_run_bounded():
 
 
 def test_large_placement_error_fades_out():
-    # 22 cm and 17 degrees off the start mark: the offset fades out over 36 s. (Heading
-    # errors of 0.5 rad and more fail for some seeds: docs/boebot.md, start from rest.)
+    # 22 cm off the start mark: the offset fades out over 36 s.
     s = replace(BoeBotScenario(), duration_s=SHORT, placement_error=(0.2, -0.1, 0.3))
     run = simulate(s, seed=0)
     assert run.metrics()["bounded"]
     assert run.error_m()[-300:].mean() < 0.005
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_robot_placed_80_degrees_off_still_starts(seed):
+    # The controller assumes the departure heading; the curvature cap keeps it from
+    # spinning on the spot while the heading it believes is wrong, so the motion reveals
+    # the true heading (docs/boebot.md, start from rest).
+    s = replace(BoeBotScenario(), duration_s=30.0, placement_error=(0.05, -0.05, 1.4))
+    run = simulate(s, seed)
+    assert run.metrics()["bounded"]
+    assert run.error_m()[-150:].mean() < 0.005
 
 
 def test_same_seed_same_run():

@@ -103,3 +103,13 @@ def test_bad_parameters_are_design_errors(bad):
 def test_order_beyond_three_is_refused():
     with pytest.raises(tr.DesignError, match="order"):
         tr.rose().derivatives(1.0, 4)
+
+
+def test_curvature_is_checked_and_independent_of_speed():
+    tight = tr.circle(radius=0.05, omega=0.5)
+    with pytest.raises(tr.TrajectoryError, match="curvature of 20 1/m") as err:
+        tr.check_feasible(tight, LIMITS)
+    assert "max_curvature_per_m" in str(err.value) and "make the curve larger" in str(err.value)
+    c = tr.circle(radius=0.4, omega=0.2, ramp_s=1.0)
+    d = c.derivatives(np.array([5.0, 20.0]), 2)
+    assert np.allclose(tr.curvature(d), 1 / 0.4)
