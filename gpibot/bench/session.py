@@ -147,8 +147,9 @@ class _Loop:
 
     def event(self, kind: str, message: str, **data: Any) -> None:
         if self.log is not None:
-            self.log.write(topics.EVENT, self.clock(), {"t": self.clock(), "kind": kind,
-                                                        "message": message, "data": data})
+            now = self.clock()
+            self.log.write(topics.EVENT, now, {"t": now, "kind": kind, "message": message,
+                                               "data": data})
         self.say(message)
 
     def _write(self, topic: str, t: float, payload: dict[str, Any]) -> None:
