@@ -211,7 +211,7 @@ class DeviceSource(FrameSource):
         if (image.shape[1], image.shape[0]) != (width, height) or \
                 (got_fps > 0 and abs(got_fps - fps) > 0.5):
             cap.release()
-            modes = _v4l2_modes(path)
+            modes = v4l2_modes(path)
             listing = ("; it offers: " + ", ".join(modes)) if modes else ""
             raise CameraError(f"camera {url!r} will not give {width}x{height} @ {fps:g} fps: "
                               f"it gave {got[0]}x{got[1]} @ {got_fps:g} fps{listing}")
@@ -275,7 +275,7 @@ _CAPTURE = 1  # V4L2_BUF_TYPE_VIDEO_CAPTURE
 _DISCRETE = 1  # V4L2_FRMSIZE_TYPE_DISCRETE
 
 
-def _v4l2_modes(path: str) -> list[str]:
+def v4l2_modes(path: str) -> list[str]:
     """Pixel formats and frame sizes a V4L2 device advertises ("MJPG 640x480", ...); empty
     when the device cannot be asked (not Linux, busy, not V4L2)."""
     modes: list[str] = []

@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from gpibot.vision.camera import CameraError, ImageSource, SimSource, open_source
+from gpibot.vision.camera import CameraError, ImageSource, SimSource, open_source, v4l2_modes
 
 
 class StepClock:
@@ -132,3 +132,10 @@ def test_empty_folder_and_unreadable_files(tmp_path):
     (tmp_path / "clip.avi").write_bytes(b"not a video")
     with pytest.raises(CameraError, match="not a video"):
         open_source(str(tmp_path / "clip.avi"))
+
+
+def test_mode_listing_is_empty_for_what_is_not_a_v4l2_camera(tmp_path):
+    (tmp_path / "video0").write_bytes(b"")
+    assert v4l2_modes(str(tmp_path / "video0")) == []
+    assert v4l2_modes(str(tmp_path / "missing")) == []
+    assert v4l2_modes("/dev/null") == []
