@@ -13,6 +13,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import cv2
@@ -213,22 +214,54 @@ def test_sigterm_stops_the_robot_and_closes_the_log(tmp_path: Path) -> None:
     assert session.problem is None and session.topic(topics.EVENT)[-1]["kind"] == "stop"
 
 
-def test_lost_tracking_stops_the_robot(tmp_path: Path) -> None:
-    """A real-camera configuration: an image folder, a floor calibration file, the fake robot
-    without a plant. The marker is in view for 3 s, then gone."""
-    scene = RenderConfig(supersample=1, marker_supersample=2, clutter=0)
-    camera = SyntheticCamera(scene)
-    frames = tmp_path / "frames"
+@pytest.fixture(params=["fakebot", "pty"])
+def robot_port(request: pytest.FixtureRequest) -> Iterator[str]:
+    """A robot port: the in-process fake robot, or `gpibot fake-robot --pty` in its own
+    process behind a real pseudo-terminal (termios, the kernel's tty layer)."""
+    if request.param == "fakebot":
+        yield "fakebot://"
+        return
+    robot = subprocess.Popen([sys.executable, "-m", "gpibot.cli", "fake-robot", "--pty"],
+                             cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    try:
+        assert robot.stdout is not None
+        path = robot.stdout.readline().strip()
+        assert path.startswith("/dev/"), path
+        yield path
+    finally:
+        robot.send_signal(signal.SIGTERM)
+        try:
+            robot.wait(timeout=5)
+        finally:
+            robot.kill()
+
+
+@pytest.fixture(scope="module")
+def vanishing_marker(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """An image folder (the marker in view for 3 s at 30 fps, then gone) and the floor
+    calibration file of its camera."""
+    tmp = tmp_path_factory.mktemp("vanish")
+    camera = SyntheticCamera(RenderConfig(supersample=1, marker_supersample=2, clutter=0))
+    frames = tmp / "frames"
     frames.mkdir()
     for k in range(150):
         pose = (0.1, 0.05, 0.3) if k < 90 else OUT_OF_VIEW
         cv2.imwrite(str(frames / f"{k:04d}.png"), camera.render(pose, k / 30, frame_index=k).image)
-    floor = tmp_path / "floor.yaml"
+    floor = tmp / "floor.yaml"
     save_floor(floor, FloorCalibration(camera.intrinsics, camera.pose))
+    return frames, floor
+
+
+def test_lost_tracking_stops_the_robot(tmp_path: Path, robot_port: str,
+                                       vanishing_marker: tuple[Path, Path]) -> None:
+    """A real-camera configuration: an image folder, a floor calibration file, a fake robot
+    without a plant."""
+    frames, floor = vanishing_marker
     path = tmp_path / "lost.mcap"
     settings = [f"camera.floor={floor}", "trajectory.kind=line", "arena_m=[-1, 1, -1, 1]",
                 "trajectory.line.start_m=[0.1, 0.05]", "trajectory.line.end_m=[0.6, 0.05]"]
-    code, s, _ = _run(["--camera", str(frames), "--port", "fakebot://", "--duration", "20",
+    code, s, _ = _run(["--camera", str(frames), "--port", robot_port, "--duration", "20",
                        "--log", str(path), *SHORT,
                        *(arg for item in settings for arg in ("--set", item))])
     assert code == 1 and s["safety_stop"] and s["ended"].startswith("lost tracking"), s["ended"]
