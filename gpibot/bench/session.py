@@ -83,10 +83,20 @@ class RunResult:
 
 
 def log_path_for(pattern: str, started: datetime) -> Path | None:
-    """The log path from the config's pattern ({start} -> UTC time); None for no log."""
+    """The log path from the config's pattern ({start} -> UTC time); None for no log.
+
+    A timestamped name never overwrites an earlier session (two runs in one second get
+    ``-1``, ``-2``, ...); an explicit path is the user's to overwrite.
+    """
     if not pattern:
         return None
-    return Path(pattern.replace("{start}", started.strftime("%Y%m%dT%H%M%SZ")))
+    path = Path(pattern.replace("{start}", started.strftime("%Y%m%dT%H%M%SZ")))
+    if "{start}" in pattern:
+        stem, n = path.stem, 0
+        while path.exists():
+            n += 1
+            path = path.with_name(f"{stem}-{n}{path.suffix}")
+    return path
 
 
 def run_session(cfg: RunConfig, *, clock: Clock = time.monotonic,

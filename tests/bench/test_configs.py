@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+from datetime import datetime, timezone
 from pathlib import Path
 
 import pytest
 import yaml
 
 from gpibot.bench.config import RunConfig, apply_overrides, documented_yaml, load_run_config
+from gpibot.bench.session import log_path_for
 from gpibot.config import ConfigError, build, load_yaml
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
@@ -42,3 +44,17 @@ def test_overrides_are_validated_like_the_file() -> None:
         load_run_config(None, ("safety.lost_link_s=0",))
     with pytest.raises(ConfigError, match="expected KEY=VALUE"):
         load_run_config(None, ("duration_s",))
+
+
+def test_timestamped_log_names_never_overwrite(tmp_path: Path) -> None:
+    started = datetime(2026, 12, 12, 8, 0, 0, tzinfo=timezone.utc)
+    pattern = str(tmp_path / "{start}.mcap")
+    first = log_path_for(pattern, started)
+    assert first is not None and first.name == "20261212T080000Z.mcap"
+    first.write_bytes(b"")
+    second = log_path_for(pattern, started)
+    assert second is not None and second.name == "20261212T080000Z-1.mcap"
+    assert log_path_for("", started) is None
+    explicit = tmp_path / "mine.mcap"
+    explicit.write_bytes(b"")
+    assert log_path_for(str(explicit), started) == explicit
