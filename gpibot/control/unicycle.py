@@ -33,7 +33,12 @@ Paper versus this implementation (all selectable in `UnicycleConfig`):
   heading h is dead-reckoned from the controller's own turn-rate command below eps and
   blends continuously into the direction of v_hat between eps and 2 eps, where v_hat stops
   being mostly noise. The speed sigma is the controller's own u1 (`speed_source`), which is
-  noise-free and is what M really contains; the paper's |v_hat| is selectable.
+  noise-free and is what M really contains; the paper's |v_hat| is selectable. The commanded
+  curvature |u2 / u1| is capped (`max_curvature_per_m`, four times the default rose's peak):
+  a robot that spins on the spot while its believed heading is wrong never learns better,
+  one that drives shows its heading in v_hat. With the cap, starts 70 degrees off the
+  departure heading recover. Until the reference moves (`start_speed_m_s`) the robot waits
+  at rest: servos barely move at very low speeds, and the observers settle meanwhile.
 - Stops. Once a reference is at rest for good (`Trajectory.rest_after`) and the robot has
   slowed below `min_speed_m_s`, the controller parks: zero wheel speeds, u1 reset to 0,
   compensator frozen. A unicycle cannot remove a sideways error at rest with smooth feedback
@@ -150,6 +155,9 @@ class UnicycleConfig:
     speed_source: str = field(default="commanded", metadata=bounds(
         choices=("commanded", "estimated"),
         doc="speed in the gain matrix: the controller's own u1, or |v_hat| (eq. 32)"))
+    start_speed_m_s: float = field(default=0.01, metadata=bounds(
+        gt=0, doc="the robot waits at rest until the reference is this fast (or has moved "
+                  "1 cm): servos barely move at lower speeds, and the observers settle"))
     start_blend_s: float = field(default=5.0, metadata=bounds(
         ge=0, doc="shortest time over which the start offset fades out of the reference (s)"))
     start_blend_speed_m_s: float = field(default=0.02, metadata=bounds(
@@ -346,9 +354,7 @@ class UnicycleController:
         if not self._started:
             if y is None:
                 return self._idle(t, ref, "waiting")
-            self._start(t, y, age, ref)
-        if self._blend is not None:
-            ref = ref + self._offset[:, None] * self._blend.derivatives(t, 2)
+            self._start(t, y, age)
         dt = t - self._t
         self._t = t
         t_meas = t - age
@@ -363,16 +369,27 @@ class UnicycleController:
             pos, vel = self._estimates(self._predict(self._obs_t, t))
         else:
             pos, vel = pos_m, vel_m
+        if self._stopped:
+            self._record(t, np.zeros(2))
+            return self._idle(t, ref, "stopped", pos, vel)
+        if self._blend is None:
+            # Servos barely move at very low speeds (deadband, mis-trimmed stop), so the robot
+            # waits at rest, its observers settling, until the reference really moves.
+            if not self._reference_moves(ref):
+                self._record(t, np.zeros(2))
+                return self._idle(t, ref, "waiting", pos, vel)
+            self._begin(t, pos, ref)
+            dt = 0.0  # the controller's integrators start now
+        ref = ref + self._offset[:, None] * self._blend.derivatives(t, 2)
         if dt > 0:
             # The heading the robot has now, if it obeyed the last turn-rate command.
             c, s = math.cos(self._u2 * dt), math.sin(self._u2 * dt)
             self._h = np.array([c * self._h[0] - s * self._h[1], s * self._h[0] + c * self._h[1]])
-
-        if self._stopped or self._parked or self._should_park(t, vel):
-            self._parked = not self._stopped
+        if self._parked or self._should_park(t, vel):
+            self._parked = True
             self._u1 = self._u2 = 0.0
             self._record(t, np.zeros(2))
-            return self._idle(t, ref, "stopped" if self._stopped else "rest", pos, vel)
+            return self._idle(t, ref, "rest", pos, vel)
 
         # Measured feedback is the measurement advanced by the predicted motion.
         fed = pos if self.config.feedback == "estimated" or y is None else y + (pos - pos_m)
@@ -410,19 +427,26 @@ class UnicycleController:
 
     # -- pieces of the step ------------------------------------------------------------
 
-    def _start(self, t: float, y: np.ndarray, age: float, ref: np.ndarray) -> None:
-        # The robot is never exactly on the start mark. Rather than asking a unicycle at rest
-        # for a sideways correction it cannot make, the reference starts where the robot is
-        # and the offset fades out by the rest-to-rest profile while the robot moves.
-        self._offset = y - ref[:, 0]
-        distance = float(np.hypot(*self._offset))
-        blend = max(self.config.start_blend_s,
-                    _PROFILE_PEAK_SLOPE * distance / self.config.start_blend_speed_m_s)
-        self._blend = RestToRest(t, t + blend, 1.0, 0.0) if blend > 0 else None
+    def _start(self, t: float, y: np.ndarray, age: float) -> None:
         self.observer.reset(y)
         self._obs_t = t - age
         self._t = t
         self._started = True
+
+    def _reference_moves(self, ref: np.ndarray) -> bool:
+        x0, y0, _ = self.trajectory.start_pose()
+        return (float(np.hypot(*ref[:, 1])) >= self.config.start_speed_m_s
+                or math.dist((x0, y0), ref[:, 0]) >= 0.01)
+
+    def _begin(self, t: float, pos: np.ndarray, ref: np.ndarray) -> None:
+        # The robot is never exactly on the start mark. Rather than asking a unicycle at rest
+        # for a sideways correction it cannot make, the reference starts where the robot is
+        # and the offset fades out by the rest-to-rest profile while the robot moves.
+        self._offset = pos - ref[:, 0]
+        distance = float(np.hypot(*self._offset))
+        blend = max(self.config.start_blend_s,
+                    _PROFILE_PEAK_SLOPE * distance / self.config.start_blend_speed_m_s)
+        self._blend = RestToRest(t, t + max(blend, 1e-3), 1.0, 0.0)
 
     def _idle(self, t: float, ref: np.ndarray, mode: str, pos: np.ndarray | None = None,
               vel: np.ndarray | None = None) -> Command:

@@ -123,8 +123,10 @@ def test_waits_for_a_first_measurement_then_runs_through_lost_frames():
     ctrl = UnicycleController(UnicycleConfig(), rose())
     first = ctrl.step(0.0, None)
     assert first.mode == "waiting" and first.pulses == ctrl.servo.stop_pulses
-    cmds = drive(ctrl, 120, drop_every=2)  # every other frame lost
-    assert all(c.mode == "run" for c in cmds)
+    cmds = drive(ctrl, 240, drop_every=2)  # every other frame lost
+    modes = [c.mode for c in cmds]
+    # It waits at rest until the rose's ramp is under way, then runs through the losses.
+    assert modes[0] == "waiting" and set(modes[modes.index("run"):]) == {"run"}
     assert all(np.all(np.isfinite(c.position)) for c in cmds)
 
 
@@ -170,3 +172,18 @@ def test_time_must_not_go_backwards():
 def test_wheel_limit_beyond_the_servo_map_is_refused():
     with pytest.raises(DesignError, match="servo map"):
         UnicycleController(replace(UnicycleConfig(), wheel_speed_limit_rad_s=6.0), rose())
+
+
+def test_waits_at_rest_until_the_reference_moves():
+    line = Line((0.2, 0.2), (1.0, 0.2), t1=3.0, t2=30.0)
+    ctrl = UnicycleController(UnicycleConfig(), line)
+    modes = []
+    for k in range(600):
+        t = k / 30
+        modes.append(ctrl.step(t, line.derivatives(t, 0)[:, 0] + 0.003, 0.0).mode)
+    first_run = modes.index("run") / 30
+    # Not before t1, and once the reference is 1 cm/s fast (or 1 cm along).
+    assert first_run > 3.0
+    speed = np.hypot(*line.derivatives(first_run, 1)[:, 1])
+    assert speed >= 0.01 or np.hypot(*(line.derivatives(first_run, 0)[:, 0] - (0.2, 0.2))) >= 0.01
+    assert set(modes[:int(first_run * 30)]) == {"waiting"}
