@@ -26,6 +26,7 @@ controller:                                  # Everything the controller needs b
   max_curvature_per_m: 20.0                  # largest commanded path curvature |u2 / u1| (1/m): no spinning on the spot
   min_speed_m_s: 0.02                        # speed scale of the regularised gain matrix and the held heading (m/s)
   speed_source: commanded                    # speed in the gain matrix: the controller's own u1, or |v_hat| (eq. 32)
+  start_speed_m_s: 0.002                     # the robot waits at rest until the reference is this fast (or has moved 1 cm): servos barely move at lower speeds, and the observers settle
   start_blend_s: 5.0                         # shortest time over which the start offset fades out of the reference (s)
   start_blend_speed_m_s: 0.02                # fastest the start offset may fade (m/s); longer fades for larger offsets
   latency_s: 0.0                             # measurement age assumed when a step does not give one (s)
@@ -113,12 +114,12 @@ sim:                                         # The simulated bench behind sim://
   placement_error: [0.005, -0.004, 0.03]     # robot's start pose minus the trajectory's start pose (m, m, rad)
   seed: 0                                    # seeds the robot's slip noise
   frame_delay_s: 0.03                        # a rendered frame reaches the host this long after its exposure (camera latency, s)
-  field_of_view_m: 1.9                       # floor width the image spans (m)
+  field_of_view_m: 2.05                      # floor width the image spans (m): the 1.5 m arena plus a margin (at 1.9 m the rose's top petal passed 10 px from the edge, 1.3 % of frames lost)
   camera_xy_m: [0.75, 0.75]                  # floor point under the lens (m)
-  marker_size_m: 0.1                         # side of the ArUco marker on the robot (m): 19 px at 352 px over 1.9 m; an 8 cm one (15 px) is lost in ~3 % of frames
+  marker_size_m: 0.1                         # side of the ArUco marker on the robot (m): 17 px at 352 px over 2.05 m; an 8 cm one was lost in ~3 % of frames
   marker_supersample: 2                      # antialiasing inside the robot's footprint: 2 renders a 352x288 frame in ~20 ms with sub-millimetre tracking; 8 takes ~100 ms
   calibration: rendered                      # rendered: calibrate camera and floor from rendered board views, as a user would (~5 s at start, real calibration error); exact: the renderer's own model
-  corner_refinement: contour                 # tracker corner refinement on the synthetic frames (when camera.tracker is empty): contour measures 0.26 mm mean error in ~0.2 ms here, edge 0.31 mm in ~0.9 ms (docs/bench.md)
+  corner_refinement: contour                 # tracker corner refinement on the synthetic frames (when camera.tracker is empty): contour measured 0.28 mm mean error in 0.2 ms here, edge 0.25 mm in 0.9 ms (tools/bench_refinement.py, docs/bench.md)
   roi_half_px: 24                            # tracker search window half-size around the prediction, px at 352 px wide (scaled with the image width: the marker grows with it)
   firmware:                                  # The build-time constants of the flashed firmware that the fake robot runs
     trim_left: 0                             # TrimL, PULSOUT units

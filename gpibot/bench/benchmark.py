@@ -1,7 +1,8 @@
 """`gpibot bench`: host time per frame by stage, and replay throughput.
 
-Frames come from the synthetic camera filming a robot that follows the reference exactly,
-pre-rendered so that rendering is not timed. Each frame then goes through the loop's own
+Frames come from the simulated bench's scene (`cfg.sim`, the renderer's exact calibration)
+filming a robot that follows the reference exactly, pre-rendered so that rendering is not
+timed. Each frame then goes through the loop's own
 `FrameProcessor` (tracker, observer and controller, link), on a clock that is the frame's
 simulated arrival time plus the real time spent since, so the controller sees a session at
 30 fps and every stage is timed as it runs in `gpibot run`:
@@ -39,6 +40,7 @@ import yaml
 
 from gpibot.bench.config import RunConfig
 from gpibot.bench.session import command_payload, sim_tracker
+from gpibot.bench.simbench import scene_url
 from gpibot.bench.step import FrameProcessor, quantise
 from gpibot.config import to_dict
 from gpibot.control.unicycle import UnicycleController
@@ -48,9 +50,8 @@ from gpibot.log.reader import read_session
 from gpibot.log.writer import SessionWriter
 from gpibot.replay.rerun import replay
 from gpibot.vision.calibration import FloorCalibration
-from gpibot.vision.camera import Frame
+from gpibot.vision.camera import Frame, SimSource
 from gpibot.vision.pipeline import VisionMeasurer
-from gpibot.vision.render import RenderConfig, SyntheticCamera
 
 STAGES = ("decode", "track", "control", "send", "log", "host")
 
@@ -90,12 +91,12 @@ def bench_size(cfg: RunConfig, width: int, height: int, frames: int, seed: int =
                progress: Callable[[str], None] = lambda msg: None) -> dict[str, Any]:
     """Per-stage host times (ms: median, p99, mean, max) for `frames` frames at width x height."""
     fps = cfg.camera.fps
-    render = RenderConfig(width=width, height=height, fps=fps,
-                          field_of_view_m=cfg.sim.field_of_view_m, camera_xy_m=cfg.sim.camera_xy_m,
-                          marker_supersample=cfg.sim.marker_supersample, supersample=1,
-                          seed=seed)
     progress(f"rendering {frames} frames at {width}x{height} ...")
-    camera = SyntheticCamera(render)
+    # The simulated bench's own scene; the static floor with less antialiasing, since its
+    # one-off rendering at 1280x720 would otherwise take ~10 s.
+    camera = SimSource.from_url(f"{scene_url(cfg)}&supersample=1&seed={seed}", width=width,
+                                height=height, fps=fps).camera
+    render = camera.config
     rng = np.random.default_rng(seed)
     exposure = np.arange(frames) / fps + rng.normal(0.0, 0.002, frames)
     exposure = np.maximum.accumulate(np.maximum(exposure, 0.0))

@@ -27,6 +27,9 @@ from gpibot.sims.boebot import TrajectoryConfig
 
 SIM_PREFIX = "sim://"
 
+CORNER_REFINEMENTS = ("edge", "none", "subpix", "contour", "apriltag")
+"""The tracker's corner refinements (`gpibot.vision.tracker.FiducialSettings`)."""
+
 
 @dataclass(frozen=True)
 class CameraSettings:
@@ -96,13 +99,14 @@ class SimBenchConfig:
     frame_delay_s: float = field(default=0.03, metadata=bounds(
         ge=0, le=1, doc="a rendered frame reaches the host this long after its exposure "
                         "(camera latency, s)"))
-    field_of_view_m: float = field(default=1.9, metadata=bounds(
-        gt=0, doc="floor width the image spans (m)"))
+    field_of_view_m: float = field(default=2.05, metadata=bounds(
+        gt=0, doc="floor width the image spans (m): the 1.5 m arena plus a margin (at 1.9 m "
+                  "the rose's top petal passed 10 px from the edge, 1.3 % of frames lost)"))
     camera_xy_m: tuple[float, float] = field(default=(0.75, 0.75), metadata=bounds(
         doc="floor point under the lens (m)"))
     marker_size_m: float = field(default=0.1, metadata=bounds(
-        gt=0, doc="side of the ArUco marker on the robot (m): 19 px at 352 px over 1.9 m; an "
-                  "8 cm one (15 px) is lost in ~3 % of frames"))
+        gt=0, doc="side of the ArUco marker on the robot (m): 17 px at 352 px over 2.05 m; "
+                  "an 8 cm one was lost in ~3 % of frames"))
     marker_supersample: int = field(default=2, metadata=bounds(
         ge=1, le=32, doc="antialiasing inside the robot's footprint: 2 renders a 352x288 "
                          "frame in ~20 ms with sub-millimetre tracking; 8 takes ~100 ms"))
@@ -111,10 +115,10 @@ class SimBenchConfig:
         doc="rendered: calibrate camera and floor from rendered board views, as a user "
             "would (~5 s at start, real calibration error); exact: the renderer's own model"))
     corner_refinement: str = field(default="contour", metadata=bounds(
-        choices=("edge", "none", "subpix", "contour", "apriltag"),
+        choices=CORNER_REFINEMENTS,
         doc="tracker corner refinement on the synthetic frames (when camera.tracker is "
-            "empty): contour measures 0.26 mm mean error in ~0.2 ms here, edge 0.31 mm in "
-            "~0.9 ms (docs/bench.md)"))
+            "empty): contour measured 0.28 mm mean error in 0.2 ms here, edge 0.25 mm in "
+            "0.9 ms (tools/bench_refinement.py, docs/bench.md)"))
     roi_half_px: int = field(default=24, metadata=bounds(
         ge=0, doc="tracker search window half-size around the prediction, px at 352 px "
                   "wide (scaled with the image width: the marker grows with it)"))

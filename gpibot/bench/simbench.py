@@ -29,6 +29,17 @@ from gpibot.vision.simbench import calibrate_scene_camera, calibrate_scene_floor
 _names = itertools.count()
 
 
+def scene_url(cfg: RunConfig) -> str:
+    """The sim:// source of the bench: its scene (`cfg.sim`) first, then the query keys of
+    `cfg.camera.source`, which therefore override it."""
+    cx, cy = cfg.sim.camera_xy_m
+    scene = (f"field_of_view_m={cfg.sim.field_of_view_m!r}&camera_xy_m=[{cx!r},{cy!r}]"
+             f"&marker_supersample={cfg.sim.marker_supersample}"
+             f"&marker.size_m={cfg.sim.marker_size_m!r}")
+    _, _, query = cfg.camera.source.partition("?")
+    return f"sim://?{scene}" + (f"&{query}" if query else "")
+
+
 class SimBench:
     """The simulated robot and what it is reached through. `url` is the port to open,
     `camera_url` the sim:// source (the config's, with the bench's scene put first so the
@@ -46,12 +57,7 @@ class SimBench:
         self.name = f"gpibot-bench-{os.getpid()}-{next(_names)}"
         attach(self.name, self.bot, clock=clock)
         self.url = f"fakebot://{self.name}"
-        cx, cy = cfg.sim.camera_xy_m
-        scene = (f"field_of_view_m={cfg.sim.field_of_view_m!r}&camera_xy_m=[{cx!r},{cy!r}]"
-                 f"&marker_supersample={cfg.sim.marker_supersample}"
-                 f"&marker.size_m={cfg.sim.marker_size_m!r}")
-        _, _, query = cfg.camera.source.partition("?")
-        self.camera_url = f"sim://?{scene}" + (f"&{query}" if query else "")
+        self.camera_url = scene_url(cfg)
 
     def open_camera(self, cfg: RunConfig) -> SimSource:
         """The synthetic camera filming this robot, stamped by the session clock."""
