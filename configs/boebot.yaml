@@ -26,7 +26,7 @@ controller:                  # what the host runs (gpibot/control/unicycle.py)
                              #   the spot; references may use 80 % (the rose needs 5.4)
   min_speed_m_s: 0.02        # speed scale of the regularised gain matrix and held heading
   speed_source: commanded    # speed in the gain matrix: commanded (u1) or estimated (|v_hat|)
-  start_speed_m_s: 0.01      # wait at rest until the reference is this fast (or moved 1 cm)
+  start_speed_m_s: 0.002     # wait at rest until the reference is this fast (or moved 1 cm)
   start_blend_s: 5.0         # the start offset fades out of the reference over at least this
   start_blend_speed_m_s: 0.02  # ... and no faster than this (a 0.2 m offset takes 32 s)
   latency_s: 0.0             # measurement age assumed when a frame does not carry one

@@ -155,7 +155,7 @@ class UnicycleConfig:
     speed_source: str = field(default="commanded", metadata=bounds(
         choices=("commanded", "estimated"),
         doc="speed in the gain matrix: the controller's own u1, or |v_hat| (eq. 32)"))
-    start_speed_m_s: float = field(default=0.01, metadata=bounds(
+    start_speed_m_s: float = field(default=0.002, metadata=bounds(
         gt=0, doc="the robot waits at rest until the reference is this fast (or has moved "
                   "1 cm): servos barely move at lower speeds, and the observers settle"))
     start_blend_s: float = field(default=5.0, metadata=bounds(
