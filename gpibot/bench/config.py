@@ -160,10 +160,13 @@ def check(cfg: RunConfig, where: str) -> RunConfig:
         raise ConfigError(f"{where}: time_quantum_s: expected a power of two such as "
                           f"0.0009765625 (2^-10) so that differences of quantised times are "
                           f"exact, got {q!r}")
-    if cfg.simulated and not cfg.link.url.startswith("fakebot://"):
+    if cfg.simulated and cfg.link.url != "fakebot://":
+        hint = (" (the simulated bench names its own fake robot; set its faults with "
+                "sim.faults.*, e.g. --set sim.faults.drop=0.01)"
+                if cfg.link.url.startswith("fakebot://") else " (or use a real camera)")
         raise ConfigError(f"{where}: link.url: the sim:// camera films the simulated robot, "
                           f"which only the in-process fake robot drives: expected "
-                          f"fakebot://, got {cfg.link.url!r} (or use a real camera)")
+                          f"fakebot://, got {cfg.link.url!r}{hint}")
     if not cfg.simulated and not cfg.camera.floor:
         raise ConfigError(f"{where}: camera.floor: a real camera needs a floor calibration "
                           f"file (make one with `gpibot calibrate floor`)")
@@ -175,7 +178,7 @@ def check(cfg: RunConfig, where: str) -> RunConfig:
 def load_run_config(path: str | Path | None, overrides: tuple[str, ...] = ()) -> RunConfig:
     """The run configuration from `path` (None: the defaults), then ``key=value`` overrides."""
     if path is None:
-        cfg, where = RunConfig(), "defaults"
+        cfg, where = RunConfig(), "command line"
     else:
         cfg, where = build(RunConfig, load_yaml(path), str(path)), str(path)
     return check(apply_overrides(cfg, overrides), where)
