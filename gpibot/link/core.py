@@ -8,7 +8,10 @@ behave identically, and the tests of one are tests of the other.
 
 Pacing (docs/protocol.md, section 4): the Stamp's reply is its "ready"; the core answers
 every reply at once with the latest command under a fresh sequence number, and also sends
-when `LinkConfig.resend_s` passes without sending.
+when `LinkConfig.resend_s` passes without sending. Only a reply whose outcome is "applied"
+acknowledges a frame, and a reply showing that the Stamp would reject the next seq as stale
+(frames lost in an outage) makes the core continue from the seq the Stamp last applied
+(section 4.2).
 """
 
 from __future__ import annotations
@@ -77,6 +80,7 @@ class LinkStats:
     check_failures_robot: int = 0
     robot_timeouts: int = 0
     robot_stale: int = 0
+    seq_resyncs: int = 0
     robot_resets: int = 0
     robot_stops: int = 0
     host_stops: int = 0
@@ -98,11 +102,13 @@ class LinkStats:
                 "max": 1000 * ordered[-1]}
 
     def copy(self) -> LinkStats:
+        """An independent snapshot: counters and the round-trip times."""
         out = LinkStats(**{k: v for k, v in vars(self).items() if k != "rtt_s"})
         out.rtt_s.extend(self.rtt_s)
         return out
 
     def as_dict(self) -> dict[str, Any]:
+        """The counters, `check_failures` and the `rtt_ms` percentiles, for JSON logs."""
         out: dict[str, Any] = {k: v for k, v in vars(self).items() if k != "rtt_s"}
         out["check_failures"] = self.check_failures
         out["rtt_ms"] = self.rtt_ms()
@@ -302,7 +308,18 @@ class LinkCore:
                 s.robot_resets += 1
             if frame.stopped and not previous.stopped:
                 s.robot_stops += 1
-        sent = self._acknowledge(frame.seq, t)
-        if sent is not None and not sent.hello:
-            self.acks.append(Ack(frame.seq, sent.frame_id, sent.left, sent.right, sent.t, t,
-                                 frame))
+        if frame.outcome == p.OUT_APPLIED:
+            # Only an "applied" reply acknowledges: every reply carries the last applied seq,
+            # but after a timeout or a rejection that seq names an older frame, and after 128
+            # transmissions (an outage) it may equal the seq of a frame that never arrived.
+            sent = self._acknowledge(frame.seq, t)
+            if sent is not None and not sent.hello:
+                self.acks.append(Ack(frame.seq, sent.frame_id, sent.left, sent.right, sent.t,
+                                     t, frame))
+        if not frame.boot:
+            ahead = p.seq_ahead(p.next_seq(self._seq), frame.seq)
+            if ahead == 0 or ahead > p.SEQ_WINDOW:
+                # The Stamp would reject our next frame as stale: frames were lost (a one-way
+                # outage) while our seq advanced. Continue from the seq it last applied.
+                self._seq = frame.seq
+                s.seq_resyncs += 1

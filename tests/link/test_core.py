@@ -123,3 +123,39 @@ def test_percentile_matches_linear_interpolation() -> None:
     assert percentile(data, 50) == 2.5
     assert percentile(data, 95) == pytest.approx(3.85)
     assert percentile([7.0], 95) == 7.0
+
+
+def test_only_an_applied_reply_acknowledges() -> None:
+    # Every reply carries the last applied seq; after a timeout it names an older frame, or
+    # (seq wraps every 128 transmissions) one that never arrived. Neither is an ack.
+    core = running()
+    core.reset_stats()
+    (cmd,) = frames(core.poll(0.1))
+    core.receive(status(cmd.seq, p.OUT_TIMEOUT | p.ST_STOPPED), 0.12)
+    core.receive(status(cmd.seq, p.OUT_STALE), 0.13)
+    core.receive(status(cmd.seq, p.OUT_BAD_CHECK), 0.14)
+    assert not core.acks and core.stats.frames_acked == 0
+    core.receive(status(cmd.seq, p.OUT_APPLIED), 0.15)
+    (ack,) = core.acks
+    assert ack.seq == cmd.seq and core.stats.frames_acked == 1
+
+
+def test_seq_resyncs_when_the_stamp_would_call_the_next_frame_stale() -> None:
+    core = running()
+    core.reset_stats()
+    robot_seq = frames(core.poll(0.1))[0].seq
+    core.receive(status(robot_seq), 0.11)
+    t = 0.2
+    for _ in range(p.SEQ_WINDOW - 1):  # frames lost on the way: the Stamp keeps robot_seq
+        frames(core.poll(t))
+        t += 0.05
+    core.receive(status(robot_seq, p.OUT_TIMEOUT), t)  # next seq still in the window
+    assert core.stats.seq_resyncs == 0
+    (cmd,) = frames(core.poll(t + 0.01))
+    assert p.seq_ahead(cmd.seq, robot_seq) == p.SEQ_WINDOW
+    core.receive(status(robot_seq, p.OUT_STALE), t + 0.05)  # the next would be 64 ahead
+    (cmd,) = frames(core.poll(t + 0.06))
+    assert cmd.seq == p.next_seq(robot_seq) and core.stats.seq_resyncs == 1
+    core.receive(status(robot_seq, p.OUT_TIMEOUT | p.ST_BOOT), t + 0.1)  # any seq after reset
+    frames(core.poll(t + 0.11))
+    assert core.stats.seq_resyncs == 1

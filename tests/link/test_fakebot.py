@@ -193,3 +193,46 @@ def test_host_side_command_timeout_sends_stop() -> None:
     assert link.bot.applied[-1].left == 850
     link.advance(link.now + 0.4)  # the program stopped calling send()
     assert link.bot.applied[-1].left == 750 and link.stats.host_stops == 1
+
+
+def _one_way_outage(outage_s: float) -> tuple[SimLink, float]:
+    """Drive, lose every host->robot byte for `outage_s` (replies still arrive), heal."""
+    link = linked()
+    k = 0
+    for _ in range(25):
+        link.send(850, 650, frame_id=k)
+        k += 1
+        link.advance(link.now + 0.02)
+    link.silent = True
+    healed = link.now + outage_s
+    while link.now < healed:
+        link.send(850, 650, frame_id=k)
+        k += 1
+        link.advance(link.now + 0.02)
+    link.silent = False
+    for _ in range(50):
+        link.send(850, 650, frame_id=k)
+        k += 1
+        link.advance(link.now + 0.02)
+    return link, healed
+
+
+@pytest.mark.parametrize("outage_s", [4.0, 10.0])
+def test_a_one_way_outage_heals_within_a_loop_or_two(outage_s: float) -> None:
+    # During the outage the host's seq runs ahead of the Stamp's lastSeq; once it is more
+    # than 63 ahead every frame would be stale, unless the host resyncs (protocol.md 4.2).
+    link, healed = _one_way_outage(outage_s)
+    first = next(a for a in link.bot.applied if a.t > healed)
+    assert first.t - healed < 0.1
+    assert link.stats.seq_resyncs >= 1
+    assert link.bot.pulses[-1].left == 850
+
+
+def test_an_outage_gives_no_false_acks() -> None:
+    link, healed = _one_way_outage(10.0)
+    applied = {(a.seq, a.left, a.right) for a in link.bot.applied}
+    acks = link.acks()
+    assert acks and all(a.status.outcome == p.OUT_APPLIED for a in acks)
+    assert {(a.seq, a.left, a.right) for a in acks} <= applied
+    # None of the frames sent while the robot heard nothing was acknowledged.
+    assert not [a for a in acks if healed - 10.0 + 0.05 < a.t_sent < healed - 0.05]
