@@ -37,6 +37,7 @@ def _run(args: list[str]) -> tuple[int, dict, str]:
     result = CliRunner().invoke(cli, ["run", *args, "--json", "--quiet"])
     assert result.exception is None or isinstance(result.exception, SystemExit), \
         result.output
+    assert result.stdout.startswith("{"), f"exit {result.exit_code}: {result.output}"
     return result.exit_code, json.loads(result.stdout), result.stderr
 
 
@@ -49,7 +50,7 @@ def session_log(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
                                   "--set", "sim.calibration=rendered"])
     assert code == 0, summary["ended"]
     # The status line: rewritten in place with a carriage return.
-    assert "\r" in stderr and " fps " in stderr and "rtt" in stderr
+    assert "\r" in stderr and " fps " in stderr and "rtt" in stderr, stderr
     return path, summary
 
 
