@@ -176,6 +176,12 @@ def _scalar(tp: Any, value: Any, f: dataclasses.Field[Any], where: str, key: str
             raise ConfigError(f"{where}: {key}: expected true or false, got {_describe(value)}")
         return value
     if tp in (int, float):
+        if isinstance(value, str):
+            # YAML 1.1 reads 1e-3 (no dot) as a string; a number is what was meant.
+            try:
+                value = float(value)
+            except ValueError:
+                raise ConfigError(f"{where}: {key}: expected a number, got {value!r}") from None
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{where}: {key}: expected a number, got {_describe(value)}")
         if not math.isfinite(value):

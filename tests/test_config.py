@@ -73,6 +73,14 @@ def test_section_loading(tmp_path):
     assert load(Robot, path, section="robot").count == 3
 
 
+def test_scientific_notation_without_a_dot_is_a_number():
+    # YAML 1.1 reads 1e-3 as a string; it must still count as a number.
+    assert build(Wheel, {"radius_m": "3e-2"}).radius_m == 0.03
+    assert replace_path(Robot(), "wheel.radius_m", "4e-2").wheel.radius_m == 0.04
+    with pytest.raises(ConfigError, match="expected a finite number"):
+        build(Wheel, {"radius_m": "inf"})
+
+
 def test_replace_path_parses_and_validates():
     robot = replace_path(Robot(), "wheel.radius_m", "0.04")
     assert robot.wheel.radius_m == 0.04

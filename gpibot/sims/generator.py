@@ -20,6 +20,7 @@ from gpibot.control.clutch import Clutch
 from gpibot.control.observers import GPIObserver
 from gpibot.control.polynomials import first_order, product, second_order
 from gpibot.control.tracking import TrackingLaw
+from gpibot.errors import DesignError
 from gpibot.plants.generator import GeneratorParams, SynchronousGenerator
 from gpibot.plants.integrate import rk4_step
 
@@ -116,6 +117,18 @@ class GeneratorRun:
     def tracked(self) -> np.ndarray:
         """Bool per scenario: the error stayed below `TRACKED_ERROR_RAD` after the clutch."""
         return self.max_error_after_clutch() < TRACKED_ERROR_RAD
+
+
+def check_scenario(scenario: GeneratorScenario) -> None:
+    """Refuse, naming the keys, a scenario whose figures could not be measured."""
+    p, eps = scenario.plant, scenario.clutch.eps
+    if scenario.duration <= eps + scenario.dt:
+        raise DesignError(f"duration ({scenario.duration} s) must be longer than clutch.eps "
+                          f"({eps} s): the tracking error is measured after the clutch closes")
+    fault_end = p.fault_start_s + p.fault_duration_s
+    if p.fault_duration_s > 0 and scenario.duration <= fault_end:
+        raise DesignError(f"duration ({scenario.duration} s) must be longer than "
+                          f"plant.fault_start_s + plant.fault_duration_s ({fault_end} s)")
 
 
 def simulate(scenario: GeneratorScenario, kappa_b2: np.ndarray | float = 1.0,
@@ -237,6 +250,7 @@ def summary(scenario: GeneratorScenario, sweep: bool = True,
 
     `progress` is called with a short message before each stage.
     """
+    check_scenario(scenario)
     progress("1/3 manoeuvre (Fig. 1)")
     nominal = simulate(scenario)
     progress("2/3 short circuit (Fig. 2)")

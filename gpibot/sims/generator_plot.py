@@ -10,6 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from gpibot.errors import GpibotError
 from gpibot.sims.generator import GeneratorScenario
 
 
@@ -59,5 +60,9 @@ def plot(runs: dict, scenario: GeneratorScenario, path: Path) -> None:
         ax.legend()
     else:
         ax.set_axis_off()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    try:
+        fig.savefig(path, dpi=110)
+    except OSError as exc:
+        raise GpibotError(f"--plot {path}: cannot write: {exc.strerror or exc}") from None
+    finally:
+        plt.close(fig)

@@ -71,14 +71,14 @@ def test_too_small_kappa_diverges():
 
 
 def test_sweep_with_nothing_stable_says_so():
-    scenario = GeneratorScenario()
-    sweep = kappa_sweep(scenario, kappa_max=0.2, points=3)
+    scenario = GeneratorScenario(duration=8.0)
+    sweep = kappa_sweep(scenario, kappa_max=0.2, points=2)
     assert np.isnan(sweep.stable_min)
 
 
 def test_cli_json_has_the_promised_keys():
     result = CliRunner().invoke(cli, ["sim", "generator", "--json", "--no-sweep",
-                                      "--set", "duration=3"])
+                                      "--set", "duration=3.5"])
     assert result.exit_code == 0, result.output
     data = json.loads(result.stdout)
     assert {"final_angle_rad", "max_tracking_error_rad", "short_circuit"} <= set(data)
@@ -100,9 +100,27 @@ def test_cli_json_of_a_diverged_run_is_still_json():
 def test_cli_plot_writes_a_png(tmp_path):
     out = tmp_path / "gen.png"
     result = CliRunner().invoke(cli, ["sim", "generator", "--no-sweep", "--plot", str(out),
-                                      "--set", "duration=4"])
+                                      "--set", "duration=3.5"])
     assert result.exit_code == 0, result.output
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.parametrize(("setting", "message"), [
+    ("duration=2", "must be longer than clutch.eps"),
+    ("plant.fault_start_s=20", "must be longer than plant.fault_start_s"),
+])
+def test_cli_too_short_a_run_is_refused(setting, message):
+    result = CliRunner().invoke(cli, ["sim", "generator", "--no-sweep", "--set", setting])
+    assert result.exit_code == 2
+    assert message in result.output
+    assert "Traceback" not in result.output
+
+
+def test_cli_plot_into_a_missing_folder_is_refused_before_running(tmp_path):
+    target = tmp_path / "nowhere" / "gen.png"
+    result = CliRunner().invoke(cli, ["sim", "generator", "--plot", str(target)])
+    assert result.exit_code == 2
+    assert f"folder {target.parent} does not exist" in result.output
 
 
 def test_cli_unknown_option_is_a_clear_error():
