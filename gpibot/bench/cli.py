@@ -131,15 +131,17 @@ def _ms(d: dict[str, Any], key: str) -> str:
 def describe(s: dict[str, Any]) -> str:
     """The human-readable summary of a run."""
     e, lat, host, link = s["tracking_error_mm"], s["latency_ms"], s["host_ms"], s["link"]
-    err = ("--" if e["mean"] is None else
+    err = (f"-- (no frame after settle_s = {s['tracking_error_after_s']:g} s)"
+           if e["mean"] is None else
            f"mean {e['mean']:.2f} mm, rms {e['rms']:.2f} mm, max {e['max']:.2f} mm")
     lines = [
         f"ended            {s['ended']}",
         f"frames           {s['frames']} processed, {s['dropped_frames']} dropped "
         f"({s['dropped_by_camera']} by the camera, {s['skipped_by_loop']} skipped by the "
         f"loop), {s['frames_tracked']} tracked, {s['frames_late']} too old",
-        f"tracking error   {err} ({s['tracking_error_source']}, after "
-        f"{s['tracking_error_after_s']:g} s)",
+        f"tracking error   {err}" + ("" if e["mean"] is None else
+                                         f" ({s['tracking_error_source']}, after "
+                                         f"{s['tracking_error_after_s']:g} s)"),
         f"latency          capture -> applied by the robot: p50 {_ms(lat, 'p50')} ms, "
         f"p95 {_ms(lat, 'p95')} ms",
         f"host time        frame available -> command to the link: p50 "
