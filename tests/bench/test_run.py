@@ -189,6 +189,10 @@ def test_sigkill_mid_run_leaves_a_log_replay_reads(tmp_path: Path) -> None:
     driven = killed - went
     session = read_session(log)
     assert session.problem is not None and "truncated" in session.problem
+    # The child's session clock is time.monotonic, the same clock as ours: the last frame
+    # that survived was captured at most a second before the kill.
+    last = session.topic(topics.FRAME)[-1]["t_capture"]
+    assert killed - last <= 1.0, killed - last
     result = CliRunner().invoke(cli, ["replay", str(log), "--json"])
     assert result.exit_code == 0, result.output
     r = json.loads(result.stdout)
