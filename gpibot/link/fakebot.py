@@ -8,7 +8,7 @@ byte stream. It reproduces what makes the real robot hard to talk to:
 * no receive buffer: a byte whose start bit begins while the Stamp is not in ``SERIN`` is
   lost;
 * the line rate: bytes from the host are serialised at 9600 baud, and so are the replies;
-* the watchdog, the pulse clamping, the check and sequence rejection.
+* the watchdog, the check (a pulse byte above 200 fails it too) and sequence rejection.
 
 Faults (`Faults`) corrupt, drop and delay bytes in either direction, seeded. The robot
 records what it applied and the pulse train it emitted (timestamped), and hands each
@@ -16,8 +16,12 @@ loop's pulses to an optional plant (`PulseSink`).
 
 Modelling choices, where the Stamp's behaviour is not documented: a byte whose start bit
 began before ``SERIN`` started is lost whole (the real UART might read its tail as a garbage
-byte, which the check would reject); ``WAIT`` restarts its match on a byte equal to the
-first sync byte (exact for two distinct sync bytes); every statement costs the same.
+byte, which the check would reject); every statement costs the same. ``WAIT`` re-tests the
+byte that broke a partial match as the start of a new one (so ``FF FF 'C'`` matches): that
+is an **unverified assumption** about the BS2's firmware, which the manual does not describe.
+If the Stamp instead skips that byte, a frame after a stray 0xFF is missed for one loop; the
+host never sends ``FF FF``, so only line damage can make that happen (docs/protocol.md,
+section 4).
 
 Time is whatever the caller says it is: ``receive(data, t)`` and ``run_until(t)`` take
 times in seconds, so the same machine runs in simulated time (tests, ``gpibot sim``) and in
@@ -80,7 +84,7 @@ class Faults:
 
 @dataclass(frozen=True)
 class Applied:
-    """A frame the firmware accepted: `left`/`right` after clamping, before trim.
+    """A frame the firmware accepted: `left`/`right` pulse widths (650..850), before trim.
 
     A HELLO is recorded too, as the stop it applies."""
 
@@ -119,7 +123,7 @@ class BotCounters:
 _CMD_B = p.TYPE_COMMAND * 5
 # Statements gpibot.bs2 executes after SERIN on each path, up to Missed or Drive.
 _STATEMENTS = {p.OUT_TIMEOUT: 2, p.OUT_BAD_CHECK: 5, p.OUT_HELLO: 11, p.OUT_BAD_FLAGS: 7,
-               p.OUT_STALE: 8, p.OUT_APPLIED: 14}
+               p.OUT_STALE: 8, p.OUT_APPLIED: 13}
 _COUNTER = {p.OUT_TIMEOUT: "timeouts", p.OUT_BAD_CHECK: "bad_checks",
             p.OUT_BAD_FLAGS: "bad_flags", p.OUT_STALE: "stale"}
 _WAIT = (p.SYNC, p.TYPE_COMMAND)
@@ -168,13 +172,9 @@ class FakeBot:
             self._rx_free = start + self.timing.byte_s
             if self.firmware.echo:
                 self._emit(start + self.timing.byte_s, b, faulty=False)
-            if f.drop and self._rng.random() < f.drop:
-                self.counters.bytes_dropped += 1
-                continue
-            if f.corrupt and self._rng.random() < f.corrupt:
-                b ^= 1 << self._rng.randrange(8)
-                self.counters.bytes_corrupted += 1
-            self._rx.append((start, b))
+            damaged = self._damage(b)
+            if damaged is not None:
+                self._rx.append((start, damaged))
 
     def run_until(self, t: float) -> list[tuple[float, int]]:
         """Run the firmware up to time `t` (s); return the bytes sent by then, (time, byte)."""
@@ -214,16 +214,24 @@ class FakeBot:
     def _spend(self, statements: int) -> None:
         self._t += statements * self.timing.instruction_s
 
-    def _emit(self, when: float, b: int, *, faulty: bool = True) -> None:
+    def _damage(self, b: int) -> int | None:
+        """What the faulty line makes of byte `b`: None if dropped, maybe one bit flipped."""
         f = self.faults
+        if f.drop and self._rng.random() < f.drop:
+            self.counters.bytes_dropped += 1
+            return None
+        if f.corrupt and self._rng.random() < f.corrupt:
+            b ^= 1 << self._rng.randrange(8)
+            self.counters.bytes_corrupted += 1
+        return b
+
+    def _emit(self, when: float, b: int, *, faulty: bool = True) -> None:
         if faulty:
-            if f.drop and self._rng.random() < f.drop:
-                self.counters.bytes_dropped += 1
+            damaged = self._damage(b)
+            if damaged is None:
                 return
-            if f.corrupt and self._rng.random() < f.corrupt:
-                b ^= 1 << self._rng.randrange(8)
-                self.counters.bytes_corrupted += 1
-            when += f.delay_s
+            b = damaged
+            when += self.faults.delay_s
         heapq.heappush(self._tx, (when, self._tx_order, b))
         self._tx_order += 1
 
@@ -285,11 +293,8 @@ class FakeBot:
             s, left, right = self._got[:3]
             self.last_seq = s & p.SEQ_MASK
             self.status = p.OUT_APPLIED
-            if left > p.PULSE_SPAN or right > p.PULSE_SPAN:
-                self.status |= p.ST_CLAMPED
-                self._spend(1)
-            self.cmd_left = min(left, p.PULSE_SPAN)
-            self.cmd_right = min(right, p.PULSE_SPAN)
+            self.cmd_left = left
+            self.cmd_right = right
             self.quiet = 0
             c.applied += 1
             self._events.append((self._t, Applied(
@@ -329,7 +334,9 @@ class FakeBot:
         s, left, right, flags, ck_a, ck_b = self._got
         a = (s + left + right + flags + p.TYPE_COMMAND) % 255
         b = (4 * s + 3 * left + 2 * right + flags + _CMD_B) % 255
-        if (a, b) != (ck_a, ck_b):
+        # One IF in the firmware: a pulse byte above 200 is damage that the check missed
+        # (Fletcher mod 255 cannot tell 0x00 from 0xFF), so it is rejected the same way.
+        if (a, b) != (ck_a, ck_b) or left > p.PULSE_SPAN or right > p.PULSE_SPAN:
             return p.OUT_BAD_CHECK
         if flags == p.FLAG_HELLO:
             return p.OUT_HELLO

@@ -48,7 +48,7 @@ OUTCOME_NAMES = {OUT_APPLIED: "applied", OUT_TIMEOUT: "timeout", OUT_BAD_CHECK: 
 
 ST_STOPPED = 0x10
 ST_BOOT = 0x20
-ST_CLAMPED = 0x40
+# Bit 6 is reserved (always 0): a pulse byte above 200 is rejected, not clamped.
 
 _LENGTHS = {TYPE_COMMAND: COMMAND_LEN, TYPE_STATUS: REPLY_LEN, TYPE_VERSION: REPLY_LEN}
 
@@ -92,6 +92,7 @@ class Command:
 
     @property
     def hello(self) -> bool:
+        """The HELLO flag: a handshake request, answered by a `Version` reply."""
         return bool(self.flags & FLAG_HELLO)
 
 
@@ -104,19 +105,18 @@ class Status:
 
     @property
     def outcome(self) -> int:
+        """What the SERIN before this reply produced: one of the ``OUT_*`` codes."""
         return self.status & 0x0F
 
     @property
     def stopped(self) -> bool:
+        """The Stamp's watchdog has fired: the servos get stop pulses."""
         return bool(self.status & ST_STOPPED)
 
     @property
     def boot(self) -> bool:
+        """No frame accepted since the Stamp was reset: it accepts any seq."""
         return bool(self.status & ST_BOOT)
-
-    @property
-    def clamped(self) -> bool:
-        return bool(self.status & ST_CLAMPED)
 
 
 @dataclass(frozen=True)

@@ -102,7 +102,7 @@ def test_watchdog_stops_after_documented_silence() -> None:
     assert link.robot.stopped
 
 
-def test_clamping_and_rejections() -> None:
+def test_rejections() -> None:
     bot = FakeBot()
     decoder = p.Decoder()
 
@@ -125,9 +125,18 @@ def test_clamping_and_rejections() -> None:
         return verdict
 
     exchange(raw_command(10, 100, 100))  # boot: any seq is accepted
-    st = exchange(raw_command(11, 250, 0))
-    assert st.outcome == p.OUT_APPLIED and st.clamped and st.seq == 11
-    assert bot.applied[-1].left == p.PULSE_MAX
+    st = exchange(raw_command(11, 250, 0))  # a pulse byte above 200 is not clamped: rejected
+    assert st.outcome == p.OUT_BAD_CHECK and st.seq == 10
+    st = exchange(raw_command(11, 0, 200))
+    assert st.outcome == p.OUT_APPLIED and st.seq == 11 and st.status & 0x40 == 0
+    assert (bot.applied[-1].left, bot.applied[-1].right) == (p.PULSE_MIN, p.PULSE_MAX)
+    # Fletcher mod 255 cannot tell 0x00 from 0xFF: full reverse turned into 0xFF passes the
+    # sums, and clamped it would be full forward. The Stamp rejects it like a bad check.
+    swapped = bytearray(raw_command(12, 0, 0))
+    swapped[3] = 0xFF
+    assert p.fletcher16(swapped[:6]) == tuple(swapped[6:])
+    assert exchange(bytes(swapped)).outcome == p.OUT_BAD_CHECK
+    assert bot.applied[-1].left == p.PULSE_MIN and bot.cmd_left == 0
     bad = bytearray(raw_command(12, 100, 100))
     bad[-1] ^= 0x10
     assert exchange(bytes(bad)).outcome == p.OUT_BAD_CHECK
@@ -135,8 +144,9 @@ def test_clamping_and_rejections() -> None:
     assert exchange(raw_command(11 + 64, 100, 100)).outcome == p.OUT_STALE  # too far ahead
     assert exchange(raw_command(12, 100, 100, flags=0x02)).outcome == p.OUT_BAD_FLAGS
     st = exchange(raw_command(12, 100, 100))
-    assert st.outcome == p.OUT_APPLIED and not st.clamped
+    assert st.outcome == p.OUT_APPLIED
     assert [a.seq for a in bot.applied] == [10, 11, 12]
+    assert bot.counters.bad_checks == 3
 
 
 def test_pulses_reach_the_plant_every_loop_with_trim() -> None:

@@ -9,6 +9,8 @@ import subprocess
 from pathlib import Path
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from gpibot.link import fakebot
 from gpibot.link import protocol as p
@@ -114,10 +116,12 @@ def drift(source: str) -> list[str]:
     if "WAIT(SyncByte, CmdType)" not in source:
         problems.append("SERIN must WAIT for SyncByte, CmdType")
     bits = dict(re.findall(r"^(\w+)\s+VAR\s+status\.BIT(\d)", source, re.MULTILINE))
-    for name, mask in (("stopped", p.ST_STOPPED), ("boot", p.ST_BOOT),
-                       ("clamped", p.ST_CLAMPED)):
+    for name, mask in (("stopped", p.ST_STOPPED), ("boot", p.ST_BOOT)):
         if name not in bits or 1 << int(bits[name]) != mask:
             problems.append(f"status bit {name}: firmware BIT{bits.get(name)}, host {mask:#x}")
+    unknown = sorted(set(bits) - {"stopped", "boot"})
+    if unknown:
+        problems.append(f"status bits the host does not know: {unknown}")
     return problems
 
 
@@ -148,3 +152,154 @@ def test_fake_robot_runs_the_firmware_defaults() -> None:
     assert defaults.serin_timeout_ms == fw["SerinMs"]
     assert defaults.watchdog_loops == fw["WatchdogLoops"]
     assert defaults.version == fw["Version"]
+
+
+# ---- the firmware's own arithmetic, evaluated as a BS2 would -----------------------------
+
+_TOKEN = re.compile(r'\s*(\$[0-9A-Fa-f]+|%[01]+|\d+|"."|\w+\(\d+\)|//|<>|<=|>=|\w+|[-+*/&|()<>=])')
+_OPS = {
+    "+": lambda a, b: a + b, "-": lambda a, b: a - b, "*": lambda a, b: a * b,
+    "/": lambda a, b: a // b, "//": lambda a, b: a % b, "&": lambda a, b: a & b,
+    "|": lambda a, b: a | b, "MAX": min, "MIN": max,
+}
+
+
+def pbasic(expr: str, names: dict[str, int]) -> int:
+    """Evaluate a PBASIC math expression: strictly left to right (no precedence), except
+    for parentheses, in 16-bit unsigned arithmetic, as the BS2 does."""
+    tokens = _TOKEN.findall(expr)
+    assert "".join(tokens) == re.sub(r"\s+", "", expr), f"cannot tokenize {expr!r}"
+    pos = 0
+
+    def operand() -> int:
+        nonlocal pos
+        tok = tokens[pos]
+        pos += 1
+        if tok == "(":
+            value = chain()
+            assert tokens[pos] == ")", expr
+            pos += 1
+            return value
+        number = _literal(tok)
+        if number is not None:
+            return number & 0xFFFF
+        assert tok in names, f"{expr!r}: unknown name {tok}"
+        return names[tok] & 0xFFFF
+
+    def chain() -> int:
+        nonlocal pos
+        value = operand()
+        while pos < len(tokens) and tokens[pos] in _OPS:
+            op = tokens[pos]
+            pos += 1
+            value = _OPS[op](value, operand()) & 0xFFFF
+        return value
+
+    value = chain()
+    assert pos == len(tokens), f"{expr!r}: unexpected {tokens[pos:]}"
+    return value
+
+
+def test_pbasic_evaluator_is_left_to_right() -> None:
+    assert pbasic("2 + 3 * 4", {}) == 20
+    assert pbasic("2 + (3 * 4)", {}) == 14
+    assert pbasic("3 - 5 & $7F", {}) == 126
+    assert pbasic("300 * 300", {}) == 90_000 & 0xFFFF
+    assert pbasic("x MAX 200", {"x": 250}) == 200
+    assert pbasic("frame(1) + 1 // 255", {"frame(1)": 254}) == 0
+
+
+def constants(source: str) -> dict[str, int]:
+    """Every CON of the firmware, derived ones evaluated as the compiler does."""
+    out: dict[str, int] = {}
+    for name, value in _CON.findall(source):
+        out[name] = pbasic(value, out)
+    return out
+
+
+_ASSIGN = re.compile(r"^\s*(sumA|sumB)\s*=\s*([^'\n]+?)\s*(?:'.*)?$", re.MULTILINE)
+
+
+def assignments(source: str, frame_type: str) -> list[str]:
+    """The right-hand sides of the `sumA = ...` and `sumB = ...` lines that seal or check
+    `frame_type` ("Cmd", "Reply", "Hello": they use its type constant or its B share)."""
+    found = [(var, expr) for var, expr in _ASSIGN.findall(source)
+             if re.search(rf"\b{frame_type}(Type|B)\b", expr)]
+    assert [var for var, _ in found] == ["sumA", "sumB"], f"{frame_type}: {found}"
+    return [expr for _, expr in found]
+
+
+def byte_var(value: int) -> int:
+    return value & 0xFF  # sumA and sumB are Byte variables
+
+
+SOURCE = FIRMWARE.read_text()
+CONSTANTS = constants(SOURCE)
+BYTE = st.integers(0, 255)
+
+
+@settings(derandomize=True, max_examples=500, deadline=None)
+@given(payload=st.tuples(BYTE, BYTE, BYTE, BYTE))
+def test_firmware_command_check_is_the_hosts_fletcher16(payload: tuple[int, ...]) -> None:
+    names = {**CONSTANTS, **{f"frame({k})": b for k, b in enumerate(payload)}}
+    sum_a, sum_b = (byte_var(pbasic(e, names)) for e in assignments(SOURCE, "Cmd"))
+    assert (sum_a, sum_b) == p.fletcher16([p.SYNC, p.TYPE_COMMAND, *payload])
+
+
+@settings(derandomize=True, max_examples=300, deadline=None)
+@given(seq=st.integers(0, p.SEQ_MASK), value=st.integers(0, 0x7F))
+def test_firmware_reply_checks_are_the_hosts_fletcher16(seq: int, value: int) -> None:
+    status = {**CONSTANTS, "lastSeq": seq, "status": value}
+    sum_a, sum_b = (byte_var(pbasic(e, status)) for e in assignments(SOURCE, "Reply"))
+    assert p.encode_status(p.Status(seq, value))[4:] == bytes([sum_a, sum_b])
+    version = {**CONSTANTS, "lastSeq": seq}
+    sum_a, sum_b = (byte_var(pbasic(e, version)) for e in assignments(SOURCE, "Hello"))
+    assert p.encode_version(p.Version(seq, p.VERSION))[4:] == bytes([sum_a, sum_b])
+
+
+_COMPARE = {"<>": lambda a, b: a != b, "=": lambda a, b: a == b, ">": lambda a, b: a > b,
+            "<": lambda a, b: a < b, ">=": lambda a, b: a >= b, "<=": lambda a, b: a <= b}
+
+
+def firmware_rejects(source: str, frame: list[int]) -> bool:
+    """Run step 3 of the firmware (the sums and the IF ... THEN BadCheck) on `frame`."""
+    names = {**constants(source), **{f"frame({k})": b for k, b in enumerate(frame)}}
+    sum_a, sum_b = (byte_var(pbasic(e, names)) for e in assignments(source, "Cmd"))
+    names.update(sumA=sum_a, sumB=sum_b)
+    (condition,) = re.findall(r"^\s*IF (.+) THEN BadCheck\s*$", source, re.MULTILINE)
+    terms = []
+    for term in condition.split(" OR "):
+        lhs, op, rhs = re.fullmatch(r"(.+?)\s*(<>|<=|>=|=|<|>)\s*(.+)", term).groups()
+        terms.append(_COMPARE[op](pbasic(lhs, names), pbasic(rhs, names)))
+    return any(terms)
+
+
+def test_a_pulse_byte_above_200_is_rejected_like_a_bad_check() -> None:
+    # Fletcher mod 255 cannot tell 0x00 from 0xFF: full reverse (0) turned into 0xFF passes
+    # the sums; clamped to 200 it would have been full forward for a loop.
+    good = list(p.encode_command(p.Command(5, p.PULSE_MIN, p.PULSE_MIN)))[2:]
+    assert not firmware_rejects(SOURCE, good)
+    for k in (1, 2):
+        swapped = list(good)
+        swapped[k] = 0xFF
+        assert firmware_rejects(SOURCE, swapped), f"frame({k}) = $FF was accepted"
+    assert "MAX Span" not in SOURCE
+
+
+@settings(derandomize=True, max_examples=500, deadline=None)
+@given(payload=st.tuples(st.integers(0, p.SEQ_MASK), BYTE, BYTE, st.integers(0, 1)),
+       damage=st.one_of(st.none(), st.tuples(st.integers(0, 5), BYTE)))
+def test_firmware_accepts_exactly_what_the_host_decoder_accepts(
+        payload: tuple[int, ...], damage: tuple[int, int] | None) -> None:
+    raw = bytearray(p._seal([p.SYNC, p.TYPE_COMMAND, *payload]))
+    if damage is not None:
+        raw[2 + damage[0]] = damage[1]
+    body = list(raw[2:])
+    host = p.Decoder().feed(bytes(raw))
+    # The host also refuses any 0xFF after the sync and a seq above 127; the Stamp masks
+    # the seq and catches a 0xFF flags byte as reserved flags, after the check.
+    if 0xFF not in body and body[0] <= p.SEQ_MASK:
+        assert firmware_rejects(SOURCE, body) == (not host)
+    bot = fakebot.FakeBot()
+    bot._got = body
+    assert (bot._judge() == p.OUT_BAD_CHECK) == firmware_rejects(SOURCE, body)
