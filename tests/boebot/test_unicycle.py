@@ -182,8 +182,11 @@ def test_waits_at_rest_until_the_reference_moves():
         t = k / 30
         modes.append(ctrl.step(t, line.derivatives(t, 0)[:, 0] + 0.003, 0.0).mode)
     first_run = modes.index("run") / 30
-    # Not before t1, and once the reference is 1 cm/s fast (or 1 cm along).
+    # Not before t1, and once the reference is start_speed_m_s fast (or 1 cm along).
     assert first_run > 3.0
     speed = np.hypot(*line.derivatives(first_run, 1)[:, 1])
-    assert speed >= 0.01 or np.hypot(*(line.derivatives(first_run, 0)[:, 0] - (0.2, 0.2))) >= 0.01
+    moved = np.hypot(*(line.derivatives(first_run, 0)[:, 0] - (0.2, 0.2)))
+    assert speed >= UnicycleConfig().start_speed_m_s or moved >= 0.01
+    before = first_run - 1 / 30
+    assert np.hypot(*line.derivatives(before, 1)[:, 1]) < UnicycleConfig().start_speed_m_s
     assert set(modes[:int(first_run * 30)]) == {"waiting"}
