@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -42,6 +43,8 @@ class SessionMetrics:
     host_s: list[float] = field(default_factory=list)
     latency_s: list[float] = field(default_factory=list)
     saturated: int = 0
+    recent_m: deque[float] = field(default_factory=lambda: deque(maxlen=30))
+    """The last second's errors (m), settled or not: for the status line."""
     _capture: dict[int, float] = field(default_factory=dict)
 
     def frame(self, index: int, t_capture: float, t_ctrl: float, host_s: float, tracked: bool,
@@ -56,8 +59,10 @@ class SessionMetrics:
         self._capture[index] = t_capture
         if len(self._capture) > 1000:  # never acknowledged (a link down): forget the oldest
             del self._capture[next(iter(self._capture))]
-        if error_m is not None and t_ctrl >= self.settle_s and math.isfinite(error_m):
-            self.errors_m.append(error_m)
+        if error_m is not None and math.isfinite(error_m):
+            self.recent_m.append(error_m)
+            if t_ctrl >= self.settle_s:
+                self.errors_m.append(error_m)
 
     def ack(self, frame: int | None, t_ack: float) -> None:
         """The robot applied the command made from `frame`: its end-to-end latency is known

@@ -453,7 +453,7 @@ class _Loop:
         m, s = self.metrics, self.link.stats
         dropped = self.source.stats.dropped + m.skipped + (self.capture.missed if self.capture
                                                            else 0)
-        recent = m.errors_m[-30:]
+        recent = m.recent_m
         err = f"{1e3 * float(np.mean(recent)):.1f} mm" if recent else "--"
         rtt = s.rtt_ms()["p50"]
         fps = m.frames / max(now - self.t_go, 1e-9)
