@@ -35,6 +35,9 @@ from gpibot.control.servo_map import PULSE_MAX, PULSE_MIN
 from gpibot.errors import SignalError
 from gpibot.plants.integrate import rk4_step
 
+TRIM_ROOM = 50
+"""How far (PULSOUT units) a trimmed pulse may lie outside the command range 650..850."""
+
 MAX_SUBSTEP_S = 0.005
 """Runge-Kutta step inside `advance`: far below the servo lag and the turn-rate time scale."""
 
@@ -102,12 +105,17 @@ class BoeBot:
         self.pulses = (round(params.left.stop_pulse), round(params.right.stop_pulse))
 
     def apply_pulses(self, left: int, right: int) -> None:
-        """Set the servo pulses the Stamp outputs from now on (PULSOUT units, 650..850)."""
+        """Set the servo pulses the Stamp outputs from now on (PULSOUT units of 2 us).
+
+        The host's commands span 650..850; the firmware adds each servo's trim, so a pulse up
+        to `TRIM_ROOM` beyond that range is a real pulse, and the curve saturates it.
+        """
+        lo, hi = PULSE_MIN - TRIM_ROOM, PULSE_MAX + TRIM_ROOM
         for name, p in (("left", left), ("right", right)):
             if isinstance(p, bool) or not isinstance(p, (int, np.integer)) or \
-                    not PULSE_MIN <= p <= PULSE_MAX:
+                    not lo <= p <= hi:
                 raise SignalError(f"Boe-Bot: {name} pulse must be a whole number of 2 us units "
-                                  f"in {PULSE_MIN}..{PULSE_MAX}, got {p!r}")
+                                  f"in {lo}..{hi} (the command range plus trim), got {p!r}")
         p = self.params
         self.pulses = (int(left), int(right))
         self._target = np.array([p.left.speed(left - p.left.stop_pulse),

@@ -100,10 +100,18 @@ def test_slip_noise_is_seeded():
     assert poses[0] == poses[1] != poses[2]
 
 
-@pytest.mark.parametrize("pulses", [(649, 750), (750, 851), (750.5, 750), (True, 750)])
+@pytest.mark.parametrize("pulses", [(599, 750), (750, 901), (750.5, 750), (True, 750)])
 def test_out_of_range_pulses_are_signal_errors(pulses):
     with pytest.raises(SignalError):
         BoeBot(IDEAL, seed=0).apply_pulses(*pulses)
+
+
+def test_trimmed_pulses_beyond_the_command_range_are_real_pulses():
+    # The firmware adds the trim after clamping the command: 850 + 20 is what P13 carries.
+    bot = BoeBot(IDEAL, seed=0)
+    bot.apply_pulses(870, 630)
+    bot.advance(1.0)
+    assert bot.pose[0] > 0
 
 
 def test_camera_timeline_rate_latency_and_drops():
