@@ -87,6 +87,7 @@ class Capture:
         self._thread = threading.Thread(target=self._run, name="gpibot-capture", daemon=True)
 
     def start(self) -> None:
+        """Start the capture thread."""
         self._thread.start()
 
     def join(self, timeout_s: float) -> bool:

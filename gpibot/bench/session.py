@@ -57,7 +57,7 @@ from gpibot.log.writer import SessionWriter
 from gpibot.vision.calibration import load_floor, save_floor
 from gpibot.vision.camera import DeviceSource, FrameSource, open_source
 from gpibot.vision.marker import MarkerConfig
-from gpibot.vision.pipeline import VisionMeasurer
+from gpibot.vision.pipeline import Measurement, VisionMeasurer
 from gpibot.vision.tracker import FiducialSettings, TrackerConfig
 
 Clock = Callable[[], float]
@@ -156,6 +156,7 @@ class _Loop:
     # ---- log helpers -------------------------------------------------------------------
 
     def event(self, kind: str, message: str, **data: Any) -> None:
+        """Log an event (`kind`, `message`, JSON-ready `data`) and tell the user."""
         if self.log is not None:
             now = self.clock()
             self.log.write(topics.EVENT, now, {"t": now, "kind": kind, "message": message,
@@ -285,13 +286,15 @@ class _Loop:
                 raise SafetyStopError(f"lost the robot during the clutch: {m.reason}")
             moved = max(moved, math.dist(first, m.xy_m))
             if moved > s.max_still_motion_m:
-                raise SafetyStopError(f"the robot moved {1e3 * moved:.0f} mm while held still "
-                                 f"(limit {1e3 * s.max_still_motion_m:.0f} mm): is it stopped "
-                                 f"at 750? check the servo trim")
+                raise SafetyStopError(
+                    f"the robot moved {1e3 * moved:.0f} mm while held still (limit "
+                    f"{1e3 * s.max_still_motion_m:.0f} mm): is it stopped at 750? check the "
+                    f"servo trim")
         self.event("clutch", f"held still {s.clutch_s:g} s (moved {1e3 * moved:.1f} mm)",
                    moved_m=moved)
 
-    def _pre_go_frame(self, processor: FrameProcessor, slot: FrameSlot) -> Any:
+    def _pre_go_frame(self, processor: FrameProcessor, slot: FrameSlot) -> Measurement | None:
+        """Track one frame before go (logged as a measurement); None if none came."""
         d = slot.take(0.1)
         self._check_health(slot)
         if d is None:
@@ -321,8 +324,8 @@ class _Loop:
             # A stalled camera and a lost marker look the same from here: no position.
             lost = now - last_found
             if lost > self.cfg.safety.lost_tracking_s:
-                raise SafetyStopError(f"lost tracking: no position for {lost:.2f} s (limit "
-                                 f"{self.cfg.safety.lost_tracking_s:g} s)")
+                raise SafetyStopError(f"lost tracking: no position for {lost:.2f} s "
+                                      f"(limit {self.cfg.safety.lost_tracking_s:g} s)")
             if now - self.t_go >= self.duration:
                 return f"finished: {self.duration:g} s"
             self._status(now)
@@ -396,8 +399,8 @@ class _Loop:
             self._link_down_since = now
         if self._link_down_since is not None and now - self._link_down_since > limit:
             raise SafetyStopError(f"lost link: the port has been gone for "
-                             f"{now - self._link_down_since:.2f} s (limit {limit:g} s; "
-                             f"{self.link.error or 'no error reported'})")
+                                  f"{now - self._link_down_since:.2f} s (limit {limit:g} s; "
+                                  f"{self.link.error or 'no error reported'})")
         if now - self._last_ack > limit:
             raise SafetyStopError(f"lost link: nothing acknowledged for "
                                   f"{now - self._last_ack:.2f} s (limit {limit:g} s)")
@@ -441,6 +444,7 @@ class _Loop:
         self.event("stop", f"stopped: {reason}", reason=reason)
 
     def summary(self) -> dict[str, Any]:
+        """The session's figures (see `SessionMetrics.summary`)."""
         dropped = self.source.stats.dropped if self.source is not None else 0
         if self.capture is not None:
             dropped += self.capture.missed

@@ -24,6 +24,7 @@ class StatusLine:
         return True
 
     def show(self, text: str) -> None:
+        """Replace the status line with `text` (nothing when disabled)."""
         if not self.enabled:
             return
         pad = max(self._width - len(text), 0)

@@ -63,6 +63,7 @@ class ReplayResult:
 
     @property
     def frames(self) -> int:
+        """Number of replayed controller steps."""
         return len(self.t)
 
     @property
