@@ -25,10 +25,8 @@ from __future__ import annotations
 import contextlib
 import math
 import os
-import pty
 import tempfile
 import time
-import tty
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
@@ -36,6 +34,7 @@ from typing import Any
 
 import cv2
 import numpy as np
+import serial
 import yaml
 
 from gpibot.bench.config import RunConfig
@@ -69,6 +68,44 @@ class _ArrivalClock:
 
     def __call__(self) -> float:
         return self._base + (time.perf_counter() - self._t0)
+
+
+class _Wire:
+    """Where the "send" stage writes: a pseudo-terminal in raw mode (as pyserial sets up a
+    real port: no echo, no line discipline), or pyserial's loop:// where there are no ptys."""
+
+    def __init__(self) -> None:
+        if hasattr(os, "openpty"):
+            import tty
+
+            self._master, self._slave = os.openpty()
+            tty.setraw(self._master)
+            tty.setraw(self._slave)
+            os.set_blocking(self._master, False)
+            self._port = None
+        else:
+            self._port = serial.serial_for_url("loop://", timeout=0)
+
+    def write(self, data: bytes) -> None:
+        if self._port is None:
+            os.write(self._slave, data)
+        else:
+            self._port.write(data)
+
+    def drain(self) -> None:
+        """Read back what was written, so the buffer never fills."""
+        if self._port is None:
+            with contextlib.suppress(BlockingIOError):
+                os.read(self._master, 4096)
+        else:
+            self._port.reset_input_buffer()
+
+    def close(self) -> None:
+        if self._port is None:
+            os.close(self._master)
+            os.close(self._slave)
+        else:
+            self._port.close()
 
 
 def _poses(cfg: RunConfig, times: np.ndarray) -> np.ndarray:
@@ -107,15 +144,12 @@ def bench_size(cfg: RunConfig, width: int, height: int, frames: int, seed: int =
 
     progress(f"timing {frames} frames at {width}x{height} ...")
     clock = _ArrivalClock()
-    master, slave = pty.openpty()
-    tty.setraw(master)
-    tty.setraw(slave)  # as pyserial configures a real port: no echo, no line discipline
-    os.set_blocking(master, False)
+    wire = _Wire()
     seq = [0]
 
     def send(left: int, right: int, frame: int) -> None:
         seq[0] = p.next_seq(seq[0])
-        os.write(slave, p.encode_command(p.Command(seq[0], left, right, 0)))
+        wire.write(p.encode_command(p.Command(seq[0], left, right, 0)))
 
     measurer = VisionMeasurer(FloorCalibration(camera.intrinsics, camera.pose),
                               sim_tracker(cfg, render.marker, width))
@@ -148,12 +182,10 @@ def bench_size(cfg: RunConfig, width: int, height: int, frames: int, seed: int =
                 times["send"].append(step.t_sent - step.t_controlled)
                 times["host"].append(step.host_s)
                 found += step.measurement.found
-                with contextlib.suppress(BlockingIOError):
-                    os.read(master, 4096)  # keep the pty's buffer from filling
+                wire.drain()
         finally:
             log.close()
-            os.close(master)
-            os.close(slave)
+            wire.close()
     return {"width": width, "height": height, "frames": frames, "tracked": found,
             **{s: _stats(v) for s, v in times.items()}}
 

@@ -151,6 +151,9 @@ def describe(s: dict[str, Any]) -> str:
         f"rtt p50 {_ms(link['rtt_ms'], 'p50')} ms",
         f"log              {s['log'] or 'none'}",
     ]
+    if s["log"]:
+        lines.append(f"replay it        gpibot replay {shlex.quote(s['log'])} --plot "
+                     f"{shlex.quote(str(Path(s['log']).with_suffix('.png')))}")
     return "\n".join(lines)
 
 
