@@ -31,6 +31,7 @@ from __future__ import annotations
 import datetime as dt
 import logging
 import math
+import os
 import re
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass, field
@@ -41,7 +42,7 @@ import cv2
 import numpy as np
 import yaml
 
-from gpibot.config import ConfigError, bounds, build, load, load_yaml
+from gpibot.config import ConfigError, bounds, build, load_yaml
 from gpibot.errors import GpibotError
 from gpibot.vision.geometry import (
     CameraIntrinsics,
@@ -80,7 +81,7 @@ class Board:
         cols, rows = int(m.group(1)), int(m.group(2))
         if cols < 2 or rows < 2:
             raise GpibotError(f"board {pattern!r}: needs at least 2x2 inner corners")
-        if not square_m > 0:
+        if not (square_m > 0 and math.isfinite(square_m)):
             raise GpibotError(f"board square size must be > 0 m, got {square_m}")
         return Board(cols, rows, square_m)
 
@@ -134,6 +135,10 @@ def find_chessboard(image: np.ndarray, board: Board, *, fast: bool = False,
     spacing = min(np.linalg.norm(np.diff(grid, axis=1), axis=2).min(),
                   np.linalg.norm(np.diff(grid, axis=0), axis=2).min())
     half = subpix_half or int(max(2, min(11, math.floor(spacing / 2) - 1)))
+    if 2 * half + 5 > min(grey.shape):
+        raise CalibrationError(f"a cornerSubPix half-window of {half} px is too large for a "
+                               f"{grey.shape[1]}x{grey.shape[0]} image (at most "
+                               f"{(min(grey.shape) - 5) // 2} px; 11 is OpenCV's recipe)")
     refined = cv2.cornerSubPix(grey, corners, (half, half), (-1, -1), _SUBPIX_CRITERIA)
     return refined.reshape(-1, 2).astype(np.float64)
 
@@ -184,6 +189,9 @@ class CameraCalibration:
                 "board": asdict(self.board), "flags": list(self.flags)}
 
 
+MIN_VIEWS = 3
+"""The fewest chessboard views `calibrate_camera` accepts by default."""
+
 _FLAG_NAMES = {"fix_aspect_ratio": cv2.CALIB_FIX_ASPECT_RATIO,
                "zero_tangent_dist": cv2.CALIB_ZERO_TANGENT_DIST,
                "fix_k3": cv2.CALIB_FIX_K3,
@@ -192,7 +200,8 @@ _FLAG_NAMES = {"fix_aspect_ratio": cv2.CALIB_FIX_ASPECT_RATIO,
 
 def calibrate_camera(views: Sequence[View], board: Board, image_size: tuple[int, int], *,
                      flags: Iterable[str] = ("fix_aspect_ratio",), outlier_ratio: float = 3.0,
-                     drop_outliers: bool = False, min_views: int = 3) -> CameraCalibration:
+                     drop_outliers: bool = False,
+                     min_views: int = MIN_VIEWS) -> CameraCalibration:
     """Intrinsics and distortion from chessboard `views` of one camera at `image_size`
     (width, height, px).
 
@@ -241,6 +250,9 @@ def views_from_images(paths: Sequence[str], board: Board,
     (width, height). Images of another size than the first are an error."""
     views = []
     size: tuple[int, int] | None = None
+    for path in paths:  # fail before the slow part, not after it
+        if not Path(path).is_file() or not cv2.haveImageReader(str(path)):
+            raise CalibrationError(f"{path}: not an image OpenCV can read")
     for path in paths:
         image = cv2.imread(path, cv2.IMREAD_GRAYSCALE)
         if image is None:
@@ -269,6 +281,9 @@ class ViewCollector:
 
     def __init__(self, board: Board, min_motion: float = 0.05,
                  subpix_half: int | None = None) -> None:
+        if not 0.0 <= min_motion <= 1.0:
+            raise CalibrationError(f"min_motion is a fraction of the image diagonal, in "
+                                   f"[0, 1]; got {min_motion}")
         self.board = board
         self.subpix_half = subpix_half
         self.min_motion = min_motion
@@ -361,6 +376,13 @@ def calibrate_floor(pixels: np.ndarray, floor_xy: np.ndarray,
                             len(pixels))
 
 
+def check_floor_board(board: Board) -> None:
+    """Raise unless `board` can place the floor frame unambiguously (see below)."""
+    if (board.cols + board.rows) % 2 == 0:
+        raise CalibrationError(f"a {board.cols}x{board.rows} board looks the same turned "
+                               f"round; use one even and one odd number of inner corners")
+
+
 def floor_points_from_chessboard(image: np.ndarray, board: Board, camera: CameraIntrinsics,
                                  origin: tuple[float, float, float] = (0.0, 0.0, 0.0)
                                  ) -> tuple[np.ndarray, np.ndarray]:
@@ -371,9 +393,7 @@ def floor_points_from_chessboard(image: np.ndarray, board: Board, camera: Camera
     places that frame on the floor. Needs one odd and one even corner count, so the
     board has only one such corner.
     """
-    if (board.cols + board.rows) % 2 == 0:
-        raise CalibrationError(f"a {board.cols}x{board.rows} board looks the same turned "
-                               f"round; use one even and one odd number of inner corners")
+    check_floor_board(board)
     corners = find_chessboard(image, board)
     if corners is None:
         raise CalibrationError(f"no {board.cols}x{board.rows} chessboard found in the image")
@@ -444,14 +464,43 @@ def _camera_dict(k: CameraIntrinsics) -> dict[str, Any]:
             "cy": k.cy, "dist": list(k.dist)}
 
 
+def check_writable(path: str | Path, what: str = "") -> None:
+    """Raise a `GpibotError` naming `path` (and the option `what`, e.g. ``--out``) unless a
+    file can be written there: call it before a long calibration, not after. The folders up
+    to the file need not exist yet (they are made), but the nearest one that does must be a
+    writable folder, and the file itself must not be a folder or read-only."""
+    path = Path(path)
+    label = f"{what} {path}" if what else str(path)
+    if not str(path) or path.name in ("", ".", ".."):
+        raise GpibotError(f"{label}: expected a file name")
+    if path.is_dir():
+        raise GpibotError(f"{label}: is a folder; give a file name")
+    if path.exists():
+        if not os.access(path, os.W_OK):
+            raise GpibotError(f"{label}: the file is not writable")
+        return
+    folder = path.parent
+    while not folder.exists() and not folder.is_symlink() and folder != folder.parent:
+        folder = folder.parent
+    if not folder.is_dir():
+        raise GpibotError(f"{label}: {folder} is a file, not a folder")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise GpibotError(f"{label}: the folder {folder} is not writable")
+
+
 def _write(path: str | Path, data: dict[str, Any], title: str) -> None:
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     header = (f"# {title}, written by gpibot on "
               f"{dt.datetime.now(dt.timezone.utc).strftime('%Y-%m-%d %H:%M UTC')}.\n"
               f"# camera: intrinsics in px; dist: OpenCV k1, k2, p1, p2, k3.\n")
-    path.write_text(header + yaml.safe_dump(data, sort_keys=False, default_flow_style=None),
-                    encoding="utf-8")
+    text = header + yaml.safe_dump(data, sort_keys=False, default_flow_style=None)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text, encoding="utf-8")
+    except OSError as exc:
+        reason = exc.strerror or str(exc)
+        where = f" ({exc.filename})" if exc.filename and str(exc.filename) != str(path) else ""
+        raise GpibotError(f"{path}: cannot write the {title.lower()}: {reason}{where}") from None
 
 
 def save_camera(path: str | Path, cal: CameraCalibration) -> None:
@@ -467,34 +516,76 @@ def load_camera(path: str | Path) -> CameraIntrinsics:
     """Read intrinsics from a gpibot camera or floor file, or from an OpenCV FileStorage file
     (``camera_matrix``, ``distortion_coefficients``, ``image_width``, ``image_height``)."""
     path = Path(path)
-    try:
-        head = path.read_text(encoding="utf-8", errors="replace")[:20]
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read: {exc}") from None
-    if head.startswith("%YAML"):
+    if _is_opencv_file(path):
         return _load_opencv_camera(path)
+    data = load_yaml(path)
+    if "camera" not in data:
+        found = f"its keys are {', '.join(map(str, data))}" if data else "it is empty"
+        raise ConfigError(f"{path}: no camera section ({found}); expected a camera "
+                          f"calibration from `gpibot calibrate camera` (camera: {{width, "
+                          f"height, fx, fy, cx, cy, dist}}) or an OpenCV one (%YAML:1.0, "
+                          f"camera_matrix, ...)")
     try:
-        return load(CameraIntrinsics, path, section="camera")
+        return build(CameraIntrinsics, data["camera"], f"{path}: camera")
     except ConfigError as exc:
         message = str(exc)
         raise ConfigError(message if message.startswith(str(path)) else
                           f"{path}: camera: {message}") from None
 
 
-def _load_opencv_camera(path: Path) -> CameraIntrinsics:
-    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+def _is_opencv_file(path: Path) -> bool:
+    """Whether `path` starts like an OpenCV FileStorage file (YAML 1.0 or XML)."""
     try:
+        with path.open("rb") as f:
+            head = f.read(64)
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such file") from None
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    return head.startswith(b"%YAML:") or head.lstrip().startswith(b"<?xml")
+
+
+def _cv_reason(exc: BaseException) -> str:
+    """The useful part of an OpenCV parsing error: 'line 16: Missing , between the elements'."""
+    err = exc.__cause__ if isinstance(exc, SystemError) and exc.__cause__ else exc
+    text = str(err).strip()
+    m = re.search(r"in function '(.*)'\s*$", text, re.S)
+    detail = m.group(1) if m else text.splitlines()[-1] if text else type(err).__name__
+    m = re.match(r".*\((\d+)\): (.*)$", detail, re.S)
+    return f"line {m.group(1)}: {m.group(2)}" if m else detail
+
+
+def _load_opencv_camera(path: Path) -> CameraIntrinsics:
+    expected = "expected camera_matrix, distortion_coefficients, image_width and image_height"
+    try:
+        fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+    except (cv2.error, SystemError) as exc:
+        raise ConfigError(f"{path}: not a readable OpenCV calibration file (truncated or "
+                          f"corrupt?): {_cv_reason(exc)}") from None
+    try:
+        if not fs.isOpened():
+            raise ConfigError(f"{path}: OpenCV cannot open it as a calibration file")
         k = fs.getNode("camera_matrix").mat()
         d = fs.getNode("distortion_coefficients").mat()
         w, h = fs.getNode("image_width").real(), fs.getNode("image_height").real()
+    except (cv2.error, SystemError) as exc:
+        raise ConfigError(f"{path}: not a readable OpenCV calibration file: "
+                          f"{_cv_reason(exc)}; {expected}") from None
     finally:
         fs.release()
     if k is None or d is None or not w or not h:
-        raise ConfigError(f"{path}: expected camera_matrix, distortion_coefficients, "
-                          f"image_width and image_height")
-    return CameraIntrinsics(width=int(w), height=int(h), fx=float(k[0, 0]), fy=float(k[1, 1]),
-                            cx=float(k[0, 2]), cy=float(k[1, 2]),
-                            dist=tuple(float(x) for x in d.ravel()))
+        raise ConfigError(f"{path}: {expected}")
+    if k.shape != (3, 3):
+        raise ConfigError(f"{path}: camera_matrix: expected a 3x3 matrix, got "
+                          f"{k.shape[0]}x{k.shape[1] if k.ndim > 1 else 1}")
+    data = {"width": w, "height": h, "fx": float(k[0, 0]), "fy": float(k[1, 1]),
+            "cx": float(k[0, 2]), "cy": float(k[1, 2]), "dist": [float(x) for x in d.ravel()]}
+    try:
+        return build(CameraIntrinsics, data, str(path))
+    except ConfigError as exc:
+        message = str(exc)
+        raise ConfigError(message if message.startswith(str(path)) else
+                          f"{path}: {message}") from None
 
 
 def save_floor(path: str | Path, cal: FloorCalibration, source: str = "") -> None:
@@ -511,14 +602,24 @@ def save_floor(path: str | Path, cal: FloorCalibration, source: str = "") -> Non
 
 def load_floor(path: str | Path) -> FloorCalibration:
     """Read a floor calibration file written by `save_floor`."""
+    path = Path(path)
+    if _is_opencv_file(path):
+        raise ConfigError(f"{path}: an OpenCV file, not a floor calibration; it can be the "
+                          f"--camera-cal of `gpibot calibrate floor`, which makes the floor file")
     data = load_yaml(path)
     if "floor" not in data:
         raise ConfigError(f"{path}: no floor section; is this a camera calibration? "
                           f"Make a floor file with `gpibot calibrate floor`")
     camera = load_camera(path)
     floor = build(FloorSection, data["floor"], f"{path}: floor")
-    report = data.get("report") or {}
-    return FloorCalibration(camera, Pose3D(floor.rvec, floor.tvec),
-                            float(report.get("residual_rms_mm", 0.0)),
-                            float(report.get("residual_max_mm", 0.0)),
-                            int(report.get("points", 0)))
+    report = data.get("report")
+    report = report if isinstance(report, dict) else {}
+
+    def number(key: str) -> float:
+        # The report only describes how the file was made; a hand-edited one is not an error.
+        value = report.get(key, 0)
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+        return float(value) if ok and math.isfinite(value) else 0.0
+
+    return FloorCalibration(camera, Pose3D(floor.rvec, floor.tvec), number("residual_rms_mm"),
+                            number("residual_max_mm"), int(number("points")))

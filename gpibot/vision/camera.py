@@ -24,6 +24,7 @@ from __future__ import annotations
 import glob as globmod
 import logging
 import math
+import numbers
 import os
 import struct
 import sys
@@ -90,6 +91,10 @@ class FrameSource(ABC):
     """A stream of `Frame`s. Subclasses implement `_next`; `read` adds the bookkeeping."""
 
     def __init__(self, url: str, fps: float, stall_s: float | None) -> None:
+        if not _positive(fps):
+            raise CameraError(f"{url}: fps must be a number > 0, got {fps!r}")
+        if stall_s is not None and not _positive(stall_s):
+            raise CameraError(f"{url}: stall_s must be a number of seconds > 0, got {stall_s!r}")
         self.url = url
         self.fps = fps
         self.stall_s = stall_s if stall_s is not None else max(0.25, 5.0 / fps)
@@ -157,6 +162,13 @@ def open_source(url: str, *, width: int = 352, height: int = 288, fps: float = 3
     of the simulator (its URL may override them); files keep their own. `clock` stamps frames
     (see the module docstring); `poses` drives the simulated robot (default: a circle).
     """
+    for name, value in (("width", width), ("height", height)):
+        if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value <= 0:
+            raise CameraError(f"{url}: {name} must be a whole number of px > 0, got {value!r}")
+    if not _positive(fps):
+        raise CameraError(f"{url}: fps must be a number > 0, got {fps!r}")
+    if stall_s is not None and not _positive(stall_s):
+        raise CameraError(f"{url}: stall_s must be a number of seconds > 0, got {stall_s!r}")
     if url.startswith("sim://"):
         return SimSource.from_url(url, width=width, height=height, fps=fps, clock=clock,
                                   poses=poses, stall_s=stall_s)
@@ -177,10 +189,40 @@ def open_source(url: str, *, width: int = 352, height: int = 288, fps: float = 3
     raise CameraError(f"no camera, file or folder called {url!r}; {_available_cameras()}")
 
 
+def _positive(value: object) -> bool:
+    """Whether `value` is a finite real number > 0."""
+    return (isinstance(value, numbers.Real) and not isinstance(value, bool)
+            and math.isfinite(value) and value > 0)
+
+
 # -- live cameras --------------------------------------------------------------------------
 
 
-class DeviceSource(FrameSource):
+class _CaptureSource(FrameSource):
+    """A source read through one `cv2.VideoCapture` (a live camera or a video file): the
+    capture, the frame size and closing, shared by both."""
+
+    _cap: cv2.VideoCapture | None = None
+    _size: tuple[int, int] = (0, 0)
+
+    @property
+    def size(self) -> tuple[int, int]:
+        return self._size
+
+    def _grab(self) -> np.ndarray | None:
+        """One image from the capture; None once closed or when the read fails."""
+        if self._cap is None:
+            return None
+        ok, image = self._cap.read()
+        return image if ok and image is not None else None
+
+    def close(self) -> None:
+        if self._cap is not None:
+            self._cap.release()
+            self._cap = None
+
+
+class DeviceSource(_CaptureSource):
     """A live camera through `cv2.VideoCapture`. Opening checks that the camera gives the
     requested size and, where the driver reports it, the frame rate."""
 
@@ -215,22 +257,18 @@ class DeviceSource(FrameSource):
             listing = ("; it offers: " + ", ".join(modes)) if modes else ""
             raise CameraError(f"camera {url!r} will not give {width}x{height} @ {fps:g} fps: "
                               f"it gave {got[0]}x{got[1]} @ {got_fps:g} fps{listing}")
-        self._cap: cv2.VideoCapture | None = cap
+        self._cap = cap
         self._size = (width, height)
         self._index = -1
         self._t_prev: float | None = None
-
-    @property
-    def size(self) -> tuple[int, int]:
-        return self._size
 
     def _next(self) -> Frame | None:
         if self._cap is None:
             return None
         for _ in range(self._max_failures):
-            ok, image = self._cap.read()
+            image = self._grab()
             t = self._clock()
-            if ok and image is not None:
+            if image is not None:
                 # The driver does not number frames: infer skipped ones from the gap.
                 step = 1 if self._t_prev is None else max(1, round((t - self._t_prev) * self.fps))
                 self._index += step
@@ -238,12 +276,6 @@ class DeviceSource(FrameSource):
                 return Frame(image, t, self._index)
         raise CameraError(f"camera {self.url!r} stopped delivering frames "
                           f"({self._max_failures} failed reads in a row)")
-
-    def close(self) -> None:
-        cap = getattr(self, "_cap", None)
-        if cap is not None:
-            cap.release()
-            self._cap = None
 
 
 def _available_cameras() -> str:
@@ -342,6 +374,10 @@ class ImageSource(FrameSource):
         image = cv2.imread(path, cv2.IMREAD_COLOR)
         if image is None:
             raise CameraError(f"{path}: not an image OpenCV can read")
+        if (image.shape[1], image.shape[0]) != self._size:
+            raise CameraError(f"{path}: {image.shape[1]}x{image.shape[0]}, but "
+                              f"{self.files[0]} is {self._size[0]}x{self._size[1]}; the "
+                              f"frames of one source must all be the same size")
         index = self._pos
         self._pos += 1
         t = self._clock() if self._clock else index / self.fps
@@ -351,7 +387,7 @@ class ImageSource(FrameSource):
         self._pos = len(self.files)
 
 
-class VideoFileSource(FrameSource):
+class VideoFileSource(_CaptureSource):
     """A video file, frame by frame, stamped with the container's timestamps."""
 
     def __init__(self, url: str, *, clock: Clock | None = None,
@@ -359,31 +395,21 @@ class VideoFileSource(FrameSource):
         cap = cv2.VideoCapture(url)
         if not cap.isOpened():
             raise CameraError(f"{url}: not a video OpenCV can read")
-        fps = float(cap.get(cv2.CAP_PROP_FPS)) or 30.0
+        fps = float(cap.get(cv2.CAP_PROP_FPS))
+        fps = fps if _positive(fps) else 30.0  # some containers give 0 or NaN
         super().__init__(url, fps, stall_s)
         self._cap = cap
         self._clock = clock
         self._size = (int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)),
                       int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)))
 
-    @property
-    def size(self) -> tuple[int, int]:
-        return self._size
-
     def _next(self) -> Frame | None:
-        if self._cap is None:
-            return None
-        ok, image = self._cap.read()
-        if not ok or image is None:
+        image = self._grab()
+        if image is None or self._cap is None:
             return None
         index = int(self._cap.get(cv2.CAP_PROP_POS_FRAMES)) - 1
         t = self._clock() if self._clock else float(self._cap.get(cv2.CAP_PROP_POS_MSEC)) / 1e3
         return Frame(image, t, index)
-
-    def close(self) -> None:
-        if self._cap is not None:
-            self._cap.release()
-            self._cap = None
 
 
 # -- the simulator -------------------------------------------------------------------------

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import glob as globmod
 import math
+from pathlib import Path
 
 import click
 import cv2
@@ -12,11 +13,14 @@ import numpy as np
 from gpibot.errors import GpibotError
 from gpibot.jsonout import dumps
 from gpibot.vision.calibration import (
+    MIN_VIEWS,
     Board,
     CalibrationError,
     ViewCollector,
     calibrate_camera,
     calibrate_floor,
+    check_floor_board,
+    check_writable,
     floor_points_from_chessboard,
     floor_points_from_markers,
     load_camera,
@@ -33,7 +37,22 @@ def _say(message: str) -> None:
     click.echo(message, err=True)
 
 
-def _subpix(value: str) -> int | None:
+class _FiniteRange(click.FloatRange):
+    """A `click.FloatRange` that also refuses nan and inf."""
+
+    def convert(self, value: object, param: click.Parameter | None,
+                ctx: click.Context | None) -> float:
+        number = super().convert(value, param, ctx)
+        if not math.isfinite(number):
+            self.fail(f"{value!r} is not a finite number.", param, ctx)
+        return number
+
+
+_POSITIVE = _FiniteRange(min=0, min_open=True)
+_COUNT = click.IntRange(min=1)
+
+
+def _subpix(ctx: click.Context, param: click.Parameter, value: str) -> int | None:
     if value == "auto":
         return None
     try:
@@ -42,8 +61,25 @@ def _subpix(value: str) -> int | None:
         raise click.BadParameter(f"expected 'auto' or a whole number of px, "
                                  f"got {value!r}") from None
     if half < 1:
-        raise click.BadParameter("must be at least 1 px")
+        raise click.BadParameter(f"must be at least 1 px, got {half}")
     return half
+
+
+def _board(ctx: click.Context, param: click.Parameter, value: str | None) -> str | None:
+    if value is not None:
+        try:
+            Board.parse(value, 1.0)
+        except GpibotError as exc:
+            raise click.BadParameter(str(exc)) from None
+    return value
+
+
+def _check_out(out: str) -> None:
+    # Before any slow work: a calibration must not be lost to an unwritable --out.
+    try:
+        check_writable(out, "--out")
+    except GpibotError as exc:
+        raise click.BadParameter(str(exc).removeprefix("--out "), param_hint="'--out'") from None
 
 
 @click.group("calibrate")
@@ -55,37 +91,44 @@ def calibrate() -> None:
 @click.option("--images", metavar="GLOB", help="Chessboard photos, e.g. 'shots/left*.jpg'.")
 @click.option("--camera", "camera_url", metavar="URL",
               help="Live mode: collect views from this source (device, video, folder, sim://).")
-@click.option("--board", required=True, metavar="COLSxROWS", help="Inner corners, e.g. 9x6.")
-@click.option("--square", required=True, type=float, metavar="M", help="Square side, m.")
+@click.option("--board", required=True, metavar="COLSxROWS", callback=_board,
+              help="Inner corners, e.g. 9x6.")
+@click.option("--square", required=True, type=_POSITIVE, metavar="M", help="Square side, m.")
 @click.option("--out", required=True, type=click.Path(dir_okay=False), help="YAML to write.")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as one JSON object.")
 @click.option("--aspect", type=click.Choice(["fixed", "free"]), default="fixed",
               show_default=True, help="fixed: fx = fy (square pixels).")
 @click.option("--subpix-window", default="auto", show_default=True, metavar="auto|PX",
+              callback=_subpix,
               help="cornerSubPix half-window; 11 is OpenCV's sample recipe.")
 @click.option("--drop-outliers", is_flag=True, help="Recalibrate without the outlier views.")
-@click.option("--views", "want_views", type=int, default=15, show_default=True,
-              help="Live mode: views to collect.")
-@click.option("--max-frames", type=int, default=3000, show_default=True,
+@click.option("--views", "want_views", type=click.IntRange(min=MIN_VIEWS), default=15,
+              show_default=True, help=f"Live mode: views to collect (at least {MIN_VIEWS}).")
+@click.option("--max-frames", type=_COUNT, default=3000, show_default=True,
               help="Live mode: give up after this many frames.")
-@click.option("--min-motion", type=float, default=0.05, show_default=True,
+@click.option("--min-motion", type=_FiniteRange(min=0, max=1), default=0.05, show_default=True,
               help="Live mode: board motion between views, fraction of the image diagonal.")
-@click.option("--width", type=int, default=352, show_default=True, help="Live mode: px.")
-@click.option("--height", type=int, default=288, show_default=True, help="Live mode: px.")
-@click.option("--fps", type=float, default=30.0, show_default=True, help="Live mode: Hz.")
+@click.option("--width", type=_COUNT, default=352, show_default=True, help="Live mode: px.")
+@click.option("--height", type=_COUNT, default=288, show_default=True, help="Live mode: px.")
+@click.option("--fps", type=_POSITIVE, default=30.0, show_default=True, help="Live mode: Hz.")
 def calibrate_camera_cmd(images: str | None, camera_url: str | None, board: str, square: float,
-                         out: str, as_json: bool, aspect: str, subpix_window: str,
+                         out: str, as_json: bool, aspect: str, subpix_window: int | None,
                          drop_outliers: bool, want_views: int, max_frames: int,
                          min_motion: float, width: int, height: int, fps: float) -> None:
     """Intrinsics and distortion from chessboard views; prints per-view errors."""
     if (images is None) == (camera_url is None):
         raise GpibotError("give either --images GLOB or --camera URL")
+    _check_out(out)
     b = Board.parse(board, square)
-    half = _subpix(subpix_window)
+    half = subpix_window
     if images is not None:
         paths = sorted(globmod.glob(images))
         if not paths:
             raise GpibotError(f"--images {images!r}: no files match")
+        for path in paths:
+            if not Path(path).is_file() or not cv2.haveImageReader(path):
+                raise GpibotError(f"--images {images!r}: {path} is not an image OpenCV can "
+                                  f"read; narrow the pattern (e.g. 'shots/*.jpg')")
         views, size = views_from_images(paths, b, progress=_say, subpix_half=half)
     else:
         collector = ViewCollector(b, min_motion=min_motion, subpix_half=half)
@@ -101,7 +144,8 @@ def calibrate_camera_cmd(images: str | None, camera_url: str | None, board: str,
             raise CalibrationError(f"{camera_url}: no frames")
         views, size = collector.views, collector.size
     flags = ("fix_aspect_ratio",) if aspect == "fixed" else ()
-    cal = calibrate_camera(views, b, size, flags=flags, drop_outliers=drop_outliers)
+    cal = calibrate_camera(views, b, size, flags=flags, drop_outliers=drop_outliers,
+                           min_views=MIN_VIEWS)
     save_camera(out, cal)
     if as_json:
         click.echo(dumps({**cal.summary(), "out": out}))
@@ -122,12 +166,13 @@ def calibrate_camera_cmd(images: str | None, camera_url: str | None, board: str,
     click.echo(f"wrote {out}")
 
 
-def _origin(value: str) -> tuple[float, float, float]:
+def _origin(ctx: click.Context, param: click.Parameter,
+            value: str) -> tuple[float, float, float]:
     try:
         parts = [float(v) for v in value.split(",")]
     except ValueError:
         parts = []
-    if len(parts) not in (2, 3):
+    if len(parts) not in (2, 3) or not all(math.isfinite(v) for v in parts):
         raise click.BadParameter(f"expected X,Y or X,Y,YAW_DEG (m, m, deg), got {value!r}")
     return (parts[0], parts[1], parts[2] if len(parts) == 3 else 0.0)
 
@@ -138,38 +183,50 @@ def _origin(value: str) -> tuple[float, float, float]:
 @click.option("--image", type=click.Path(exists=True, dir_okay=False),
               help="A photo of the floor targets, taken by the calibrated camera.")
 @click.option("--camera", "camera_url", metavar="URL", help="Or grab from this source.")
-@click.option("--average", type=int, default=1, show_default=True,
+@click.option("--average", type=_COUNT, default=1, show_default=True,
               help="With --camera: average this many frames (less noise).")
-@click.option("--board", metavar="COLSxROWS", help="A chessboard on the floor, e.g. 9x6.")
-@click.option("--square", type=float, metavar="M", help="Its square side, m.")
+@click.option("--board", metavar="COLSxROWS", callback=_board,
+              help="A chessboard on the floor, e.g. 9x6.")
+@click.option("--square", type=_POSITIVE, metavar="M", help="Its square side, m.")
 @click.option("--origin", default="0,0,0", show_default=True, metavar="X,Y[,YAW]",
+              callback=_origin,
               help="Where the board's origin corner lies on the floor (m, m, deg).")
 @click.option("--markers", type=click.Path(exists=True, dir_okay=False),
               help="Or: a layout file of fiducials on the floor.")
 @click.option("--out", required=True, type=click.Path(dir_okay=False), help="YAML to write.")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as one JSON object.")
 def calibrate_floor_cmd(camera_cal: str, image: str | None, camera_url: str | None,
-                        average: int, board: str | None, square: float | None, origin: str,
-                        markers: str | None, out: str, as_json: bool) -> None:
+                        average: int, board: str | None, square: float | None,
+                        origin: tuple[float, float, float], markers: str | None, out: str,
+                        as_json: bool) -> None:
     """Where the floor is: the camera's pose from a floor chessboard or floor markers."""
     if (image is None) == (camera_url is None):
         raise GpibotError("give either --image FILE or --camera URL")
     if (board is None) == (markers is None):
         raise GpibotError("give either --board COLSxROWS --square M, or --markers LAYOUT")
+    if board is not None and square is None:
+        raise GpibotError("--board needs --square (m)")
+    if markers is not None and square is not None:
+        raise GpibotError("--square goes with --board; the --markers layout gives the sizes")
+    _check_out(out)
+    b = None
+    if board is not None:
+        assert square is not None
+        b = Board.parse(board, square)
+        check_floor_board(b)
+    layout = load_marker_layout(markers) if markers is not None else None
     cam = load_camera(camera_cal)
     frame = _grab(image, camera_url, average, cam.size)
     if frame.shape[1] != cam.width or frame.shape[0] != cam.height:
         raise GpibotError(f"the image is {frame.shape[1]}x{frame.shape[0]} but {camera_cal} "
                           f"is for {cam.width}x{cam.height}")
-    if board is not None:
-        if square is None:
-            raise GpibotError("--board needs --square (m)")
-        pix, flo = floor_points_from_chessboard(frame, Board.parse(board, square), cam,
-                                                _origin(origin))
-        source = f"chessboard {board} of {square} m at {origin}"
+    if b is not None:
+        pix, flo = floor_points_from_chessboard(frame, b, cam, origin)
+        where = ",".join(f"{v:g}" for v in origin)
+        source = f"chessboard {board} of {square} m at {where}"
     else:
-        assert markers is not None
-        pix, flo, ids = floor_points_from_markers(frame, load_marker_layout(markers), cam)
+        assert markers is not None and layout is not None
+        pix, flo, ids = floor_points_from_markers(frame, layout, cam)
         source = f"markers {', '.join(map(str, ids))} from {markers}"
     cal = calibrate_floor(pix, flo, cam)
     save_floor(out, cal, source)
@@ -192,8 +249,6 @@ def _grab(image: str | None, url: str | None, average: int,
             raise GpibotError(f"{image}: not an image OpenCV can read")
         return img
     assert url is not None
-    if average < 1:
-        raise GpibotError("--average must be at least 1")
     acc: np.ndarray | None = None
     n = 0
     with open_source(url, width=size[0], height=size[1]) as source:

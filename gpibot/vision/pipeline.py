@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gpibot.config import ConfigError, load
+from gpibot.config import ConfigError, load, load_yaml
 from gpibot.errors import GpibotError
 from gpibot.vision.calibration import FloorCalibration, load_floor
 from gpibot.vision.camera import Frame
@@ -55,6 +55,9 @@ class Measurement:
 
 def load_tracker(path: str | Path, section: str = "tracker") -> TrackerConfig:
     """A `TrackerConfig` from the `section` of a YAML file (see configs/tracker_*.yaml)."""
+    if section not in load_yaml(path):
+        raise ConfigError(f"{path}: no {section} section; expected a tracker config such as "
+                          f"configs/tracker_aruco.yaml ({section}: {{marker: ..., ...}})")
     try:
         return load(TrackerConfig, path, section)
     except ConfigError:

@@ -139,3 +139,14 @@ def test_mode_listing_is_empty_for_what_is_not_a_v4l2_camera(tmp_path):
     assert v4l2_modes(str(tmp_path / "video0")) == []
     assert v4l2_modes(str(tmp_path / "missing")) == []
     assert v4l2_modes("/dev/null") == []
+
+
+def test_a_video_file_ends_and_closes_like_a_camera(video):
+    """Cameras and video files share one VideoCapture wrapper: size, reading to the end,
+    closing twice, reading after closing."""
+    src = open_source(str(video))
+    assert src.size == (352, 288)
+    assert len(list(src)) == 12 and src.read() is None
+    src.close()
+    src.close()
+    assert src.read() is None and src.size == (352, 288)
