@@ -162,6 +162,9 @@ def open_source(url: str, *, width: int = 352, height: int = 288, fps: float = 3
     of the simulator (its URL may override them); files keep their own. `clock` stamps frames
     (see the module docstring); `poses` drives the simulated robot (default: a circle).
     """
+    if not url.strip():
+        raise CameraError("no frame source given (an empty URL); give a camera (0, "
+                          "/dev/video0), a video, a folder, an image glob or sim://")
     for name, value in (("width", width), ("height", height)):
         if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value <= 0:
             raise CameraError(f"{url}: {name} must be a whole number of px > 0, got {value!r}")

@@ -9,6 +9,7 @@ from its left edge to its right edge gives the heading.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from functools import cache, lru_cache
 from pathlib import Path
@@ -155,8 +156,16 @@ def load_marker_layout(path: str) -> MarkerLayout:
     dictionary = data.get("dictionary", "4x4_50")
     if not isinstance(dictionary, str):
         raise ConfigError(f"{path}: dictionary: expected a name such as 4x4_50")
-    aruco_dictionary(dictionary)
+    try:
+        aruco_dictionary(dictionary)
+    except ConfigError:
+        raise
+    except GpibotError as exc:
+        raise ConfigError(f"{path}: dictionary: {exc}") from None
     size = data.get("size_m")
+    if size is not None and (isinstance(size, bool) or not isinstance(size, (int, float))
+                             or not math.isfinite(size) or size <= 0):
+        raise ConfigError(f"{path}: size_m: expected a number of m > 0, got {size!r}")
     entries = data.get("markers")
     if not isinstance(entries, dict) or not entries:
         raise ConfigError(f"{path}: markers: expected a mapping of id: [x_m, y_m, ...]")
@@ -166,12 +175,14 @@ def load_marker_layout(path: str) -> MarkerLayout:
         if isinstance(key, bool) or not isinstance(key, int) or key < 0:
             raise ConfigError(f"{where}: marker ids must be whole numbers >= 0")
         if not isinstance(value, list) or not 2 <= len(value) <= 4 or not all(
-                isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+                for v in value):
             raise ConfigError(f"{where}: expected [x_m, y_m], [x_m, y_m, yaw_deg] or "
                               f"[x_m, y_m, yaw_deg, size_m], got {value!r}")
         yaw = float(value[2]) if len(value) > 2 else 0.0
         side = float(value[3]) if len(value) > 3 else size
-        if not isinstance(side, (int, float)) or side <= 0:
+        if isinstance(side, bool) or not isinstance(side, (int, float)) or \
+                not math.isfinite(side) or side <= 0:
             raise ConfigError(f"{where}: no marker size: give size_m at the top or per marker")
         markers.append(FloorMarker(key, float(value[0]), float(value[1]), yaw, float(side)))
     return MarkerLayout(dictionary, tuple(markers))

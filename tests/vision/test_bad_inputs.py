@@ -275,3 +275,23 @@ def test_floor_option_combinations_fail_before_grabbing(intrinsics, tmp_path):
     _fails([*base, "--markers", layout, "--square", "0.1"], "--square goes with --board")
     layout.write_text("dictionary: 4x4_50\nsize: 0.1\nmarkers:\n  1: [0, 0]\n")
     _fails([*base, "--markers", layout], str(layout), "size: unknown key")
+
+
+@pytest.mark.parametrize("text,message", [
+    ("dictionary: nope\nsize_m: 0.1\nmarkers:\n  1: [0, 0]\n",
+     "dictionary: unknown fiducial dictionary 'nope'"),
+    ("size_m: .nan\nmarkers:\n  1: [0, 0]\n", "size_m: expected a number of m > 0, got nan"),
+    ("size_m: true\nmarkers:\n  1: [0, 0]\n", "size_m: expected a number of m > 0"),
+    ("size_m: 0.1\nmarkers:\n  2: [.inf, 0]\n", "markers.2: expected [x_m, y_m]"),
+    ("size_m: 0.1\nmarkers:\n  2: [0, 0, 0, .nan]\n", "markers.2: expected [x_m, y_m]"),
+])
+def test_bad_marker_layouts_name_the_file_and_key(text, message, intrinsics, tmp_path):
+    layout = tmp_path / "layout.yaml"
+    layout.write_text(text)
+    _fails(["calibrate", "floor", "--camera-cal", intrinsics, "--camera", "sim://",
+            "--markers", layout, "--out", tmp_path / "f.yaml"], str(layout), message)
+
+
+def test_an_empty_source_url_is_refused():
+    with pytest.raises(CameraError, match="no frame source given"):
+        open_source("")
