@@ -110,6 +110,9 @@ class SimBenchConfig:
     marker_supersample: int = field(default=2, metadata=bounds(
         ge=1, le=32, doc="antialiasing inside the robot's footprint: 2 renders a 352x288 "
                          "frame in ~20 ms with sub-millimetre tracking; 8 takes ~100 ms"))
+    render_process: bool = field(default=True, metadata=bounds(
+        doc="render the synthetic camera in a child process, off the loop's interpreter "
+            "lock (same frames; false: in the capture thread)"))
     calibration: str = field(default="rendered", metadata=bounds(
         choices=("rendered", "exact"),
         doc="rendered: calibrate camera and floor from rendered board views, as a user "

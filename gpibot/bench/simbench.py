@@ -17,6 +17,7 @@ import threading
 from collections.abc import Callable
 
 from gpibot.bench.config import RunConfig
+from gpibot.bench.remote_render import RemoteCamera
 from gpibot.control.trajectory import Trajectory
 from gpibot.link.fakebot import FakeBot
 from gpibot.link.handlers.protocol_fakebot import attach, detach
@@ -58,12 +59,18 @@ class SimBench:
         attach(self.name, self.bot, clock=clock)
         self.url = f"fakebot://{self.name}"
         self.camera_url = scene_url(cfg)
+        self._remote: RemoteCamera | None = None
 
     def open_camera(self, cfg: RunConfig) -> SimSource:
-        """The synthetic camera filming this robot, stamped by the session clock."""
-        return SimSource.from_url(self.camera_url, width=cfg.camera.width,
-                                  height=cfg.camera.height, fps=cfg.camera.fps,
-                                  clock=self._clock, poses=self.pose)
+        """The synthetic camera filming this robot, stamped by the session clock; with
+        `sim.render_process`, its frames are rendered in a child process."""
+        source = SimSource.from_url(self.camera_url, width=cfg.camera.width,
+                                    height=cfg.camera.height, fps=cfg.camera.fps,
+                                    clock=self._clock, poses=self.pose)
+        if cfg.sim.render_process:
+            self._remote = RemoteCamera(source.camera)
+            source.camera = self._remote  # type: ignore[assignment]
+        return source
 
     @staticmethod
     def floor(source: SimSource, how: str) -> FloorCalibration:
@@ -95,5 +102,8 @@ class SimBench:
             return (float(x), float(y), float(th))
 
     def close(self) -> None:
-        """Unregister the fake robot's port."""
+        """Unregister the fake robot's port; stop the render process."""
         detach(self.name)
+        if self._remote is not None:
+            self._remote.close()
+            self._remote = None
