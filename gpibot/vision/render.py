@@ -21,6 +21,7 @@ import cv2
 import numpy as np
 
 from gpibot.config import bounds
+from gpibot.errors import GpibotError
 from gpibot.vision.geometry import (
     CameraIntrinsics,
     Pose3D,
@@ -171,8 +172,17 @@ class SyntheticCamera:
     """Renders `RenderConfig` scenes. The floor is rendered once, on construction; each call to
     `render` redraws only the robots' footprints, then applies light, blur and noise."""
 
+    MAX_RENDERED_PX = 100_000_000
+    """The most pixels the supersampled floor may have (about 1 GB while rendering)."""
+
     def __init__(self, config: RenderConfig | None = None) -> None:
         self.config = config or RenderConfig()
+        c = self.config
+        if c.width * c.height * c.supersample ** 2 > self.MAX_RENDERED_PX:
+            raise GpibotError(f"a {c.width}x{c.height} synthetic image with supersample "
+                              f"{c.supersample} is too large to render (at most "
+                              f"{self.MAX_RENDERED_PX / 1e6:g} Mpx after supersampling); "
+                              f"lower the size or supersample")
         self.intrinsics = self.config.intrinsics()
         self.pose = self.config.camera_pose()
         self._clutter = self._strew_clutter()

@@ -295,3 +295,13 @@ def test_bad_marker_layouts_name_the_file_and_key(text, message, intrinsics, tmp
 def test_an_empty_source_url_is_refused():
     with pytest.raises(CameraError, match="no frame source given"):
         open_source("")
+
+
+@pytest.mark.parametrize("size", [("30000", "30000"), ("1000000000000", "1")])
+def test_a_synthetic_image_too_large_to_render_is_refused(size, tmp_path):
+    """Was numpy's MemoryError (or the machine's memory) from the renderer."""
+    _fails(["calibrate", "camera", "--camera", "sim://", "--board", "9x6", "--square", "0.03",
+            "--width", size[0], "--height", size[1], "--out", tmp_path / "o.yaml"],
+           f"sim://: a {size[0]}x{size[1]} synthetic image with supersample 4 is too large")
+    with pytest.raises(CameraError, match=r"sim://\?width=5000&height=5000: .* too large"):
+        open_source("sim://?width=5000&height=5000")
