@@ -64,6 +64,11 @@ class RemoteCamera:
         assert isinstance(result, Rendered)
         return result
 
+    @property
+    def alive(self) -> bool:
+        """Whether the render process is running."""
+        return self._process.is_alive()
+
     def close(self) -> None:
         """Stop the child process (bounded wait)."""
         if self._process.is_alive():
