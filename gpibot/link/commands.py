@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import signal
 import sys
 import threading
@@ -20,6 +21,25 @@ from gpibot.link.fakebot import FakeBot, Faults, Firmware
 from gpibot.link.link import Link
 
 
+class FiniteRange(click.FloatRange):
+    """A `click.FloatRange` that also refuses nan and infinities (which compare false with
+    every bound, so a plain range lets them through)."""
+
+    name = "finite float range"
+
+    def convert(self, value: Any, param: click.Parameter | None,
+                ctx: click.Context | None) -> Any:
+        rv = super().convert(value, param, ctx)
+        if not math.isfinite(rv):
+            self.fail(f"{rv} is not a finite number", param, ctx)
+        return rv
+
+
+POSITIVE = FiniteRange(0, min_open=True)
+NON_NEGATIVE = FiniteRange(0)
+FRACTION = FiniteRange(0, 1)
+
+
 @click.group(name="link")
 def link_group() -> None:
     """The serial / Bluetooth link to the robot."""
@@ -29,16 +49,15 @@ def link_group() -> None:
 @click.argument("port")
 @click.option("--count", "-n", default=200, show_default=True, type=click.IntRange(1, 100_000),
               help="command/reply round trips to run (the robot is commanded to stay stopped)")
-@click.option("--baud", default=p.BAUD, show_default=True, type=int)
-@click.option("--handshake-timeout", default=2.0, show_default=True, type=float,
+@click.option("--baud", default=p.BAUD, show_default=True, type=click.IntRange(1))
+@click.option("--handshake-timeout", default=2.0, show_default=True, type=POSITIVE,
               help="seconds to wait for the firmware's version reply")
-@click.option("--max-loss", default=0.05, show_default=True, type=click.FloatRange(0, 1),
+@click.option("--max-loss", default=0.05, show_default=True, type=FRACTION,
               help="largest acceptable fraction of frames never acknowledged")
-@click.option("--max-p95-ms", default=100.0, show_default=True, type=float,
+@click.option("--max-p95-ms", default=100.0, show_default=True, type=POSITIVE,
               help="largest acceptable 95th-percentile round trip, ms (about three camera "
                    "frames at 30 fps)")
-@click.option("--max-check-failures", default=0.02, show_default=True,
-              type=click.FloatRange(0, 1),
+@click.option("--max-check-failures", default=0.02, show_default=True, type=FRACTION,
               help="largest acceptable check failures (both ends) per frame sent")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
 def check_command(port: str, count: int, baud: int, handshake_timeout: float, max_loss: float,
@@ -63,6 +82,13 @@ def run_check(port: str, *, count: int = 200, baud: int = p.BAUD,
               handshake_timeout_s: float = 2.0, max_loss: float = 0.05,
               max_p95_ms: float = 100.0, max_check_failures: float = 0.02) -> dict[str, Any]:
     """Run the link self-test against `port`; return the report (see ``gpibot link check``)."""
+    limits = {"max_loss": (max_loss, FRACTION), "max_p95_ms": (max_p95_ms, POSITIVE),
+              "max_check_failures": (max_check_failures, FRACTION)}
+    for name, (value, kind) in limits.items():
+        try:
+            kind.convert(value, None, None)
+        except click.BadParameter as exc:
+            raise GpibotError(f"link check: {name}: {exc.message}") from None
     try:
         config = build(LinkConfig, {"url": port, "baud": baud,
                                     "handshake_timeout_s": handshake_timeout_s}, "link check")
@@ -137,16 +163,17 @@ def _describe(r: dict[str, Any]) -> str:
               help="serve on TCP instead (socket://HOST:PORT, printed as the first line); "
                    "port 0 picks a free one")
 @click.option("--link", "link_path", type=click.Path(dir_okay=False), default=None,
-              help="also make this symlink to the pty, kept across simulated disconnects")
+              help="also make this symlink to the pty, kept across simulated disconnects "
+                   "(--pty only; refuses to replace anything but a symlink to a pty)")
 @click.option("--seed", default=0, show_default=True, type=int, help="fault injection seed")
-@click.option("--corrupt", default=0.0, type=click.FloatRange(0, 1),
+@click.option("--corrupt", default=0.0, type=FRACTION,
               help="probability per byte of a flipped bit, each direction")
-@click.option("--drop", default=0.0, type=click.FloatRange(0, 1),
+@click.option("--drop", default=0.0, type=FRACTION,
               help="probability per byte of losing it, each direction")
-@click.option("--delay-ms", default=0.0, type=click.FloatRange(0), help="extra one-way latency")
-@click.option("--disconnect-every", default=0.0, type=click.FloatRange(0),
-              help="drop the link every this many seconds (needs --link)")
-@click.option("--disconnect-for", default=0.5, show_default=True, type=click.FloatRange(0),
+@click.option("--delay-ms", default=0.0, type=NON_NEGATIVE, help="extra one-way latency")
+@click.option("--disconnect-every", default=0.0, type=NON_NEGATIVE,
+              help="drop the link every this many seconds (--pty with --link only)")
+@click.option("--disconnect-for", default=0.5, show_default=True, type=NON_NEGATIVE,
               help="seconds a simulated disconnect lasts")
 @click.option("--trim-left", default=0, type=click.IntRange(-50, 50))
 @click.option("--trim-right", default=0, type=click.IntRange(-50, 50))
@@ -165,6 +192,9 @@ def fake_robot_command(use_pty: bool, tcp: str | None, link_path: str | None, se
 
     if use_pty == (tcp is not None):
         raise GpibotError("fake-robot: give exactly one of --pty or --tcp [HOST:]PORT")
+    if tcp is not None and (link_path or disconnect_every):
+        raise GpibotError("fake-robot --tcp: --link and --disconnect-every work with --pty "
+                          "only (a TCP client reconnects to the same address by itself)")
     if disconnect_every and not link_path:
         raise GpibotError("--disconnect-every needs --pty and --link PATH: each reconnect "
                           "makes a new pty, and the host must find it under a stable name")
@@ -202,4 +232,9 @@ def fake_robot_command(use_pty: bool, tcp: str | None, link_path: str | None, se
     counts = asdict(bot.counters)
     if isinstance(server, PtyServer):
         counts["disconnects"] = server.disconnects
+    else:
+        counts["clients"] = server.clients
+        counts["client_errors"] = server.client_errors
     click.echo("fake robot: " + ", ".join(f"{k} {v}" for k, v in counts.items()), err=True)
+    if isinstance(server, PtyServer) and server.error:
+        raise GpibotError(server.error)

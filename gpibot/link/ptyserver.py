@@ -6,7 +6,9 @@ server owns the master side: bytes read from it go to the robot at the time they
 bytes the robot sends are written when their last bit would have left the Stamp.
 
 A simulated disconnect closes the pty and opens a new one after a while; with a `link`
-path (a symlink, like a stable ``/dev/rfcomm0``) the host can reopen the same name.
+path (a symlink, like a stable ``/dev/rfcomm0``) the host can reopen the same name. The
+server replaces nothing at that path but a symlink into the pty folder (``/dev/pts/``, left by
+an earlier server), and on close removes the link only if it is still the one it made.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ import tty
 from collections.abc import Callable
 from pathlib import Path
 
+from gpibot.errors import GpibotError
 from gpibot.link.fakebot import FakeBot
 
 
@@ -67,8 +70,10 @@ class PtyServer:
         self.link = Path(link) if link else None
         self.stop_event = threading.Event()
         self.disconnects = 0
+        self.error: str | None = None  # why serve() stopped early, if it did
         self._master = -1
         self._slave = -1
+        self._made: str | None = None  # the target of the symlink this server made
         self._open()
 
     @property
@@ -83,11 +88,41 @@ class PtyServer:
         tty.setraw(self._slave)
         os.set_blocking(self._master, False)
         if self.link is not None:
-            tmp = self.link.with_name(self.link.name + ".tmp")
-            with contextlib.suppress(FileNotFoundError):
-                tmp.unlink()
-            tmp.symlink_to(os.ttyname(self._slave))
-            tmp.replace(self.link)
+            try:
+                self._make_link(os.ttyname(self._slave))
+            except BaseException:
+                self._close()
+                raise
+
+    def _replaceable(self, target: str) -> bool:
+        """Whether what is at `link` is a symlink a pty server made (ours or a stale one)."""
+        link = self.link
+        assert link is not None
+        if not os.path.lexists(link):
+            return True
+        if not link.is_symlink():
+            return False
+        current = os.readlink(link)
+        return current == self._made or os.path.dirname(current) == os.path.dirname(target)
+
+    def _make_link(self, target: str) -> None:
+        link = self.link
+        assert link is not None
+        if not self._replaceable(target):
+            raise GpibotError(f"fake-robot --link {link}: something is already there (not a "
+                              f"symlink to a pty); refusing to replace it")
+        # A fresh name (symlink() never overwrites), renamed over the link atomically.
+        tmp = link.with_name(f".{link.name}.{os.getpid()}.{id(self):x}.tmp")
+        try:
+            tmp.symlink_to(target)
+            tmp.replace(link)
+        except OSError as exc:
+            with contextlib.suppress(OSError):
+                if tmp.is_symlink():
+                    tmp.unlink()
+            raise GpibotError(f"fake-robot --link {link}: cannot make the symlink: "
+                              f"{exc.strerror or exc}") from None
+        self._made = target
 
     def _close(self) -> None:
         for fd in (self._master, self._slave):
@@ -96,11 +131,13 @@ class PtyServer:
         self._master = self._slave = -1
 
     def close(self) -> None:
-        """Close the pty and remove the symlink."""
+        """Close the pty and remove the symlink, if it is still the one this server made."""
         self._close()
-        if self.link is not None:
-            with contextlib.suppress(FileNotFoundError):
-                self.link.unlink()
+        if self.link is not None and self._made is not None:
+            with contextlib.suppress(OSError):
+                if self.link.is_symlink() and os.readlink(self.link) == self._made:
+                    self.link.unlink()
+            self._made = None
 
     def serve(self) -> None:
         """Run until `stop_event` is set, honouring the robot's disconnect faults."""
@@ -113,7 +150,11 @@ class PtyServer:
                 self.disconnects += 1
                 if self.stop_event.wait(f.disconnect_for_s):
                     break
-                self._open()
+                try:
+                    self._open()
+                except GpibotError as exc:  # someone put something else at the link path
+                    self.error = str(exc)
+                    break
                 next_drop = self.clock() + f.disconnect_every_s
                 continue
             exchange(self.bot, self._master, self.clock)

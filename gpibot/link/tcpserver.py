@@ -3,6 +3,8 @@
 The host reaches it with pyserial's ``socket://host:port`` URL, as it would reach a robot
 behind a serial-to-network bridge (ser2net, a WiFi serial module). One client at a time;
 the robot keeps running between clients, so its watchdog stops it when a client vanishes.
+A client that resets its connection is counted (`client_errors`) and the server goes back to
+accepting the next one.
 """
 
 from __future__ import annotations
@@ -26,6 +28,8 @@ class TcpServer:
         self.clock = clock
         self.stop_event = threading.Event()
         self.clients = 0
+        self.client_errors = 0  # clients lost to an error (a reset) rather than a close
+        self.last_error: str | None = None
         self._listener = socket.create_server((host, port))
         self._listener.settimeout(0.005)
 
@@ -48,12 +52,16 @@ class TcpServer:
                 self.bot.run_until(self.clock())
                 continue
             self.clients += 1
-            with conn:
-                conn.setblocking(False)
-                conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-                while not self.stop_event.is_set():
-                    if not exchange(self.bot, conn.fileno(), self.clock):
-                        break
+            try:
+                with conn:
+                    conn.setblocking(False)
+                    conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                    while not self.stop_event.is_set():
+                        if not exchange(self.bot, conn.fileno(), self.clock):
+                            break
+            except OSError as exc:  # ConnectionResetError and the like: that client is gone
+                self.client_errors += 1
+                self.last_error = f"client {self.clients}: {exc}"
 
     def close(self) -> None:
         with contextlib.suppress(OSError):

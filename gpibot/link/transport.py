@@ -9,6 +9,7 @@ Every failure becomes a `GpibotError` that names the port.
 from __future__ import annotations
 
 import os
+import urllib.parse
 
 import serial
 
@@ -33,6 +34,7 @@ def open_port(url: str, baud: int = 9600, *, timeout: float | None = 0.002,
     if not isinstance(url, str) or not url.strip():
         raise GpibotError(f"port {url!r}: expected a device path or a URL such as "
                           "/dev/ttyUSB0, /dev/rfcomm0, COM5, socket://host:port or fakebot://")
+    _check_network_url(url)
     register_handlers()
     try:
         port = serial.serial_for_url(url, baudrate=baud, timeout=timeout, write_timeout=1.0,
@@ -52,3 +54,19 @@ def open_port(url: str, baud: int = 9600, *, timeout: float | None = 0.002,
         reason = os.strerror(code) if isinstance(code, int) else str(exc)
         raise GpibotError(f"cannot open port {url!r}: {reason}") from None
     return port
+
+
+def _check_network_url(url: str) -> None:
+    """pyserial's socket:// and rfc2217:// need host:port; without them its own message is
+    an unrelated comparison error, so say what is missing here."""
+    scheme, sep, _ = url.partition("://")
+    if not sep or scheme.lower() not in ("socket", "rfc2217"):
+        return
+    parts = urllib.parse.urlsplit(url)
+    try:
+        port = parts.port
+    except ValueError as exc:
+        raise GpibotError(f"port {url!r}: {exc}; expected {scheme}://HOST:PORT") from None
+    if not parts.hostname or port is None or port == 0:
+        raise GpibotError(f"port {url!r}: {scheme}:// needs a host and a port number 1..65535, "
+                          f"as in {scheme}://HOST:PORT")

@@ -6,6 +6,8 @@ import itertools
 import json
 import os
 import signal
+import socket
+import struct
 import subprocess
 import sys
 import threading
@@ -14,7 +16,10 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from click.testing import CliRunner
 
+from gpibot.cli import cli
+from gpibot.errors import GpibotError
 from gpibot.link import protocol as p
 from gpibot.link.core import LinkConfig
 from gpibot.link.fakebot import FakeBot, Faults
@@ -184,3 +189,72 @@ def test_link_over_tcp_with_socket_url() -> None:
     assert bot.applied[-1].left == p.PULSE_STOP  # close() stopped it
     steps = [p.seq_ahead(b.seq, a.seq) for a, b in itertools.pairwise(bot.applied)]
     assert all(1 <= s <= p.SEQ_WINDOW for s in steps)
+
+
+def test_tcp_server_survives_a_client_reset() -> None:
+    bot = FakeBot(start=time.monotonic())
+    server = TcpServer(bot)
+    thread = threading.Thread(target=server.serve, daemon=True)
+    thread.start()
+    try:
+        rude = socket.create_connection(server.address)
+        rude.sendall(b"\x00" * 8)
+        wait_for(lambda: server.clients == 1, 2.0, "the first client")
+        # SO_LINGER 0: close() sends a reset; the server's read then fails with ECONNRESET.
+        rude.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
+        rude.close()
+        # (If the reset is first seen by a write, the read sees end of file instead: the
+        # server must survive both.)
+        with Link.open(server.url) as link:
+            assert link.handshake(timeout_s=2.0) == p.VERSION
+        assert thread.is_alive() and server.clients == 2
+    finally:
+        server.stop_event.set()
+        thread.join(timeout=5)
+        server.close()
+
+
+def test_pty_link_never_replaces_what_it_did_not_make(tmp_path: Path) -> None:
+    precious = tmp_path / "rfcomm0"
+    precious.write_text("not a pty")
+    other = tmp_path / "elsewhere"
+    other.symlink_to(precious)
+    for path in (precious, other):
+        with pytest.raises(GpibotError, match="something is already there"):
+            PtyServer(FakeBot(), link=path)
+    assert precious.read_text() == "not a pty" and other.is_symlink()
+    with pytest.raises(GpibotError, match="cannot make the symlink: No such file"):
+        PtyServer(FakeBot(), link=tmp_path / "missing" / "rfcomm0")
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["elsewhere", "rfcomm0"]
+
+
+def test_pty_link_replaces_a_stale_pty_link_and_removes_only_its_own(tmp_path: Path) -> None:
+    link = tmp_path / "rfcomm0"
+    first = PtyServer(FakeBot(), link=link)
+    first._close()  # an earlier server that died without cleaning up
+    second = PtyServer(FakeBot(), link=link)
+    assert os.readlink(link) == os.ttyname(second._slave)
+    second.close()
+    assert not os.path.lexists(link)
+    third = PtyServer(FakeBot(), link=link)
+    link.unlink()
+    link.write_text("put here by someone else")
+    third.close()
+    assert link.read_text() == "put here by someone else"
+    assert [x.name for x in tmp_path.iterdir()] == ["rfcomm0"]  # no temporary names left
+
+
+def test_fake_robot_refuses_bad_link_paths_and_options(tmp_path: Path) -> None:
+    precious = tmp_path / "device"
+    precious.write_text("x")
+    runner = CliRunner()
+    for args, message in (
+            (["--pty", "--link", str(precious)], "refusing to replace it"),
+            (["--pty", "--link", str(tmp_path / "no" / "link")], "No such file or directory"),
+            (["--tcp", "0", "--disconnect-every", "2"], "work with --pty only"),
+            (["--tcp", "0", "--link", str(tmp_path / "l")], "work with --pty only"),
+            (["--pty", "--delay-ms", "nan"], "not a finite number")):
+        result = runner.invoke(cli, ["fake-robot", *args])
+        assert result.exit_code == 2, (args, result.output)
+        assert message in result.output and "Traceback" not in result.output, result.output
+    assert precious.read_text() == "x" and not (tmp_path / "l").exists()

@@ -49,6 +49,10 @@ def test_named_fakebot_outlives_its_port() -> None:
     ("fakebot://?bogus=1", "unknown option 'bogus'"),
     ("fakebot://?drop=2", "drop: expected a number <= 1"),
     ("", "expected a device path or a URL"),
+    ("socket://nohost", r"'socket://nohost': socket:// needs a host and a port number"),
+    ("socket://:5000", "needs a host and a port"),
+    ("socket://host:99999", "Port out of range"),
+    ("rfc2217://host", "rfc2217:// needs a host and a port"),
 ])
 def test_bad_ports_give_clear_errors(url: str, message: str) -> None:
     with pytest.raises(GpibotError, match=message):
@@ -115,3 +119,19 @@ def test_link_check_passes_on_a_clean_fake_robot() -> None:
     assert report["ok"], report["problems"]
     assert report["firmware_version"] == p.VERSION
     assert report["frames_acked"] >= 40
+
+
+@pytest.mark.parametrize(("option", "value"), [
+    ("--max-p95-ms", "nan"), ("--max-p95-ms", "0"), ("--max-p95-ms", "inf"),
+    ("--max-loss", "nan"), ("--max-check-failures", "nan"), ("--handshake-timeout", "nan"),
+    ("--handshake-timeout", "0"), ("--baud", "0"),
+])
+def test_link_check_refuses_limits_that_would_pass_anything(option: str, value: str) -> None:
+    result = CliRunner().invoke(cli, ["link", "check", "fakebot://", "-n", "1", option, value])
+    assert result.exit_code == 2, result.output
+    assert option in result.output and "Traceback" not in result.output
+
+
+def test_run_check_refuses_a_nan_limit() -> None:
+    with pytest.raises(GpibotError, match="max_p95_ms: nan is not a finite number"):
+        run_check("fakebot://", count=1, max_p95_ms=float("nan"))
