@@ -34,6 +34,8 @@ PortFactory = Callable[[], serial.SerialBase]
 class Link:
     """A paced, self-healing link to the robot. Times come from `clock` (s)."""
 
+    join_timeout_s = 2.0  # close() waits this long for the I/O thread, then lets it finish
+
     def __init__(self, factory: PortFactory, config: LinkConfig | None = None, *,
                  clock: Callable[[], float] = time.monotonic, name: str = "robot") -> None:
         self.config = config or LinkConfig()
@@ -132,6 +134,7 @@ class Link:
             return self._core.stats.copy()
 
     def reset_stats(self) -> None:
+        """Zero the counters (`stats`)."""
         with self._lock:
             self._core.reset_stats()
 
@@ -165,10 +168,14 @@ class Link:
                                     timeout=self.config.close_timeout_s)
             self._closing = True
             self._lock.notify_all()
-        self._thread.join(timeout=2.0)
-        if self._port is not None:
-            self._port.close()
-            self._port = None
+        self._thread.join(timeout=self.join_timeout_s)
+        # The thread closes its port when it sees `_closing`; if it is still busy (a slow
+        # reopen), close what it holds now. A port it opens later it closes itself.
+        with self._lock:
+            port, self._port = self._port, None
+        if port is not None:
+            with contextlib.suppress(serial.SerialException, OSError):
+                port.close()
 
     def __enter__(self) -> Link:
         return self
@@ -190,6 +197,10 @@ class Link:
         while True:
             with self._lock:
                 if self._closing:
+                    port, self._port = self._port, None
+                    if port is not None:
+                        with contextlib.suppress(serial.SerialException, OSError):
+                            port.close()
                     return
                 port = self._port
             if port is None:
@@ -237,5 +248,9 @@ class Link:
                 self._error = str(exc)
             return
         with self._lock:
+            if self._closing:  # close() gave up waiting for us: do not leave it open
+                with contextlib.suppress(serial.SerialException, OSError):
+                    port.close()
+                return
             self._port = port
             self._core.connection_restored(self._clock())

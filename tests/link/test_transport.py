@@ -135,3 +135,52 @@ def test_link_check_refuses_limits_that_would_pass_anything(option: str, value: 
 def test_run_check_refuses_a_nan_limit() -> None:
     with pytest.raises(GpibotError, match="max_p95_ms: nan is not a finite number"):
         run_check("fakebot://", count=1, max_p95_ms=float("nan"))
+
+
+class _Port:
+    """The part of a pyserial port the link's thread uses; `fail` makes every read fail."""
+
+    def __init__(self, fail: bool = False) -> None:
+        self.fail = fail
+        self.closed = False
+
+    @property
+    def in_waiting(self) -> int:
+        if self.fail or self.closed:
+            raise serial.SerialException("device reports readiness to read but returned no data")
+        return 0
+
+    def read(self, size: int = 1) -> bytes:
+        threading.Event().wait(0.001)  # a read timeout
+        return b""
+
+    def write(self, data: bytes) -> int:
+        return len(data)
+
+    def close(self) -> None:
+        self.closed = True
+
+
+def test_close_while_the_thread_reopens_leaves_no_port_open(monkeypatch) -> None:
+    entered, release = threading.Event(), threading.Event()
+    ports = [_Port(fail=True)]
+
+    def factory() -> _Port:
+        if ports:
+            return ports.pop()
+        entered.set()
+        release.wait(5.0)  # a slow reopen (Bluetooth), still going when close() gives up
+        late.append(_Port())
+        return late[-1]
+
+    late: list[_Port] = []
+    monkeypatch.setattr(Link, "join_timeout_s", 0.01, raising=False)
+    link = Link(factory, LinkConfig(reconnect_s=0.001))
+    assert entered.wait(5.0), "the link did not try to reopen the port"
+    link.close()
+    release.set()
+    link._thread.join(timeout=5.0)
+    assert not link._thread.is_alive()
+    (port,) = late
+    assert port.closed, "the port opened after close() was left open"
+    assert link._port is None and not link.connected
