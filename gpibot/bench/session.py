@@ -276,22 +276,27 @@ class _Loop:
         self.event("detect", f"robot found at ({first[0]:.3f}, {first[1]:.3f}) m",
                    x=first[0], y=first[1], theta=m.theta_rad)
         until = self.clock() + s.clutch_s
-        moved = 0.0
+        moved, missed, last_found = 0.0, 0, self.clock()
         while self.clock() < until:
             self._check_stop()
             m = self._pre_go_frame(processor, slot)
-            if m is None:
+            if m is None or not m.found:
+                missed += m is not None
+                # One unreadable frame is not a lost robot; the driving rule applies.
+                if self.clock() - last_found > s.lost_tracking_s:
+                    raise SafetyStopError(f"lost the robot during the clutch: "
+                                          f"{m.reason if m else 'no frames'}")
                 continue
-            if not m.found:
-                raise SafetyStopError(f"lost the robot during the clutch: {m.reason}")
+            last_found = self.clock()
             moved = max(moved, math.dist(first, m.xy_m))
             if moved > s.max_still_motion_m:
                 raise SafetyStopError(
                     f"the robot moved {1e3 * moved:.0f} mm while held still (limit "
                     f"{1e3 * s.max_still_motion_m:.0f} mm): is it stopped at 750? check the "
                     f"servo trim")
-        self.event("clutch", f"held still {s.clutch_s:g} s (moved {1e3 * moved:.1f} mm)",
-                   moved_m=moved)
+        self.event("clutch", f"held still {s.clutch_s:g} s (moved {1e3 * moved:.1f} mm"
+                   + (f", {missed} frames unreadable)" if missed else ")"),
+                   moved_m=moved, missed=missed)
 
     def _pre_go_frame(self, processor: FrameProcessor, slot: FrameSlot) -> Measurement | None:
         """Track one frame before go (logged as a measurement); None if none came."""
