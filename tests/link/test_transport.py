@@ -90,7 +90,10 @@ def garbage_server() -> Iterator[str]:
                         break
                 except TimeoutError:
                     pass
-                conn.sendall(bytes(rng.randrange(255) for _ in range(32)))
+                try:
+                    conn.sendall(bytes(rng.randrange(255) for _ in range(32)))
+                except (BrokenPipeError, ConnectionResetError):
+                    break  # the client under test hung up, as it should on garbage
 
     thread = threading.Thread(target=run, daemon=True)
     thread.start()
