@@ -6,6 +6,7 @@ import sys
 from typing import Any
 
 import click
+from threadpoolctl import threadpool_limits
 
 from gpibot import __version__
 from gpibot.errors import GpibotError
@@ -25,8 +26,13 @@ class _Group(click.Group):
 
 @click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="gpibot")
-def cli() -> None:
+@click.pass_context
+def cli(ctx: click.Context) -> None:
     """Close a camera feedback loop around a Parallax Boe-Bot with GPI observers."""
+    # Every command steps matrices of 8x8 at most, thousands of times: BLAS worker threads
+    # only compete for the cores (an 8x8 expm takes ~4 ms with OpenBLAS's threads on a busy
+    # 2-core machine, ~0.02 ms without).
+    ctx.with_resource(threadpool_limits(limits=1))
 
 
 @cli.group(cls=_Group)

@@ -12,7 +12,6 @@ from pathlib import Path
 from typing import Any
 
 import click
-from threadpoolctl import threadpool_limits
 
 from gpibot.bench.config import documented_yaml, load_run_config
 from gpibot.bench.session import run_session
@@ -33,15 +32,6 @@ def stop_on_signals() -> Iterator[threading.Event]:
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-
-
-@contextlib.contextmanager
-def single_threaded_blas() -> Iterator[None]:
-    """The controller's matrices are 8x8 at most: BLAS worker threads only add overhead
-    and compete with the loop's own threads (measured: expm of 8x8 takes ~4 ms with
-    OpenBLAS's threads on 2 cores, ~0.1 ms without)."""
-    with threadpool_limits(limits=1):
-        yield
 
 
 @contextlib.contextmanager
@@ -105,7 +95,7 @@ def run_command(config_path: Path | None, camera: str | None, port: str | None,
         if not quiet:
             click.echo(msg, err=True)
 
-    with stop_on_signals() as stop, single_threaded_blas(), prompt_thread_switches():
+    with stop_on_signals() as stop, prompt_thread_switches():
         result = run_session(cfg, stop=stop, status=StatusLine(status), say=say,
                              command_line=shlex.join(["gpibot", *sys.argv[1:]]))
     if as_json:
@@ -177,7 +167,6 @@ def bench_command(frames: int, sizes: tuple[str, ...], replay_frames: int,
     except ValueError as exc:
         raise click.BadParameter(str(exc), param_hint="--size") from None
     cfg = load_run_config(config_path)
-    with single_threaded_blas():
-        result = benchmark(cfg, dims, frames, replay_frames,
-                           progress=lambda msg: click.echo(msg, err=True))
+    result = benchmark(cfg, dims, frames, replay_frames,
+                       progress=lambda msg: click.echo(msg, err=True))
     click.echo(dumps(result) if as_json else table(result))

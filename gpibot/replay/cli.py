@@ -8,7 +8,6 @@ from typing import Any
 
 import click
 
-from gpibot.bench.cli import single_threaded_blas
 from gpibot.jsonout import dumps
 from gpibot.log import schemas as topics
 from gpibot.log.reader import read_session
@@ -45,18 +44,17 @@ def replay_command(log: Path, overrides: tuple[str, ...], plot_path: Path | None
         click.echo(f"warning: {log}: {session.problem}; replaying the "
                    f"{len(session.topic(topics.COMMAND))} frames that are intact", err=True)
     frames = len(session.topic(topics.CONTROL_INPUT))
-    with single_threaded_blas():
-        if sys.stderr.isatty() and frames >= PROGRESS_MIN_FRAMES:
-            with click.progressbar(length=frames, label="replaying", file=sys.stderr) as bar:
-                done = [0]
+    if sys.stderr.isatty() and frames >= PROGRESS_MIN_FRAMES:
+        with click.progressbar(length=frames, label="replaying", file=sys.stderr) as bar:
+            done = [0]
 
-                def advance(n: int) -> None:
-                    bar.update(n - done[0])
-                    done[0] = n
+            def advance(n: int) -> None:
+                bar.update(n - done[0])
+                done[0] = n
 
-                result = replay(session, overrides, progress=advance)
-        else:
-            result = replay(session, overrides)
+            result = replay(session, overrides, progress=advance)
+    else:
+        result = replay(session, overrides)
     report: dict[str, Any] = result.summary()
     report["log"] = str(log)
     report["log_intact"] = session.problem is None

@@ -6,7 +6,6 @@ from dataclasses import replace
 from pathlib import Path
 
 import click
-from threadpoolctl import threadpool_limits
 
 from gpibot import config
 from gpibot.control.unicycle import paper_design
@@ -71,18 +70,15 @@ def boebot(config_path: Path | None, overrides: tuple[str, ...], trajectory: str
              "reference_margin": feasibility.margin, "vision": vision}
     if vision and compare_injection:
         raise click.UsageError("--vision runs one observer; drop --compare-injection")
-    # The matrices are 8x8 at most: BLAS worker threads only slow them down (tens of times
-    # on a busy 2-core machine).
-    with threadpool_limits(limits=1):
-        if compare_injection:
-            runs = bench.compare_injection(scenario, seed)
-            report = {**head, **bench.injection_summary(runs)}
-            report.pop("observer")
-        else:
-            eyes = RenderedTracker(scenario.arena_m, vision, seed=seed) if vision else None
-            runs = {scenario.controller.observer.injection: bench.simulate(scenario, seed,
-                                                                          eyes)}
-            report = {**head, **next(iter(runs.values())).metrics()}
+    if compare_injection:
+        runs = bench.compare_injection(scenario, seed)
+        report = {**head, **bench.injection_summary(runs)}
+        report.pop("observer")
+    else:
+        eyes = RenderedTracker(scenario.arena_m, vision, seed=seed) if vision else None
+        runs = {scenario.controller.observer.injection: bench.simulate(scenario, seed,
+                                                                      eyes)}
+        report = {**head, **next(iter(runs.values())).metrics()}
     if plot_path:
         plot(runs, scenario, plot_path)
         report["plot"] = str(plot_path)
