@@ -32,19 +32,6 @@ from gpibot.link.sim import SimLink
 ROOT = Path(__file__).resolve().parents[1]
 
 GPIBOT = [sys.executable, "-m", "gpibot.cli"]
-HOST = """
-import sys
-import time
-from gpibot.link.link import Link
-link = Link.open(sys.argv[1])
-link.handshake()
-link.send(850, 650)
-link.wait_acks(10, timeout_s=5.0)
-print("driving", flush=True)
-while True:  # a bench loop at 50 Hz, until it is killed
-    time.sleep(0.02)
-    link.send(850, 650)
-"""
 
 
 def link_check(count: int, robot_args: list[str]) -> dict:
@@ -65,8 +52,8 @@ def silence_once() -> float:
     server = PtyServer(bot)
     thread = threading.Thread(target=server.serve, daemon=True)
     thread.start()
-    host = subprocess.Popen([sys.executable, "-c", HOST, server.path], cwd=ROOT,
-                            stdout=subprocess.PIPE, text=True)
+    host = subprocess.Popen([sys.executable, "-m", "gpibot.link.watchdog_probe", server.path,
+                             "10"], cwd=ROOT, stdout=subprocess.PIPE, text=True)
     try:
         if host.stdout.readline().strip() != "driving":
             raise RuntimeError("host did not start")

@@ -84,26 +84,11 @@ def test_link_over_a_pty_with_faults(faulty_robot: PtyServer) -> None:
     assert 20 < rtt["p50"] < 40
 
 
-HOST = """
-import sys
-import time
-from gpibot.link.link import Link
-link = Link.open(sys.argv[1])
-link.handshake()
-link.send(850, 650)
-link.wait_acks(5, timeout_s=5.0)
-print("driving", flush=True)
-while True:  # a bench loop at 50 Hz, until it is killed
-    time.sleep(0.02)
-    link.send(850, 650)
-"""
-
-
 def test_watchdog_stops_the_robot_when_the_host_dies() -> None:
     bot = FakeBot(start=time.monotonic())
     for server in serve(bot):
-        host = subprocess.Popen([sys.executable, "-c", HOST, server.path], cwd=ROOT,
-                                stdout=subprocess.PIPE, text=True)
+        host = subprocess.Popen([sys.executable, "-m", "gpibot.link.watchdog_probe",
+                                 server.path], cwd=ROOT, stdout=subprocess.PIPE, text=True)
         try:
             assert host.stdout.readline().strip() == "driving"
             wait_for(lambda: bot.pulses and bot.pulses[-1].left == 850, 2.0, "driving")
