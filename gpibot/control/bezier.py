@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.polynomial import Polynomial
 
+from gpibot.control.series import Value, horner, to_array
 from gpibot.errors import DesignError
 
 PAPER_R = (12870, 91520, 288288, 524160, 600600, 443520, 205920, 54912, 6435)
@@ -30,6 +31,7 @@ class RestToRest:
     """``y*(t) = start + rho((t - t1)/(t2 - t1)) (end - start)``, constant outside [t1, t2].
 
     t1, t2 in s; start and end in the output's unit (rad for the generator, m for a robot).
+    Times may be a float (one controller step: plain float arithmetic, no numpy) or an array.
     """
 
     def __init__(self, t1: float, t2: float, start: float, end: float) -> None:
@@ -37,31 +39,46 @@ class RestToRest:
             raise DesignError(f"rest-to-rest move needs t2 > t1, got t1={t1}, t2={t2}")
         self.t1, self.t2, self.start, self.end = float(t1), float(t2), float(start), float(end)
         rho = _rho()
-        self._derivs = [rho] + [rho.deriv(k) for k in range(1, len(rho.coef))]
-        self._integral = rho.integ()
+        # Coefficients (lowest power first) of rho and of each of its nonzero derivatives.
+        self._derivs = [tuple(map(float, rho.deriv(k).coef)) for k in range(len(rho.coef))]
+        self._integral = tuple(map(float, rho.integ().coef))
 
     def derivatives(self, t: float | np.ndarray, order: int) -> np.ndarray:
         """``[y*, y*', ..., y*^(order)]`` at time(s) t: shape (*t.shape, order + 1)."""
+        return to_array(self.series(t, order))
+
+    def series(self, t: float | np.ndarray, order: int) -> list[Value]:
+        """`derivatives` as a list of order + 1 floats (t a float) or arrays of t's shape."""
+        if np.ndim(t) == 0:
+            t = float(t)
+            if not self.t1 < t < self.t2:  # at rest: no polynomial to evaluate
+                return [self.start if t <= self.t1 else self.end] + [0.0] * order
+            return self._moving((t - self.t1) / (self.t2 - self.t1), order)
         t = np.asarray(t, dtype=float)
-        T = self.t2 - self.t1
-        tau = np.clip((t - self.t1) / T, 0.0, 1.0)
         inside = (t > self.t1) & (t < self.t2)
-        out = np.empty((*t.shape, order + 1))
-        span = self.end - self.start
-        out[..., 0] = self.start + span * self._derivs[0](tau)
+        moving = self._moving(np.clip((t - self.t1) / (self.t2 - self.t1), 0.0, 1.0), order)
+        rest = [np.where(t <= self.t1, self.start, self.end)] + [0.0] * order
+        return [np.where(inside, m, r) for m, r in zip(moving, rest, strict=True)]
+
+    def _moving(self, tau: Value, order: int) -> list[Value]:
+        T, span = self.t2 - self.t1, self.end - self.start
+        out = [self.start + span * horner(self._derivs[0], tau)]
         for k in range(1, order + 1):
-            dk = self._derivs[k](tau) if k < len(self._derivs) else np.zeros_like(tau)
-            out[..., k] = np.where(inside, span * dk / T**k, 0.0)
+            dk = horner(self._derivs[k], tau) if k < len(self._derivs) else 0.0 * tau
+            out.append(span * dk / T**k)
         return out
 
-    def integral(self, t: float | np.ndarray) -> np.ndarray:
-        """``integral_{t1}^{t} (y*(s) - start) ds`` at time(s) t, exact: shape t.shape.
+    def integral(self, t: float | np.ndarray) -> Value:
+        """``integral_{t1}^{t} (y*(s) - start) ds`` at time(s) t, exact: a float or t.shape.
 
         Zero before t1; grows by ``(end - start)`` per second after t2. A speed profile built
         as a rest-to-rest move from 0 to 1 integrates to the distance (or phase) travelled.
         """
+        T, span = self.t2 - self.t1, self.end - self.start
+        if np.ndim(t) == 0:
+            t = float(t)
+            tau = min(max((t - self.t1) / T, 0.0), 1.0)
+            return span * (T * horner(self._integral, tau) + max(t - self.t2, 0.0))
         t = np.asarray(t, dtype=float)
-        T = self.t2 - self.t1
         tau = np.clip((t - self.t1) / T, 0.0, 1.0)
-        span = self.end - self.start
-        return span * (T * self._integral(tau) + np.maximum(t - self.t2, 0.0))
+        return span * (T * horner(self._integral, tau) + np.maximum(t - self.t2, 0.0))

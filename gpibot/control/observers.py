@@ -47,7 +47,7 @@ from __future__ import annotations
 import numpy as np
 
 from gpibot.control.polynomials import hurwitz_gains
-from gpibot.control.zoh import ExactHold, check_dt
+from gpibot.control.zoh import ExactHold
 from gpibot.errors import DesignError, SignalError
 
 
@@ -146,28 +146,28 @@ class GPIObserver:
         infinite `y` is an error, so a bad pixel never becomes a wrong estimate silently.
         Returns the new state, shape (..., N).
         """
-        dt = check_dt(dt)
         v = np.asarray(v, dtype=float)
-        if not np.all(np.isfinite(v)):
+        if not np.isfinite(v).all():
             raise SignalError(f"{self.name}: known input v must be finite, got {v}")
+        w0 = np.empty((*self._last.shape, 2))  # [v, y] at the start of the step
+        w0[..., 0] = v
         if y is None:
-            Phi, Gamma, _ = self._exact_open(dt)
-            self.state = self.state @ Phi.T + np.multiply.outer(v, Gamma[:, 0])
-            self._last = np.full(self._last.shape, np.nan)
+            w0[..., 1] = 0.0  # the open chain has no measurement input
+            self.state = self._exact_open.step(dt, self.state, w0)
+            self._last[...] = np.nan
             return self.state
         y_new = np.asarray(y, dtype=float)
-        if not np.all(np.isfinite(y_new)):
+        if not np.isfinite(y_new).all():
             raise SignalError(f"{self.name}: measurement must be finite, got {y}; "
                               "pass None for a missing measurement")
-        Phi, Gamma, Ramp = self._exact(dt)
-        start = np.where(np.isnan(self._last), self.state[..., self.m], self._last)
-        v_b, start_b, new_b = np.broadcast_arrays(v, start, y_new)
-        next_state = self.state @ Phi.T + np.multiply.outer(v_b, Gamma[:, 0]) \
-            + np.multiply.outer(start_b, Gamma[:, 1])
+        w0[..., 1] = np.where(np.isnan(self._last), self.state[..., self.m], self._last)
         if self.hold == "foh":
-            next_state += np.multiply.outer(new_b - start_b, Ramp[:, 1])
-        self.state = next_state
-        self._last = np.broadcast_to(y_new, self._last.shape).copy()
+            w1 = w0.copy()
+            w1[..., 1] = y_new
+            self.state = self._exact.step(dt, self.state, w0, w1)
+        else:
+            self.state = self._exact.step(dt, self.state, w0)
+        self._last[...] = y_new
         return self.state
 
     def predict(self, dt: float, v: float | np.ndarray = 0.0) -> np.ndarray:

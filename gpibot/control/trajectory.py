@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gpibot.control.bezier import RestToRest
+from gpibot.control.series import Value, to_array
 from gpibot.errors import DesignError, GpibotError
 
 MAX_ORDER = 3
@@ -116,40 +117,45 @@ class HarmonicCurve(Trajectory):
 
     def phase(self, t: float | np.ndarray, order: int) -> np.ndarray:
         """``[phi, phi', ..., phi^(order)]`` (rad, rad/s, ...): shape (*t.shape, order + 1)."""
-        t = np.asarray(t, dtype=float)
-        out = np.empty((*t.shape, order + 1))
-        out[..., 0] = self.omega * self._ramp.integral(t)
-        if order:
-            out[..., 1:] = self.omega * self._ramp.derivatives(t, order - 1)
-        return out
+        return to_array(self._phase(t, order))
+
+    def _phase(self, t: float | np.ndarray, order: int) -> list[Value]:
+        rate = self._ramp.series(t, order - 1) if order else []
+        return [self.omega * self._ramp.integral(t)] + [self.omega * r for r in rate]
 
     def curve(self, phi: float | np.ndarray, order: int) -> np.ndarray:
         """Derivatives of the curve with respect to phi: shape (*phi.shape, 2, order + 1)."""
-        phi = np.asarray(phi, dtype=float)
-        out = np.zeros((*phi.shape, 2, order + 1))
-        out[..., 0, 0], out[..., 1, 0] = self.centre
+        return to_array(self._curve(phi, order))
+
+    def _curve(self, phi: Value, order: int) -> list[list[Value]]:
+        """Rows (x1, x2) of ``[x, dx/dphi, ..., d^order x/dphi^order]``."""
+        rows: list[list[Value]] = [[c] + [0.0] * order for c in self.centre]
         for h in self.terms:
+            angle = h.k * phi + h.phase
+            # numpy's trig for one angle too: the same routine as for an array, so a replay
+            # that evaluates every time at once reproduces the live loop bit for bit.
+            c, s = np.cos(angle), np.sin(angle)
+            turns = (c, -s, -c, s)  # cos(angle + j pi / 2), j = 0..3
+            row = rows[h.axis]
             for j in range(order + 1):
-                out[..., h.axis, j] += (h.amplitude * h.k**j
-                                        * np.cos(h.k * phi + h.phase + j * np.pi / 2))
-        return out
+                row[j] = row[j] + h.amplitude * h.k**j * turns[j]
+        return rows
 
     def derivatives(self, t: float | np.ndarray, order: int = 2) -> np.ndarray:
         _check_order(order)
-        ph = self.phase(t, order)
-        c = self.curve(ph[..., 0], order)
-        out = np.empty_like(c)
-        out[..., 0] = c[..., 0]
-        p = ph[..., None, :]  # broadcast the phase over the two axes
-        # Faa di Bruno up to the third derivative of x(phi(t)).
-        if order >= 1:
-            out[..., 1] = c[..., 1] * p[..., 1]
-        if order >= 2:
-            out[..., 2] = c[..., 2] * p[..., 1] ** 2 + c[..., 1] * p[..., 2]
-        if order >= 3:
-            out[..., 3] = (c[..., 3] * p[..., 1] ** 3 + 3 * c[..., 2] * p[..., 1] * p[..., 2]
-                           + c[..., 1] * p[..., 3])
-        return out
+        p = self._phase(t, order)
+        out = []
+        for c in self._curve(p[0], order):
+            # Faa di Bruno up to the third derivative of x(phi(t)).
+            row = [c[0]]
+            if order >= 1:
+                row.append(c[1] * p[1])
+            if order >= 2:
+                row.append(c[2] * p[1] ** 2 + c[1] * p[2])
+            if order >= 3:
+                row.append(c[3] * p[1] ** 3 + 3 * c[2] * p[1] * p[2] + c[1] * p[3])
+            out.append(row)
+        return to_array(out)
 
     def _departure_heading(self) -> float:
         d = self.curve(0.0, 1)
@@ -219,7 +225,7 @@ class Line(Trajectory):
 
     def derivatives(self, t: float | np.ndarray, order: int = 2) -> np.ndarray:
         _check_order(order)
-        return np.stack([a.derivatives(t, order) for a in self._axes], axis=-2)
+        return to_array([a.series(t, order) for a in self._axes])
 
     def _departure_heading(self) -> float:
         return math.atan2(self.end[1] - self.start[1], self.end[0] - self.start[0])

@@ -68,7 +68,6 @@ bit for bit. No clock is read, nothing is random.
 
 from __future__ import annotations
 
-import itertools
 import math
 from dataclasses import dataclass, field, replace
 
@@ -223,6 +222,10 @@ _PROFILE_PEAK_SLOPE = float(np.max(RestToRest(0.0, 1.0, 0.0, 1.0).derivatives(
 seconds moves at most d * this / T m/s."""
 
 
+_NO_INPUT = np.zeros(2)
+"""nu (m/s^2) before the first command, both axes; never written to."""
+
+
 def saturate_wheels(u1: float, u2: float, wheel_radius_m: float, wheelbase_m: float,
                     limit_rad_s: float) -> tuple[float, float, bool]:
     """Limit the wheel pair of (u1 m/s, u2 rad/s) to +-limit_rad_s, keeping the turn rate.
@@ -271,8 +274,7 @@ class GPICompensator:
 
     def advance(self, dt: float, e_held: np.ndarray) -> None:
         """Move the state `dt` seconds with the error `e_held` (2,) held over the step."""
-        Phi, Gamma, _ = self._hold(dt)
-        self.state = self.state @ Phi.T + e_held[:, None] @ Gamma.T
+        self.state = self._hold.step(dt, self.state, e_held[:, None])
 
 
 class UnicycleController:
@@ -315,7 +317,7 @@ class UnicycleController:
         self._obs_t = 0.0
         self._u1 = 0.0
         self._u2 = 0.0
-        self._h = np.array([math.cos(self._heading0), math.sin(self._heading0)])
+        self._h = (math.cos(self._heading0), math.sin(self._heading0))
         self._e_held = np.zeros(2)
         self._history: list[tuple[float, np.ndarray]] = []
         self._offset = np.zeros(2)
@@ -331,11 +333,14 @@ class UnicycleController:
     # -- the step ----------------------------------------------------------------------
 
     def step(self, t: float, measurement: np.ndarray | None,
-             age: float | None = None) -> Command:
+             age: float | None = None, reference: np.ndarray | None = None) -> Command:
         """One frame at controller time t (s).
 
         measurement: the tracked axle midpoint (m), shape (2,), or None for a lost frame.
         age: how old the measurement is (s); None uses `config.latency_s`.
+        reference: ``trajectory.derivatives(t, 2)``, shape (2, 3), for a caller that has
+        evaluated it already (a replay evaluates all of a log's times in one call, which
+        gives the same numbers); None evaluates it here.
         """
         t = float(t)
         if not math.isfinite(t) or (self._t is not None and t < self._t):
@@ -347,10 +352,10 @@ class UnicycleController:
         y = None
         if measurement is not None:
             y = np.asarray(measurement, dtype=float).reshape(-1)
-            if y.shape != (2,) or not np.all(np.isfinite(y)):
+            if y.shape != (2,) or not np.isfinite(y).all():
                 raise SignalError(f"controller: measurement must be 2 finite numbers (m), "
                                   f"got {measurement!r}; pass None for a lost frame")
-        ref = self.trajectory.derivatives(t, 2)
+        ref = self.trajectory.derivatives(t, 2) if reference is None else reference
         if not self._started:
             if y is None:
                 return self._idle(t, ref, "waiting")
@@ -380,11 +385,13 @@ class UnicycleController:
                 return self._idle(t, ref, "waiting", pos, vel)
             self._begin(t, pos, ref)
             dt = 0.0  # the controller's integrators start now
-        ref = ref + self._offset[:, None] * self._blend.derivatives(t, 2)
+        if t < self._blend.t2:  # afterwards the start offset has faded out exactly
+            ref = ref + self._offset[:, None] * self._blend.derivatives(t, 2)
         if dt > 0:
             # The heading the robot has now, if it obeyed the last turn-rate command.
             c, s = math.cos(self._u2 * dt), math.sin(self._u2 * dt)
-            self._h = np.array([c * self._h[0] - s * self._h[1], s * self._h[0] + c * self._h[1]])
+            hx, hy = self._h
+            self._h = (c * hx - s * hy, s * hx + c * hy)
         if self._parked or self._should_park(t, vel):
             self._parked = True
             self._u1 = self._u2 = 0.0
@@ -398,10 +405,12 @@ class UnicycleController:
             self.compensator.advance(dt, self._e_held)
         nu = ref[:, 2] - self.compensator.output(e)
 
-        h, sigma = self._decoupling(vel)
+        # The rest of the step is arithmetic on a handful of numbers: plain floats.
+        (hx, hy), sigma = self._decoupling(*vel.tolist())
+        nx, ny = nu.tolist()
         eps = self.config.min_speed_m_s
-        u1_dot = float(h @ nu)
-        u2 = float(h[0] * nu[1] - h[1] * nu[0]) * sigma / (sigma * sigma + eps * eps)
+        u1_dot = hx * nx + hy * ny
+        u2 = (hx * ny - hy * nx) * sigma / (sigma * sigma + eps * eps)
         u1_old = self._u1
         cfg = self.config
         u1 = u1_old + u1_dot * dt
@@ -414,10 +423,10 @@ class UnicycleController:
         u1_dot_a = (u1 - u1_old) / dt if dt > 0 else u1_dot
         # What the kinematics make of it (eq. 30 differentiated): the sideways part is u1 u2,
         # which the regularised inverse deliberately leaves short at low speed.
-        nu_a = u1_dot_a * h + u1 * u2 * np.array([-h[1], h[0]])
+        nu_a = np.array((u1_dot_a * hx - u1 * u2 * hy, u1_dot_a * hy + u1 * u2 * hx))
         # Hanus conditioning: the error that would have produced the achieved output.
         self._e_held = e + (nu - nu_a) / self.compensator.D
-        self._u1, self._u2, self._h = u1, u2, h
+        self._u1, self._u2, self._h = u1, u2, (hx, hy)
         self._record(t, nu_a)
 
         R, L = cfg.wheel_radius_m, cfg.wheelbase_m
@@ -479,9 +488,8 @@ class UnicycleController:
     def _predict(self, t0: float, t1: float) -> np.ndarray:
         """The observer state run open-loop from t0 to t1 (s) through the commands: (2, N)."""
         state = self.observer.state[:, ::-1]
-        for a, b, nu in self._segments(t0, t1) or [(t0, t1, np.zeros(2))]:
-            Phi, Gamma, _ = self._chain(b - a)
-            state = state @ Phi.T + np.multiply.outer(nu, Gamma[:, 0])
+        for a, b, nu in self._segments(t0, t1) or [(t0, t1, _NO_INPUT)]:
+            state = self._chain.step(b - a, state, nu[:, None])
         return state[:, ::-1]
 
     def _segments(self, t0: float, t1: float) -> list[tuple[float, float, np.ndarray]]:
@@ -489,15 +497,16 @@ class UnicycleController:
         the paper model, whose observer has no known input."""
         if self._n == 1:
             return []
-        cuts = [t0] + [tc for tc, _ in self._history if t0 < tc < t1] + [t1]
         out = []
-        for a, b in itertools.pairwise(cuts):
-            nu = np.zeros(2)
-            for tc, v in self._history:
-                if tc > a:
-                    break
-                nu = v
-            out.append((a, b, nu))
+        a, nu = t0, _NO_INPUT
+        for tc, v in self._history:  # in time order
+            if tc >= t1:
+                break
+            if tc > a:
+                out.append((a, tc, nu))
+                a = tc
+            nu = v
+        out.append((a, t1, nu))
         return out
 
     def _record(self, t: float, nu: np.ndarray) -> None:
@@ -509,16 +518,18 @@ class UnicycleController:
         while len(self._history) > 1 and self._history[1][0] <= self._obs_t:
             self._history.pop(0)
 
-    def _decoupling(self, vel: np.ndarray) -> tuple[np.ndarray, float]:
-        """Heading h (unit, shape (2,)) and signed speed sigma (m/s) for the gain matrix."""
+    def _decoupling(self, vx: float, vy: float) -> tuple[tuple[float, float], float]:
+        """Heading h (unit vector) and signed speed sigma (m/s) for the gain matrix, from the
+        estimated velocity (vx, vy) (m/s)."""
         vmin = self.config.min_speed_m_s
         sign = 1.0 if self._u1 >= 0 else -1.0
-        v = sign * vel  # along the robot's nose, also when reversing
-        speed = float(np.hypot(*v))
+        vx, vy = sign * vx, sign * vy  # along the robot's nose, also when reversing
+        speed = math.hypot(vx, vy)
         # Below vmin the direction of v_hat is mostly noise: use the dead-reckoned heading;
         # above 2 vmin trust v_hat alone; in between, blend linearly (h stays continuous).
         w = min(max(speed / vmin - 1.0, 0.0), 1.0)
-        blended = (1.0 - w) * self._h + (w / speed if w > 0 else 0.0) * v
-        norm = float(np.hypot(*blended))
-        h = blended / norm if norm > 0 else self._h
+        k = w / speed if w > 0 else 0.0
+        bx, by = (1.0 - w) * self._h[0] + k * vx, (1.0 - w) * self._h[1] + k * vy
+        norm = math.hypot(bx, by)
+        h = (bx / norm, by / norm) if norm > 0 else self._h
         return h, (self._u1 if self.config.speed_source == "commanded" else sign * speed)

@@ -35,8 +35,9 @@ class ExactHold:
     """Exact discretisation of ``x' = F x + G w``, cached by step length.
 
     Camera frames arrive with jitter, so every step may differ; the cache only saves work
-    when steps repeat exactly (simulations, replays of fixed-rate logs). Shapes: F (N, N),
-    G (N, M); `__call__` returns Phi (N, N), Gamma (N, M) and Ramp (N, M).
+    when steps repeat exactly (simulations, replays of fixed-rate logs, controller times
+    rounded to a quantum). Shapes: F (N, N), G (N, M); `__call__` returns Phi (N, N), Gamma
+    (N, M) and Ramp (N, M), `step` applies them.
     """
 
     def __init__(self, F: np.ndarray, G: np.ndarray, cache_size: int = 64) -> None:
@@ -47,12 +48,29 @@ class ExactHold:
         self._aug[:n, :n] = self.F
         self._aug[:n, n:n + m] = self.G
         self._aug[n:n + m, n + m:] = np.eye(m)
-        self._cache: OrderedDict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = \
-            OrderedDict()
+        self._cache: OrderedDict[float, tuple[np.ndarray, ...]] = OrderedDict()
         self._cache_size = cache_size
 
     def __call__(self, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(Phi, Gamma, Ramp)`` for a step of `dt` seconds."""
+        Phi, Gamma, Ramp, _, _ = self._entry(dt)
+        return Phi, Gamma, Ramp
+
+    def step(self, dt: float, x: np.ndarray, w0: np.ndarray,
+             w1: np.ndarray | None = None) -> np.ndarray:
+        """The state `dt` seconds on, from states x (..., N), with the input moving linearly
+        from w0 to w1 (..., M) over the step; w1 None holds w0. Returns shape (..., N).
+
+        One matrix product per call: ``[x, w0, w1] @ [Phi^T; (Gamma - Ramp)^T; Ramp^T]``
+        (a controller step makes several of these, and each numpy call costs about a
+        microsecond whatever its size).
+        """
+        _, _, _, foh, zoh = self._entry(dt)
+        if w1 is None:
+            return np.concatenate((x, w0), axis=-1) @ zoh
+        return np.concatenate((x, w0, w1), axis=-1) @ foh
+
+    def _entry(self, dt: float) -> tuple[np.ndarray, ...]:
         dt = check_dt(dt)
         hit = self._cache.get(dt)
         if hit is not None:
@@ -60,8 +78,10 @@ class ExactHold:
             return hit
         n, m = self.G.shape
         e = expm(self._aug * dt)
-        triple = (e[:n, :n], e[:n, n:n + m], e[:n, n + m:] / dt)
-        self._cache[dt] = triple
+        Phi, Gamma, Ramp = e[:n, :n], e[:n, n:n + m], e[:n, n + m:] / dt
+        entry = (Phi, Gamma, Ramp, np.vstack((Phi.T, (Gamma - Ramp).T, Ramp.T)),
+                 np.vstack((Phi.T, Gamma.T)))
+        self._cache[dt] = entry
         if len(self._cache) > self._cache_size:
             self._cache.popitem(last=False)
-        return triple
+        return entry

@@ -128,41 +128,35 @@ def replay(session: Session, overrides: tuple[str, ...] = (),
                        "before go, or the log was cut before its first second)")
     trajectory = cfg.trajectory.build()
     controller = UnicycleController(cfg.controller, trajectory)
-    K = len(inputs)
-    out = {k: np.full(shape, np.nan) for k, shape in (
-        ("t", (K,)), ("measured", (K, 2)), ("age", (K,)), ("reference", (K, 2, 3)),
-        ("estimate", (K, 2)), ("velocity", (K, 2)), ("wheels", (K, 2)),
-        ("logged_wheels", (K, 2)), ("truth", (K, 2)))}
-    frame = np.zeros(K, dtype=int)
-    pulses = np.zeros((K, 2), dtype=int)
-    logged_pulses = np.zeros((K, 2), dtype=int)
-    saturated = np.zeros(K, dtype=bool)
     start = time.perf_counter()
+    t = np.array([i["t_ctrl"] for i in inputs])
+    # Every controller time is known in advance: one vectorised evaluation of the reference
+    # instead of one per step (the same numbers; tests/boebot/test_trajectory.py).
+    reference = trajectory.derivatives(t, 2)
+    commands = []
     for j, item in enumerate(inputs):
         xy = item["xy"]
-        cmd = controller.step(item["t_ctrl"], None if xy is None else np.array(xy), item["age"])
-        k = item["frame"]
-        log = logged[k]
-        frame[j] = k
-        out["t"][j], out["age"][j] = item["t_ctrl"], item["age"]
-        if xy is not None:
-            out["measured"][j] = xy
-        out["reference"][j] = cmd.reference
-        out["estimate"][j], out["velocity"][j] = cmd.position, cmd.velocity
-        out["wheels"][j] = cmd.wheel_speeds
-        out["logged_wheels"][j] = (log["left_rad_s"], log["right_rad_s"])
-        pulses[j] = cmd.pulses
-        logged_pulses[j] = (log["left_pulse"], log["right_pulse"])
-        saturated[j] = cmd.saturated
-        if k in truth:
-            out["truth"][j] = truth[k]
+        commands.append(controller.step(item["t_ctrl"], None if xy is None else np.array(xy),
+                                        item["age"], reference[j]))
         if progress is not None and j % 1000 == 999:
             progress(j + 1)
+    replayed = {name: np.array([getattr(c, name) for c in commands]) for name in (
+        "reference", "position", "velocity", "wheel_speeds", "pulses", "saturated")}
     elapsed = time.perf_counter() - start
+    logs = [logged[i["frame"]] for i in inputs]
+    no_xy = (np.nan, np.nan)
+    measured = np.array([no_xy if i["xy"] is None else i["xy"] for i in inputs], dtype=float)
+    age = np.array([i["age"] for i in inputs])
     # Errors compare where the robot was seen with where it should have been at that moment
     # (as `gpibot run` does), not with the reference the controller tracked a latency later.
-    then = trajectory.derivatives(out["t"] - out["age"], 0)[..., 0]
-    return ReplayResult(cfg, tuple(overrides), frame, out["t"], out["measured"], out["age"],
-                        out["reference"], then, out["estimate"], out["velocity"], out["wheels"],
-                        out["logged_wheels"], pulses, logged_pulses, saturated,
-                        out["truth"] if truth else None, elapsed)
+    then = trajectory.derivatives(t - age, 0)[..., 0]
+    return ReplayResult(
+        cfg, tuple(overrides), np.array([i["frame"] for i in inputs], dtype=int), t, measured,
+        age, replayed["reference"], then, replayed["position"], replayed["velocity"],
+        replayed["wheel_speeds"],
+        np.array([(g["left_rad_s"], g["right_rad_s"]) for g in logs], dtype=float),
+        replayed["pulses"], np.array([(g["left_pulse"], g["right_pulse"]) for g in logs],
+                                     dtype=int),
+        replayed["saturated"],
+        np.array([truth.get(i["frame"], no_xy) for i in inputs], dtype=float) if truth else None,
+        elapsed)

@@ -24,6 +24,18 @@ def test_derivatives_are_exact(traj):
 
 
 @pytest.mark.parametrize("traj", ALL, ids=lambda t: t.name)
+def test_one_time_equals_many_times(traj):
+    # The live controller asks for one time per step (plain floats); a replay asks for all
+    # of a log's times at once. Both must give the same numbers bit for bit, or the replay
+    # would not reproduce the logged commands exactly.
+    t = np.concatenate(([0.0, traj.horizon], np.linspace(0.0, traj.horizon + 5.0, 997)))
+    many = traj.derivatives(t, 2)
+    one = np.array([traj.derivatives(float(tj), 2) for tj in t])
+    assert one.shape == many.shape == (999, 2, 3)
+    assert np.array_equal(one, many)
+
+
+@pytest.mark.parametrize("traj", ALL, ids=lambda t: t.name)
 def test_starts_at_rest_on_its_start_pose(traj):
     d = traj.derivatives(0.0, 3)
     assert np.all(d[:, 1:] == 0.0)

@@ -8,6 +8,7 @@ from gpibot.control.bezier import SMOOTH_ORDER, RestToRest
 from gpibot.control.clutch import Clutch
 from gpibot.control.observers import GPIObserver
 from gpibot.control.polynomials import first_order, product
+from gpibot.control.series import horner
 from gpibot.control.tracking import TrackingLaw
 from gpibot.errors import DesignError
 
@@ -117,8 +118,8 @@ def test_bezier_reaches_its_ends_with_vanishing_derivatives():
     inside = RestToRest(0.0, 1.0, 0.0, 1.0)
     for k in range(1, SMOOTH_ORDER + 1):
         for tau in (0.0, 1.0):
-            assert inside._derivs[k](tau) == pytest.approx(0.0, abs=1e-6)
-    assert inside._derivs[SMOOTH_ORDER + 1](0.0) != pytest.approx(0.0, abs=1.0)
+            assert horner(inside._derivs[k], tau) == pytest.approx(0.0, abs=1e-6)
+    assert horner(inside._derivs[SMOOTH_ORDER + 1], 0.0) != pytest.approx(0.0, abs=1.0)
 
 
 def test_bezier_derivatives_are_exact():
@@ -131,6 +132,17 @@ def test_bezier_derivatives_are_exact():
         numeric = (up[:, k - 1] - down[:, k - 1]) / (2 * h)
         scale = np.max(np.abs(d[:, k]))
         assert np.allclose(d[:, k], numeric, rtol=1e-5, atol=1e-6 * scale)
+
+
+def test_bezier_at_one_time_equals_bezier_at_many():
+    # The controller evaluates one time per step with plain floats; plots and replays use
+    # arrays. Both must give the same numbers, also at and beyond the ends.
+    move = RestToRest(5.0, 10.0, 1.0, 0.6)
+    t = np.concatenate(([0.0, 5.0, 10.0, 12.0], np.linspace(5.0, 10.0, 41)))
+    many, integral = move.derivatives(t, 4), move.integral(t)
+    for j, tj in enumerate(t):
+        assert np.array_equal(move.derivatives(float(tj), 4), many[j])
+        assert move.integral(float(tj)) == integral[j]
 
 
 def test_bezier_is_monotone_and_constant_outside():
