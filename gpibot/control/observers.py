@@ -81,9 +81,10 @@ class GPIObserver:
         self._exact = ExactHold(self.F, self.G)
         self._exact_open = ExactHold(self.F_open, self.G_open)
         self.state = np.zeros((*batch, self.order))
-        # The sample at the start of the next step; NaN where it is the observer's own
-        # prediction (after reset without a value, or after a missing measurement).
-        self._last = np.full(batch, np.nan)
+        # The sample at the start of the next step, unless the observer's own prediction
+        # stands in for it (before the first sample, and after a missing measurement).
+        self._last = np.zeros(batch)
+        self._predicted = True
 
     def _closed_loop(self) -> tuple[np.ndarray, np.ndarray]:
         """Continuous ``x' = F x + G [v, y]`` of the observer with its injection."""
@@ -116,7 +117,8 @@ class GPIObserver:
         """Start from ``y_1 = y0``, every other state zero, `y0` taken as the last sample."""
         self.state[...] = 0.0
         self.state[..., self.m] = y0
-        self._last = np.broadcast_to(np.asarray(y0, dtype=float), self._last.shape).copy()
+        self._last[...] = y0
+        self._predicted = False
 
     def transition(self, dt: float) -> np.ndarray:
         """The closed-loop transition matrix ``Phi = e^(F dt)`` for a step of `dt` s, (N, N)."""
@@ -146,28 +148,27 @@ class GPIObserver:
         infinite `y` is an error, so a bad pixel never becomes a wrong estimate silently.
         Returns the new state, shape (..., N).
         """
-        v = np.asarray(v, dtype=float)
-        if not np.isfinite(v).all():
-            raise SignalError(f"{self.name}: known input v must be finite, got {v}")
-        w0 = np.empty((*self._last.shape, 2))  # [v, y] at the start of the step
-        w0[..., 0] = v
-        if y is None:
-            w0[..., 1] = 0.0  # the open chain has no measurement input
-            self.state = self._exact_open.step(dt, self.state, w0)
-            self._last[...] = np.nan
-            return self.state
-        y_new = np.asarray(y, dtype=float)
-        if not np.isfinite(y_new).all():
+        # [v, y] at the start of the step, then at its end: one buffer, one finiteness check.
+        w = np.empty((*self._last.shape, 4))
+        w[..., 0] = w[..., 2] = v
+        w[..., 1] = self.state[..., self.m] if self._predicted else self._last
+        w[..., 3] = 0.0 if y is None else y
+        if not np.isfinite(w).all():
+            if not np.isfinite(w[..., 0]).all():
+                raise SignalError(f"{self.name}: known input v must be finite, got {v}")
             raise SignalError(f"{self.name}: measurement must be finite, got {y}; "
                               "pass None for a missing measurement")
-        w0[..., 1] = np.where(np.isnan(self._last), self.state[..., self.m], self._last)
+        if y is None:
+            w[..., 1] = 0.0  # the open chain has no measurement input
+            self.state = self._exact_open.step(dt, self.state, w[..., :2])
+            self._predicted = True
+            return self.state
         if self.hold == "foh":
-            w1 = w0.copy()
-            w1[..., 1] = y_new
-            self.state = self._exact.step(dt, self.state, w0, w1)
+            self.state = self._exact.step(dt, self.state, w[..., :2], w[..., 2:])
         else:
-            self.state = self._exact.step(dt, self.state, w0)
-        self._last[...] = y_new
+            self.state = self._exact.step(dt, self.state, w[..., :2])
+        self._last[...] = y
+        self._predicted = False
         return self.state
 
     def predict(self, dt: float, v: float | np.ndarray = 0.0) -> np.ndarray:

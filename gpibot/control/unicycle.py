@@ -222,8 +222,8 @@ _PROFILE_PEAK_SLOPE = float(np.max(RestToRest(0.0, 1.0, 0.0, 1.0).derivatives(
 seconds moves at most d * this / T m/s."""
 
 
-_NO_INPUT = np.zeros(2)
-"""nu (m/s^2) before the first command, both axes; never written to."""
+_AT_REST = (0.0, 0.0)
+"""nu (m/s^2) of both axes before the first command and while the robot is held."""
 
 
 def saturate_wheels(u1: float, u2: float, wheel_radius_m: float, wheelbase_m: float,
@@ -319,7 +319,8 @@ class UnicycleController:
         self._u2 = 0.0
         self._h = (math.cos(self._heading0), math.sin(self._heading0))
         self._e_held = np.zeros(2)
-        self._history: list[tuple[float, np.ndarray]] = []
+        # (controller time s, achieved nu (m/s^2) of both axes from then on), in time order.
+        self._history: list[tuple[float, tuple[float, float]]] = []
         self._offset = np.zeros(2)
         self._blend: RestToRest | None = None
         self.compensator.state[...] = 0.0
@@ -375,13 +376,13 @@ class UnicycleController:
         else:
             pos, vel = pos_m, vel_m
         if self._stopped:
-            self._record(t, np.zeros(2))
+            self._record(t, _AT_REST)
             return self._idle(t, ref, "stopped", pos, vel)
         if self._blend is None:
             # Servos barely move at very low speeds (deadband, mis-trimmed stop), so the robot
             # waits at rest, its observers settling, until the reference really moves.
             if not self._reference_moves(ref):
-                self._record(t, np.zeros(2))
+                self._record(t, _AT_REST)
                 return self._idle(t, ref, "waiting", pos, vel)
             self._begin(t, pos, ref)
             dt = 0.0  # the controller's integrators start now
@@ -395,7 +396,7 @@ class UnicycleController:
         if self._parked or self._should_park(t, vel):
             self._parked = True
             self._u1 = self._u2 = 0.0
-            self._record(t, np.zeros(2))
+            self._record(t, _AT_REST)
             return self._idle(t, ref, "rest", pos, vel)
 
         # Measured feedback is the measurement advanced by the predicted motion.
@@ -423,11 +424,12 @@ class UnicycleController:
         u1_dot_a = (u1 - u1_old) / dt if dt > 0 else u1_dot
         # What the kinematics make of it (eq. 30 differentiated): the sideways part is u1 u2,
         # which the regularised inverse deliberately leaves short at low speed.
-        nu_a = np.array((u1_dot_a * hx - u1 * u2 * hy, u1_dot_a * hy + u1 * u2 * hx))
+        achieved = (u1_dot_a * hx - u1 * u2 * hy, u1_dot_a * hy + u1 * u2 * hx)
+        nu_a = np.array(achieved)
         # Hanus conditioning: the error that would have produced the achieved output.
         self._e_held = e + (nu - nu_a) / self.compensator.D
         self._u1, self._u2, self._h = u1, u2, (hx, hy)
-        self._record(t, nu_a)
+        self._record(t, achieved)
 
         R, L = cfg.wheel_radius_m, cfg.wheelbase_m
         wheels = ((u1 - L * u2 / 2) / R, (u1 + L * u2 / 2) / R)
@@ -481,24 +483,27 @@ class UnicycleController:
         observer step per frame keeps the observer's own sampling assumption (how y moves
         between samples) intact, at an O(dt^2) cost in how the commands are integrated.
         """
-        v = self._segments(t0, t1)
-        mean = sum((b - a) * nu for a, b, nu in v) / (t1 - t0) if v else 0.0
-        self.observer.step(t1 - t0, mean, y)
+        sx = sy = 0.0
+        for a, b, (nx, ny) in self._segments(t0, t1):
+            sx += (b - a) * nx
+            sy += (b - a) * ny
+        self.observer.step(t1 - t0, np.array((sx / (t1 - t0), sy / (t1 - t0))), y)
 
     def _predict(self, t0: float, t1: float) -> np.ndarray:
         """The observer state run open-loop from t0 to t1 (s) through the commands: (2, N)."""
         state = self.observer.state[:, ::-1]
-        for a, b, nu in self._segments(t0, t1) or [(t0, t1, _NO_INPUT)]:
-            state = self._chain.step(b - a, state, nu[:, None])
+        for a, b, nu in self._segments(t0, t1) or [(t0, t1, _AT_REST)]:
+            state = self._chain.step(b - a, state, np.array(nu).reshape(2, 1))
         return state[:, ::-1]
 
-    def _segments(self, t0: float, t1: float) -> list[tuple[float, float, np.ndarray]]:
+    def _segments(self, t0: float, t1: float
+                  ) -> list[tuple[float, float, tuple[float, float]]]:
         """Pieces (a, b, nu) of [t0, t1] over which one achieved nu was in force; empty for
         the paper model, whose observer has no known input."""
         if self._n == 1:
             return []
         out = []
-        a, nu = t0, _NO_INPUT
+        a, nu = t0, _AT_REST
         for tc, v in self._history:  # in time order
             if tc >= t1:
                 break
@@ -509,7 +514,7 @@ class UnicycleController:
         out.append((a, t1, nu))
         return out
 
-    def _record(self, t: float, nu: np.ndarray) -> None:
+    def _record(self, t: float, nu: tuple[float, float]) -> None:
         if self._n == 2:
             self._history.append((t, nu))
 

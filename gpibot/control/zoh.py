@@ -14,8 +14,8 @@ poles do.
 
 from __future__ import annotations
 
+import functools
 import math
-from collections import OrderedDict
 
 import numpy as np
 from scipy.linalg import expm
@@ -48,8 +48,7 @@ class ExactHold:
         self._aug[:n, :n] = self.F
         self._aug[:n, n:n + m] = self.G
         self._aug[n:n + m, n + m:] = np.eye(m)
-        self._cache: OrderedDict[float, tuple[np.ndarray, ...]] = OrderedDict()
-        self._cache_size = cache_size
+        self._entry = functools.lru_cache(maxsize=cache_size)(self._discretise)
 
     def __call__(self, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(Phi, Gamma, Ramp)`` for a step of `dt` seconds."""
@@ -70,18 +69,12 @@ class ExactHold:
             return np.concatenate((x, w0), axis=-1) @ zoh
         return np.concatenate((x, w0, w1), axis=-1) @ foh
 
-    def _entry(self, dt: float) -> tuple[np.ndarray, ...]:
+    def _discretise(self, dt: float) -> tuple[np.ndarray, ...]:
+        # Only called on a cache miss, which every invalid dt is (NaN equals nothing, and a
+        # step that raised was never cached).
         dt = check_dt(dt)
-        hit = self._cache.get(dt)
-        if hit is not None:
-            self._cache.move_to_end(dt)
-            return hit
         n, m = self.G.shape
         e = expm(self._aug * dt)
         Phi, Gamma, Ramp = e[:n, :n], e[:n, n:n + m], e[:n, n + m:] / dt
-        entry = (Phi, Gamma, Ramp, np.vstack((Phi.T, (Gamma - Ramp).T, Ramp.T)),
-                 np.vstack((Phi.T, Gamma.T)))
-        self._cache[dt] = entry
-        if len(self._cache) > self._cache_size:
-            self._cache.popitem(last=False)
-        return entry
+        return (Phi, Gamma, Ramp, np.vstack((Phi.T, (Gamma - Ramp).T, Ramp.T)),
+                np.vstack((Phi.T, Gamma.T)))
