@@ -190,8 +190,11 @@ def bench_size(cfg: RunConfig, width: int, height: int, frames: int, seed: int =
             **{s: _stats(v) for s, v in times.items()}}
 
 
-def bench_replay(cfg: RunConfig, frames: int, seed: int = 0) -> dict[str, Any]:
-    """Replay throughput over a logged session of `frames` steps (frames/s)."""
+def replay_inputs(cfg: RunConfig, frames: int, seed: int = 0
+                  ) -> list[tuple[float, list[float] | None, float]]:
+    """A session's controller inputs as `gpibot run` logs them: (controller time s,
+    measured axle midpoint [x, y] m or None for a lost frame, age s), at the camera rate with
+    2 ms of jitter, 40-55 ms of latency, 1 mm of noise and 1 % lost frames, all quantised."""
     rng = np.random.default_rng(seed)
     fps, q = cfg.camera.fps, cfg.time_quantum_s
     t = np.maximum.accumulate(np.arange(frames) / fps + rng.normal(0.0, 0.002, frames))
@@ -200,14 +203,18 @@ def bench_replay(cfg: RunConfig, frames: int, seed: int = 0) -> dict[str, Any]:
     pos = _poses(cfg, t - age)[:, :2] + rng.normal(0.0, 0.001, (frames, 2))
     lost = rng.random(frames) < 0.01
     lost[0] = False
+    return [(quantise(float(t[k]), q), None if lost[k] else pos[k].tolist(),
+             quantise(float(age[k]), q)) for k in range(frames)]
+
+
+def bench_replay(cfg: RunConfig, frames: int, seed: int = 0) -> dict[str, Any]:
+    """Replay throughput over a logged session of `frames` steps (frames/s)."""
     controller = UnicycleController(cfg.controller, cfg.trajectory.build())
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "replay.mcap"
         with SessionWriter(path) as log:
             log.attach("config.yaml", yaml.safe_dump(to_dict(cfg)).encode())
-            for k in range(frames):
-                tc, a = quantise(float(t[k]), q), quantise(float(age[k]), q)
-                xy = None if lost[k] else [float(pos[k, 0]), float(pos[k, 1])]
+            for k, (tc, xy, a) in enumerate(replay_inputs(cfg, frames, seed)):
                 cmd = controller.step(tc, None if xy is None else np.array(xy), a)
                 log.write(topics.CONTROL_INPUT, tc, {"frame": k, "t_ctrl": tc, "xy": xy,
                                                      "age": a, "late": False})

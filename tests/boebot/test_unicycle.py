@@ -94,17 +94,26 @@ def test_saturation_keeps_the_turn_rate_and_shifts_the_pair():
     assert saturate_wheels(0.05, 0.3, R, L, W) == (0.05, 0.3, False)
 
 
-def drive(ctrl, steps, seed=0, drop_every=7):
+def drive(ctrl, steps, seed=0, drop_every=7, vectorised=False):
     """Feed a controller a noisy, jittery, lossy measurement sequence of a robot that
-    sits on the reference: returns the commands."""
+    sits on the reference: returns the commands. `vectorised` evaluates the reference for
+    all times in one call and hands it to each step, as `gpibot replay` does."""
     rng = np.random.default_rng(seed)
-    t, out = 0.0, []
-    for k in range(steps):
-        t += 1 / 30 + rng.normal(0, 0.003)
-        ref = ctrl.trajectory.derivatives(t - 0.05, 0)[:, 0]
-        meas = None if k % drop_every == 3 else ref + rng.normal(0, 0.002, 2)
-        out.append(ctrl.step(t, meas, 0.05 + rng.normal(0, 0.002)))
-    return out
+    t = np.cumsum(1 / 30 + rng.normal(0, 0.003, steps))
+    seen = ctrl.trajectory.derivatives(t - 0.05, 0)[..., 0] + rng.normal(0, 0.002, (steps, 2))
+    age = 0.05 + rng.normal(0, 0.002, steps)
+    reference = ctrl.trajectory.derivatives(t, 2) if vectorised else [None] * steps
+    return [ctrl.step(float(t[k]), None if k % drop_every == 3 else seen[k], float(age[k]),
+                      reference[k]) for k in range(steps)]
+
+
+def same_commands(a, b):
+    for ca, cb in zip(a, b, strict=True):
+        assert ca.wheel_speeds == cb.wheel_speeds and ca.pulses == cb.pulses
+        assert np.array_equal(ca.position, cb.position)
+        assert np.array_equal(ca.velocity, cb.velocity)
+        assert np.array_equal(ca.reference, cb.reference)
+    return True
 
 
 @pytest.mark.parametrize("config", [UnicycleConfig(), paper_design(UnicycleConfig())],
@@ -112,11 +121,18 @@ def drive(ctrl, steps, seed=0, drop_every=7):
 def test_replay_is_bit_for_bit(config):
     a = drive(UnicycleController(config, rose()), 300)
     b = drive(UnicycleController(config, rose()), 300)
-    for ca, cb in zip(a, b, strict=True):
-        assert ca.wheel_speeds == cb.wheel_speeds and ca.pulses == cb.pulses
-        assert np.array_equal(ca.position, cb.position)
-        assert np.array_equal(ca.velocity, cb.velocity)
+    assert same_commands(a, b)
     assert any(c.mode == "run" for c in a)
+
+
+@pytest.mark.parametrize("trajectory", [rose(), Line(t1=1.0, t2=8.0)], ids=["rose", "line"])
+def test_a_reference_evaluated_ahead_gives_the_same_commands(trajectory):
+    # gpibot replay evaluates the whole log's reference in one vectorised call; the live loop
+    # evaluates one time per step. The commands must not differ in the last bit.
+    live = drive(UnicycleController(UnicycleConfig(), trajectory), 400)
+    ahead = drive(UnicycleController(UnicycleConfig(), trajectory), 400, vectorised=True)
+    assert same_commands(live, ahead)
+    assert sum(c.mode == "run" for c in live) > 100
 
 
 def test_waits_for_a_first_measurement_then_runs_through_lost_frames():

@@ -6,6 +6,7 @@ from scipy.integrate import solve_ivp
 
 from gpibot.control.observers import GPIObserver
 from gpibot.control.polynomials import first_order, product, second_order
+from gpibot.control.zoh import ExactHold
 from gpibot.errors import DesignError, SignalError
 
 # (n, p, m): Theorem 3 for the generator (3, 3, 0), the Boe-Bot of eq. 34 (1, 2, 1) and its
@@ -151,6 +152,40 @@ def test_non_finite_measurement_is_refused(y):
     with pytest.raises(SignalError, match="pass None for a missing measurement"):
         obs.step(0.01, 0.0, y)
     assert np.array_equal(obs.state, before)
+
+
+@pytest.mark.parametrize("y", [1.0, None])
+def test_non_finite_known_input_is_refused(y):
+    obs = GPIObserver(2, 1, distinct_poly(4), m=1, batch=(2,))
+    before = obs.state.copy()
+    with pytest.raises(SignalError, match="known input v must be finite"):
+        obs.step(0.01, np.array([0.0, np.inf]), y)
+    assert np.array_equal(obs.state, before)
+
+
+@pytest.mark.parametrize("hold", ["foh", "zoh"])
+def test_exact_hold_step_is_the_discretisation(hold):
+    # One stacked product per step is Phi x + Gamma w0 + Ramp (w1 - w0), batched.
+    rng = np.random.default_rng(3)
+    obs = GPIObserver(2, 1, distinct_poly(4), m=1)
+    exact = ExactHold(obs.F, obs.G)
+    x, w0, w1 = rng.normal(size=(5, 4)), rng.normal(size=(5, 2)), rng.normal(size=(5, 2))
+    Phi, Gamma, Ramp = exact(0.037)
+    if hold == "zoh":
+        got, want = exact.step(0.037, x, w0), x @ Phi.T + w0 @ Gamma.T
+    else:
+        got = exact.step(0.037, x, w0, w1)
+        want = x @ Phi.T + w0 @ Gamma.T + (w1 - w0) @ Ramp.T
+    assert np.allclose(got, want, rtol=1e-13, atol=1e-14)
+
+
+@pytest.mark.parametrize("dt", [0.0, -0.01, np.nan, np.inf])
+def test_a_cached_hold_still_refuses_bad_dt(dt):
+    exact = ExactHold(np.array([[0.0, 1.0], [0.0, 0.0]]), np.array([[0.0], [1.0]]))
+    for good in (0.01, 0.02, 0.01):
+        exact(good)
+    with pytest.raises(SignalError, match="dt must be"):
+        exact.step(dt, np.zeros(2), np.zeros(1))
 
 
 def test_non_hurwitz_observer_is_refused_by_name():
