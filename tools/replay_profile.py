@@ -6,8 +6,8 @@
 Steps a fresh controller through the benchmark's session inputs (`replay_inputs`: jitter,
 latency, noise, lost frames) with the reference evaluated for all times at once, as
 `gpibot replay` does, and prints the median time per step: the whole step, then each part
-timed by wrapping it (the wrappers add about 0.1 us each, so the parts sum to a little more
-than the step run without them).
+timed by wrapping it on its class for the length of the run (the wrappers add about 0.1 us
+each, so the parts sum to a little more than the step run without them).
 """
 
 from __future__ import annotations
@@ -37,7 +37,8 @@ PARTS = {
 }
 
 
-def _run(cfg: RunConfig, inputs: list, reference: np.ndarray) -> float:
+def _run(cfg: RunConfig, inputs: list[tuple[float, list[float] | None, float]],
+         reference: np.ndarray) -> float:
     """Seconds per step over `inputs`, for a fresh controller."""
     controller = unicycle.UnicycleController(cfg.controller, cfg.trajectory.build())
     steps = [(t, None if xy is None else np.array(xy), age) for t, xy, age in inputs]

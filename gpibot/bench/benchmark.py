@@ -194,7 +194,8 @@ def replay_inputs(cfg: RunConfig, frames: int, seed: int = 0
                   ) -> list[tuple[float, list[float] | None, float]]:
     """A session's controller inputs as `gpibot run` logs them: (controller time s,
     measured axle midpoint [x, y] m or None for a lost frame, age s), at the camera rate with
-    2 ms of jitter, 40-55 ms of latency, 1 mm of noise and 1 % lost frames, all quantised."""
+    2 ms (sd) of jitter, a latency of 40 ms plus a half-normal of 5 ms sd, 1 mm (sd) of noise
+    and 1 % lost frames, times quantised as the loop does."""
     rng = np.random.default_rng(seed)
     fps, q = cfg.camera.fps, cfg.time_quantum_s
     t = np.maximum.accumulate(np.arange(frames) / fps + rng.normal(0.0, 0.002, frames))

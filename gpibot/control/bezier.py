@@ -48,17 +48,20 @@ class RestToRest:
         return to_array(self.series(t, order))
 
     def series(self, t: float | np.ndarray, order: int) -> list[Value]:
-        """`derivatives` as a list of order + 1 floats (t a float) or arrays of t's shape."""
+        """`derivatives` as a list of order + 1 floats (t a float) or arrays of t's shape.
+
+        At rest before t1 and after t2; a NaN time gives NaN.
+        """
         if np.ndim(t) == 0:
-            t = float(t)
-            if not self.t1 < t < self.t2:  # at rest: no polynomial to evaluate
+            t = float(t)  # one time: no polynomial to evaluate when at rest
+            if t <= self.t1 or t >= self.t2:
                 return [self.start if t <= self.t1 else self.end] + [0.0] * order
             return self._moving((t - self.t1) / (self.t2 - self.t1), order)
         t = np.asarray(t, dtype=float)
-        inside = (t > self.t1) & (t < self.t2)
+        before, after = t <= self.t1, t >= self.t2
         moving = self._moving(np.clip((t - self.t1) / (self.t2 - self.t1), 0.0, 1.0), order)
-        rest = [np.where(t <= self.t1, self.start, self.end)] + [0.0] * order
-        return [np.where(inside, m, r) for m, r in zip(moving, rest, strict=True)]
+        value = np.where(before, self.start, np.where(after, self.end, moving[0]))
+        return [value] + [np.where(before | after, 0.0, m) for m in moving[1:]]
 
     def _moving(self, tau: Value, order: int) -> list[Value]:
         T, span = self.t2 - self.t1, self.end - self.start
@@ -68,17 +71,13 @@ class RestToRest:
             out.append(span * dk / T**k)
         return out
 
-    def integral(self, t: float | np.ndarray) -> Value:
-        """``integral_{t1}^{t} (y*(s) - start) ds`` at time(s) t, exact: a float or t.shape.
+    def integral(self, t: float | np.ndarray) -> np.ndarray:
+        """``integral_{t1}^{t} (y*(s) - start) ds`` at time(s) t, exact: shape t.shape.
 
         Zero before t1; grows by ``(end - start)`` per second after t2. A speed profile built
         as a rest-to-rest move from 0 to 1 integrates to the distance (or phase) travelled.
         """
         T, span = self.t2 - self.t1, self.end - self.start
-        if np.ndim(t) == 0:
-            t = float(t)
-            tau = min(max((t - self.t1) / T, 0.0), 1.0)
-            return span * (T * horner(self._integral, tau) + max(t - self.t2, 0.0))
         t = np.asarray(t, dtype=float)
         tau = np.clip((t - self.t1) / T, 0.0, 1.0)
         return span * (T * horner(self._integral, tau) + np.maximum(t - self.t2, 0.0))

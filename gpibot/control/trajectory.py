@@ -150,10 +150,13 @@ class HarmonicCurve(Trajectory):
             row = [c[0]]
             if order >= 1:
                 row.append(c[1] * p[1])
+            # Products, not powers: Python's ** on a float calls libm's pow, numpy's on an
+            # array its own loops, and they differ in the last bit now and then.
             if order >= 2:
-                row.append(c[2] * p[1] ** 2 + c[1] * p[2])
+                row.append(c[2] * (p[1] * p[1]) + c[1] * p[2])
             if order >= 3:
-                row.append(c[3] * p[1] ** 3 + 3 * c[2] * p[1] * p[2] + c[1] * p[3])
+                row.append(c[3] * (p[1] * p[1] * p[1]) + 3 * c[2] * p[1] * p[2]
+                           + c[1] * p[3])
             out.append(row)
         return to_array(out)
 

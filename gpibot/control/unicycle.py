@@ -356,7 +356,13 @@ class UnicycleController:
             if y.shape != (2,) or not np.isfinite(y).all():
                 raise SignalError(f"controller: measurement must be 2 finite numbers (m), "
                                   f"got {measurement!r}; pass None for a lost frame")
-        ref = self.trajectory.derivatives(t, 2) if reference is None else reference
+        if reference is None:
+            ref = self.trajectory.derivatives(t, 2)
+        else:
+            ref = np.array(reference, dtype=float)  # a copy: the Command keeps it
+            if ref.shape != (2, 3) or not np.isfinite(ref).all():
+                raise SignalError(f"controller: reference must be 2 x 3 finite numbers (m, "
+                                  f"m/s, m/s^2 per axis), got shape {ref.shape}")
         if not self._started:
             if y is None:
                 return self._idle(t, ref, "waiting")

@@ -52,7 +52,7 @@ class ExactHold:
 
     def __call__(self, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(Phi, Gamma, Ramp)`` for a step of `dt` seconds."""
-        Phi, Gamma, Ramp, _, _ = self._entry(dt)
+        Phi, Gamma, Ramp, _, _ = self._entry(float(dt))
         return Phi, Gamma, Ramp
 
     def step(self, dt: float, x: np.ndarray, w0: np.ndarray,
@@ -64,14 +64,15 @@ class ExactHold:
         (a controller step makes several of these, and each numpy call costs about a
         microsecond whatever its size).
         """
-        _, _, _, foh, zoh = self._entry(dt)
+        _, _, _, foh, zoh = self._entry(float(dt))
         if w1 is None:
             return np.concatenate((x, w0), axis=-1) @ zoh
         return np.concatenate((x, w0, w1), axis=-1) @ foh
 
     def _discretise(self, dt: float) -> tuple[np.ndarray, ...]:
         # Only called on a cache miss, which every invalid dt is (NaN equals nothing, and a
-        # step that raised was never cached).
+        # step that raised was never cached). The cache holds a reference to self: a cycle
+        # the garbage collector takes care of, for a handful of objects per controller.
         dt = check_dt(dt)
         n, m = self.G.shape
         e = expm(self._aug * dt)

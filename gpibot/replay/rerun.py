@@ -98,6 +98,10 @@ class ReplayResult:
         return out
 
 
+_REPLAYED = ("reference", "position", "velocity", "wheel_speeds", "pulses", "saturated")
+"""The `Command` fields a replay keeps, per frame."""
+
+
 def session_config(session: Session) -> RunConfig:
     """The configuration stored in the log, validated like a file."""
     where = f"{session.path}: config.yaml"
@@ -115,7 +119,7 @@ def replay(session: Session, overrides: tuple[str, ...] = (),
            progress: Callable[[int], None] | None = None) -> ReplayResult:
     """Re-run the controller of `session` on its logged inputs (see the module docstring).
 
-    `progress(frames_done)` is called every 1000 frames.
+    `progress(frames_done)` is called every 1000 frames and at the end.
     """
     cfg = apply_overrides(session_config(session), overrides)
     inputs = session.topic(topics.CONTROL_INPUT)
@@ -128,20 +132,27 @@ def replay(session: Session, overrides: tuple[str, ...] = (),
                        "before go, or the log was cut before its first second)")
     trajectory = cfg.trajectory.build()
     controller = UnicycleController(cfg.controller, trajectory)
+    K = len(inputs)
     start = time.perf_counter()
     t = np.array([i["t_ctrl"] for i in inputs])
     # Every controller time is known in advance: one vectorised evaluation of the reference
     # instead of one per step (the same numbers; tests/boebot/test_trajectory.py).
     reference = trajectory.derivatives(t, 2)
-    commands = []
+    # Commands are packed into arrays 1000 at a time: storing each field per frame costs
+    # more than the step, keeping every Command costs about 1 kB a frame.
+    chunks: dict[str, list[np.ndarray]] = {name: [] for name in _REPLAYED}
+    pending = []
     for j, item in enumerate(inputs):
         xy = item["xy"]
-        commands.append(controller.step(item["t_ctrl"], None if xy is None else np.array(xy),
-                                        item["age"], reference[j]))
-        if progress is not None and j % 1000 == 999:
-            progress(j + 1)
-    replayed = {name: np.array([getattr(c, name) for c in commands]) for name in (
-        "reference", "position", "velocity", "wheel_speeds", "pulses", "saturated")}
+        pending.append(controller.step(item["t_ctrl"], None if xy is None else np.array(xy),
+                                       item["age"], reference[j]))
+        if len(pending) == 1000 or j == K - 1:
+            for name, parts in chunks.items():
+                parts.append(np.array([getattr(c, name) for c in pending]))
+            pending.clear()
+            if progress is not None:
+                progress(j + 1)
+    replayed = {name: np.concatenate(parts) for name, parts in chunks.items()}
     elapsed = time.perf_counter() - start
     logs = [logged[i["frame"]] for i in inputs]
     no_xy = (np.nan, np.nan)

@@ -23,15 +23,19 @@ def test_derivatives_are_exact(traj):
         assert np.abs(diff[..., j] - d[..., j + 1]).max() < 1e-5 * scale
 
 
+@pytest.mark.parametrize("order", [2, 3])
 @pytest.mark.parametrize("traj", ALL, ids=lambda t: t.name)
-def test_one_time_equals_many_times(traj):
+def test_one_time_equals_many_times(traj, order):
     # The live controller asks for one time per step (plain floats); a replay asks for all
     # of a log's times at once. Both must give the same numbers bit for bit, or the replay
-    # would not reproduce the logged commands exactly.
-    t = np.concatenate(([0.0, traj.horizon], np.linspace(0.0, traj.horizon + 5.0, 997)))
-    many = traj.derivatives(t, 2)
-    one = np.array([traj.derivatives(float(tj), 2) for tj in t])
-    assert one.shape == many.shape == (999, 2, 3)
+    # would not reproduce the logged commands exactly. Controller times lie on a 2^-10 s
+    # grid: all of it over the first 12 s (the phase ramp, the line's start), and a sweep
+    # over the rest.
+    t = np.concatenate((np.arange(12 * 1024) / 1024,
+                        np.linspace(0.0, traj.horizon + 5.0, 997)))
+    many = traj.derivatives(t, order)
+    one = np.array([traj.derivatives(float(tj), order) for tj in t])
+    assert one.shape == many.shape == (len(t), 2, order + 1)
     assert np.array_equal(one, many)
 
 

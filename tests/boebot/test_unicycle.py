@@ -135,6 +135,24 @@ def test_a_reference_evaluated_ahead_gives_the_same_commands(trajectory):
     assert sum(c.mode == "run" for c in live) > 100
 
 
+def test_a_repeated_frame_time_is_a_step_of_zero_length():
+    # A log or a camera can deliver two frames with the same (quantised) time.
+    ctrl = UnicycleController(UnicycleConfig(), rose())
+    cmds = drive(ctrl, 200)
+    t, again = cmds[-1].t, ctrl.step(cmds[-1].t, cmds[-1].position, 0.05)
+    assert again.t == t and again.mode == "run" and np.all(np.isfinite(again.wheel_speeds))
+    later = ctrl.step(t + 1 / 30, again.position, 0.05)
+    assert later.mode == "run" and np.all(np.isfinite(later.wheel_speeds))
+
+
+def test_a_bad_reference_is_a_signal_error():
+    ctrl = UnicycleController(UnicycleConfig(), rose())
+    with pytest.raises(SignalError, match="reference must be 2 x 3"):
+        ctrl.step(0.0, np.array([0.75, 0.75]), 0.0, np.zeros((2, 2)))
+    with pytest.raises(SignalError, match="reference must be 2 x 3"):
+        ctrl.step(0.0, np.array([0.75, 0.75]), 0.0, np.full((2, 3), np.nan))
+
+
 def test_waits_for_a_first_measurement_then_runs_through_lost_frames():
     ctrl = UnicycleController(UnicycleConfig(), rose())
     first = ctrl.step(0.0, None)
