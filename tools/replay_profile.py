@@ -63,6 +63,8 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=20_000)
     parser.add_argument("--repeats", type=int, default=5)
     args = parser.parse_args()
+    if args.frames < 100 or args.repeats < 1:
+        parser.error("--frames must be >= 100 and --repeats >= 1")
     threadpool_limits(1)
     cfg = RunConfig()
     inputs = replay_inputs(cfg, args.frames)

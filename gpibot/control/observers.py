@@ -149,7 +149,7 @@ class GPIObserver:
         Returns the new state, shape (..., N).
         """
         # [v, y] at the start of the step, then at its end: one buffer, one finiteness check
-        # of the caller's inputs (columns 1 and 2 are filled after it).
+        # of the caller's inputs (columns 1 and 2 are filled after it, where needed).
         w = np.empty((*self._last.shape, 4))
         w[..., 0] = v
         w[..., 3] = 0.0 if y is None else y
@@ -158,7 +158,6 @@ class GPIObserver:
                 raise SignalError(f"{self.name}: known input v must be finite, got {v}")
             raise SignalError(f"{self.name}: measurement must be finite, got {y}; "
                               "pass None for a missing measurement")
-        w[..., 2] = w[..., 0]
         if y is None:
             w[..., 1] = 0.0  # the open chain has no measurement input
             self.state = self._exact_open.step(dt, self.state, w[..., :2])
@@ -166,6 +165,7 @@ class GPIObserver:
             return self.state
         w[..., 1] = self.state[..., self.m] if self._predicted else self._last
         if self.hold == "foh":
+            w[..., 2] = w[..., 0]  # v is held over the step
             self.state = self._exact.step(dt, self.state, w[..., :2], w[..., 2:])
         else:
             self.state = self._exact.step(dt, self.state, w[..., :2])
