@@ -24,7 +24,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 TOKENIZE = ROOT / "tests" / "link" / "tokenize.js"
 COPIES = 16
-_DECLARATION = re.compile(r"^\s*\w+\s+(CON|VAR|PIN)\s", re.IGNORECASE)
+_DECLARATION = re.compile(r"^\s*\w+\s+(CON|VAR|PIN|DATA)\s", re.IGNORECASE)
 
 
 def program_bytes(source: str, scratch: Path) -> int:

@@ -163,6 +163,9 @@ class Stamp:
         self.scale = scale
         self._jump_s = timing.JUMP_S * scale
         self.eeprom = bytearray(EEPROM_BYTES)
+        # Bytes WRITE has stored, per EEPROM address: the wear (a BS2's EEPROM is rated
+        # for 10 million writes a byte, timing.py [BSM]).
+        self.eeprom_writes: dict[int, int] = {}
         self.debug = bytearray()
         self.output: list[tuple[float, int, int]] = []  # heap: (time s, order, byte)
         self.rx: deque[tuple[float, int]] = deque()
@@ -250,6 +253,26 @@ class Stamp:
     @property
     def dirs(self) -> int:
         return self.mem[4] | self.mem[5] << 8
+
+    def reset(self, t: float) -> None:
+        """Reset at time `t` (s), as the reset pin, a brown-out or a power cycle does: the
+        RAM (variables, OUTS, DIRS) clears and the program starts again from its first
+        statement; the EEPROM keeps what WRITE stored there. Bytes on their way out and
+        a SERIN in progress are cut off."""
+        self.t = t
+        self.pc = 0
+        self.halted = False
+        self.mem[:] = bytes(RAM_BYTES)
+        self.output.clear()
+        self.rx.clear()
+        self._stack.clear()
+        self._for_down.clear()
+        self._serin = None
+
+    @property
+    def eeprom_bytes_written(self) -> int:
+        """Bytes WRITE has stored since the program was loaded (across resets)."""
+        return sum(self.eeprom_writes.values())
 
     def run_until(self, t: float) -> None:
         """Execute statements while the clock is at or before `t` (s); see the module doc."""
@@ -784,7 +807,7 @@ class Stamp:
     def _c_write(self, st: Statement, k: int, cost: float) -> Callable[[float], int]:
         address, _ = self._expr(st.args[0])  # type: ignore[arg-type]
         values = [self._expr(v)[0] for v in st.args[1:]]  # type: ignore[arg-type]
-        rom, per_byte = self.eeprom, timing.EEPROM_WRITE_S
+        rom, per_byte, wear = self.eeprom, timing.EEPROM_WRITE_S, self.eeprom_writes
 
         def write(_: float) -> int:
             at = address()
@@ -793,6 +816,7 @@ class Stamp:
                 v = value()
                 for b in (v & 0xFF, v >> 8 & 0xFF)[:2 if word else 1]:
                     rom[at & 0x7FF] = b
+                    wear[at & 0x7FF] = wear.get(at & 0x7FF, 0) + 1
                     at += 1
                     n += 1
             self.t += cost + n * per_byte

@@ -30,7 +30,10 @@ Sources, and which figure comes from which:
 * [BSM] Parallax, "BASIC Stamp Syntax and Reference Manual" 2.2, PULSOUT (p. 347): the BS2
   pulse unit is 2 us; SERIN/SEROUT: 10 bits a byte (8N1), 1.042 ms at 9600 baud.
 * [EE] Microchip 24LC16B data sheet (the BS2's EEPROM): write cycle 5 ms at most; used for
-  every byte a WRITE stores.
+  every byte a WRITE stores. [BSM] WRITE (pp. 459-461) gives no figure, only that "it may
+  take several milliseconds for the EEPROM to complete a write", and rates the BS2's EEPROM
+  for 10 million writes per location (table 5.123); the data sheet's worst case is the
+  figure that fits "several", and the one a program must allow for.
 
 `TOKEN_US` (50 us per operand or operator beyond the base) is an estimate, not a
 measurement: none of the sources above separates expression length. It makes a statement

@@ -35,6 +35,12 @@ class RobotLink(Protocol):
         """Command stop (750, 750)."""
         ...
 
+    def store_trims(self, left: int | None, right: int | None,
+                    timeout_s: float = 2.0) -> p.Trims:
+        """Store the trims in the robot's EEPROM (both None: read them); the stop pulses it
+        reports holding. GpibotError for a firmware without the TRIM frame (version 2)."""
+        ...
+
     def acks(self) -> list[Ack]:
         """The acknowledgements since the last call, oldest first."""
         ...

@@ -163,7 +163,11 @@ class _Sent:
     frame_id: Any
     left: int
     right: int
-    hello: bool
+    flags: int
+
+    @property
+    def hello(self) -> bool:
+        return bool(self.flags & p.FLAG_HELLO)
 
 
 class LinkCore:
@@ -175,6 +179,10 @@ class LinkCore:
         self.decoder = p.Decoder()
         self.version: int | None = None
         self.robot: p.Status | None = None
+        self.trims: p.Trims | None = None  # the last T reply: the stop pulses it holds
+        # A TRIM frame to stream instead of commands until a T reply answers it:
+        # (left trim, right trim), or (None, None) for a query; None when nothing is asked.
+        self._trim: tuple[int | None, int | None] | None = None
         self.acks: deque[Ack] = deque(maxlen=1000)
         self._seq = seq & p.SEQ_MASK
         self._sent: OrderedDict[int, _Sent] = OrderedDict()
@@ -232,6 +240,18 @@ class LinkCore:
         return (self.stats.frames_acked > acked and last is not None
                 and (last.left, last.right) == (p.PULSE_STOP, p.PULSE_STOP))
 
+    def request_trims(self, left: int | None, right: int | None) -> None:
+        """Store these trims (PULSOUT units, -50..50) in the Stamp's EEPROM, or with both
+        None ask what it holds: TRIM frames replace the commands until a T reply arrives
+        (`trims`). Raises ValueError for trims the frame cannot carry."""
+        p.trim_command(0, left, right)
+        self._trim = (left, right)
+
+    @property
+    def trims_pending(self) -> bool:
+        """A TRIM request is still unanswered."""
+        return self._trim is not None
+
     def handshake(self, t: float) -> None:
         """Start (or restart) the HELLO handshake; `version` is set when the V reply arrives."""
         self.version = None
@@ -268,6 +288,8 @@ class LinkCore:
                 self.stats.echoes += 1  # programming port: our own bytes come back
             elif isinstance(frame, p.Version):
                 self._on_version(frame, t)
+            elif isinstance(frame, p.Trims):
+                self._on_trims(frame, t)
             else:
                 self._on_status(frame, t)
         return frames
@@ -286,7 +308,7 @@ class LinkCore:
         out = b""
         if self._stop_first:
             self._stop_first = False
-            out += self._transmit(p.PULSE_STOP, p.PULSE_STOP, None, t, hello=False)
+            out += self._transmit(p.PULSE_STOP, p.PULSE_STOP, None, t, flags=0)
         for _ in range(frames - len(out) // p.COMMAND_LEN):
             out += self._next_frame_bytes(t)
         return out
@@ -332,23 +354,25 @@ class LinkCore:
         """The next frame: HELLO while handshaking, else the latest command (stop once the
         program has not called send() for command_timeout_s)."""
         if self._mode == "hello":
-            return self._transmit(p.PULSE_STOP, p.PULSE_STOP, None, t, hello=True)
+            return self._transmit(p.PULSE_STOP, p.PULSE_STOP, None, t, flags=p.FLAG_HELLO)
+        if self._trim is not None:
+            frame = p.trim_command(0, *self._trim)
+            return self._transmit(frame.left, frame.right, None, t, flags=p.FLAG_TRIM)
         left, right, frame_id = self._cmd
         if t - self._cmd_t > self.config.command_timeout_s and (left, right) != (
                 p.PULSE_STOP, p.PULSE_STOP):
             self.stats.host_stops += 1
             self.stop(t)
             left, right, frame_id = self._cmd
-        return self._transmit(left, right, frame_id, t, hello=False)
+        return self._transmit(left, right, frame_id, t, flags=0)
 
-    def _transmit(self, left: int, right: int, frame_id: Any, t: float, *, hello: bool) -> bytes:
+    def _transmit(self, left: int, right: int, frame_id: Any, t: float, *, flags: int) -> bytes:
         self._seq = p.next_seq(self._seq)
         stale = self._sent.pop(self._seq, None)
         if stale is not None:
             self.stats.frames_lost += 1
-        self._sent[self._seq] = _Sent(t, frame_id, left, right, hello)
+        self._sent[self._seq] = _Sent(t, frame_id, left, right, flags)
         self.stats.frames_sent += 1
-        flags = p.FLAG_HELLO if hello else 0
         return p.encode_command(p.Command(self._seq, left, right, flags))
 
     def _expire(self, t: float) -> None:
@@ -397,6 +421,18 @@ class LinkCore:
         self.version = frame.version
         if self._mode == "hello":
             self._mode = "run"
+
+    def _on_trims(self, frame: p.Trims, t: float) -> None:
+        """A T reply answers every TRIM frame in flight (the Stamp treats repeats alike and
+        writes nothing for them): they are neither lost nor commands to acknowledge."""
+        self._ready(t)
+        self.trims = frame
+        # Only the reply that shows the values asked for answers a store: one still in
+        # flight from an earlier request does not.
+        if self._trim == (None, None) or frame.trims == self._trim:
+            self._trim = None
+        for seq in [k for k, sent in self._sent.items() if sent.flags & p.FLAG_TRIM]:
+            del self._sent[seq]
 
     def _on_status(self, frame: p.Status, t: float) -> None:
         self._ready(t)

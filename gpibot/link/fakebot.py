@@ -159,6 +159,8 @@ class BotCounters:
     bad_flags: int = 0
     stale: int = 0
     hellos: int = 0
+    trim_replies: int = 0  # T replies: TRIM frames answered (stored, or only queried)
+    resets: int = 0  # `FakeBot.reset` calls: power cycles, the reset button
     watchdog_stops: int = 0
     unlinked_loops: int = 0  # servo pulse pairs while the eb500 reported no connection
     bytes_lost_busy: int = 0
@@ -278,6 +280,18 @@ class FakeBot:
         when = self.stamp.t if t is None else t
         self.stamp.set_input(pin, up, at=max(when, self._linked_at) if up else when)
 
+    def reset(self, t: float) -> None:
+        """Reset the Stamp at time `t` (s): a power cycle or the reset button. The program
+        starts again with its RAM cleared and the EEPROM as WRITE left it (the stored
+        trims); bytes on their way are lost. Reflashing is a new `FakeBot`."""
+        self.run_until(t)
+        self.stamp.reset(max(t, self.stamp.t))
+        self._decoder.reset()
+        self._replies = 0
+        self._left = None
+        self.status = p.OUT_TIMEOUT | p.ST_STOPPED | p.ST_BOOT
+        self.counters.resets += 1
+
     @property
     def stopped(self) -> bool:
         """The last reply said the wheels are stopped (watchdog, or nothing accepted yet)."""
@@ -356,6 +370,9 @@ class FakeBot:
             heard = self._frames.get(frame.seq) if isinstance(frame, (p.Version, p.Status)) \
                 else None
             when = heard[0] if heard else t
+            if isinstance(frame, p.Trims):
+                c.trim_replies += 1
+                continue
             if isinstance(frame, p.Version):
                 c.hellos += 1
                 self.last_seq = frame.seq

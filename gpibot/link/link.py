@@ -27,6 +27,7 @@ from gpibot.errors import GpibotError
 from gpibot.link import protocol as p
 from gpibot.link.core import Ack, LinkConfig, LinkCore, LinkStats
 from gpibot.link.transport import open_port
+from gpibot.link.versions import check_driven, check_trims, trims_unanswered
 
 PortFactory = Callable[[], serial.SerialBase]
 
@@ -69,7 +70,8 @@ class Link:
         """Send HELLO until the Stamp answers; return its protocol version.
 
         Raises GpibotError if nothing answers within `timeout_s` (default
-        `config.handshake_timeout_s`) or the firmware speaks another protocol version.
+        `config.handshake_timeout_s`) or the firmware speaks a version this host does not
+        drive (`protocol.DRIVEN_VERSIONS`).
         """
         timeout_s = self.config.handshake_timeout_s if timeout_s is None else timeout_s
         with self._lock:
@@ -96,13 +98,25 @@ class Link:
                         "and the Bluetooth module paired and connected (the firmware stays "
                         "quiet until the eb500 reports a connection)?")
             raise GpibotError(f"{self.name}: no handshake reply within {timeout_s:g} s ({hint})")
-        if version != p.VERSION:
-            known = p.KNOWN_VERSIONS.get(version)
-            what = f"({known})" if known else "(unknown to this host)"
-            raise GpibotError(f"{self.name}: firmware speaks protocol version {version} {what}; "
-                              f"this host speaks only version {p.VERSION}: flash "
-                              f"firmware/gpibot.bs2")
-        return version
+        return check_driven(self.name, version)
+
+    def store_trims(self, left: int | None, right: int | None,
+                    timeout_s: float = 2.0) -> p.Trims:
+        """Store each servo's trim (PULSOUT units, -50..50) in the Stamp's EEPROM, or with
+        both None read them; return the stop pulses the Stamp reports it holds, read back
+        from its EEPROM. The robot stops. Raises GpibotError for a firmware without the
+        TRIM frame (after `handshake`) or no answer within `timeout_s`; ValueError for
+        trims out of range."""
+        with self._lock:
+            check_trims(self.name, self._core.version)
+            self._core.request_trims(left, right)
+            self._lock.notify_all()
+            self._lock.wait_for(lambda: not self._core.trims_pending or self._closing,
+                                timeout=timeout_s)
+            pending, trims = self._core.trims_pending, self._core.trims
+        if pending or trims is None:
+            raise trims_unanswered(self.name, timeout_s, (left, right), trims)
+        return trims
 
     def send(self, left: int, right: int, frame_id: Any = None) -> None:
         """Make (left, right) pulse widths, PULSOUT units 650..850, the latest command.

@@ -1,4 +1,4 @@
-"""The gpibot wire protocol, version 2: constants, frames, encoder and streaming decoder.
+"""The gpibot wire protocol, version 3: constants, frames, encoder and streaming decoder.
 
 The specification is ``docs/protocol.md``; the firmware is ``firmware/gpibot.bs2``. The
 constants here are compared with the firmware's ``CON`` declarations by a test, so they
@@ -17,14 +17,21 @@ SYNC = 0xFF
 TYPE_COMMAND = ord("C")
 TYPE_STATUS = ord("R")
 TYPE_VERSION = ord("V")
+TYPE_TRIMS = ord("T")
 COMMAND_LEN = 8
 REPLY_LEN = 6
-VERSION = 2
-# Every version a firmware has answered with, and what it is; the host speaks only VERSION.
+VERSION = 3
+# Every version a firmware has answered with, and what it is.
 KNOWN_VERSIONS = {
     1: "gpibot.bs2 before the Bluetooth work: lock-step, 50 ms SERIN, one pulse pair a loop",
-    2: "gpibot.bs2: streamed frames, two pulse pairs a loop, eb500 status on P5",
+    2: "gpibot.bs2 before the TRIM frame: streamed frames, two pulse pairs a loop, eb500 "
+       "status on P5, trims only as TrimL/TrimR constants",
+    3: "gpibot.bs2: version 2 and the TRIM frame (trims stored in the Stamp's EEPROM)",
 }
+# The versions this host drives (their command frames are the same bytes), and the first
+# one that stores trims.
+DRIVEN_VERSIONS = (2, 3)
+TRIMS_SINCE = 3
 
 BAUD = 9600
 BAUDMODE = 84  # BS2: INT(1e6 / 9600) - 20, 8N1, non-inverted
@@ -38,6 +45,8 @@ PULSE_SPAN = PULSE_MAX - PULSE_MIN  # largest pulse byte on the wire: 200
 SEQ_MASK = 0x7F
 SEQ_WINDOW = 63
 FLAG_HELLO = 0x01
+FLAG_TRIM = 0x02  # the pulse bytes are each servo's stop pulse, to store as its trim
+TRIM_MAX = 50  # largest trim either way (PULSOUT units); the stop pulses are 700..800
 SERIN_TIMEOUT_MS = 6
 WATCHDOG_LOOPS = 12
 
@@ -48,14 +57,17 @@ OUT_BAD_CHECK = 2
 OUT_STALE = 3
 OUT_BAD_FLAGS = 4
 OUT_HELLO = 5
+OUT_TRIM = 6
 OUTCOME_NAMES = {OUT_APPLIED: "applied", OUT_TIMEOUT: "timeout", OUT_BAD_CHECK: "bad check",
-                 OUT_STALE: "stale", OUT_BAD_FLAGS: "bad flags", OUT_HELLO: "hello"}
+                 OUT_STALE: "stale", OUT_BAD_FLAGS: "bad flags", OUT_HELLO: "hello",
+                 OUT_TRIM: "trim"}
 
 ST_STOPPED = 0x10
 ST_BOOT = 0x20
 # Bit 6 is reserved (always 0): a pulse byte above 200 is rejected, not clamped.
 
-_LENGTHS = {TYPE_COMMAND: COMMAND_LEN, TYPE_STATUS: REPLY_LEN, TYPE_VERSION: REPLY_LEN}
+_LENGTHS = {TYPE_COMMAND: COMMAND_LEN, TYPE_STATUS: REPLY_LEN, TYPE_VERSION: REPLY_LEN,
+            TYPE_TRIMS: REPLY_LEN}
 
 
 def fletcher16(data: Iterable[int]) -> tuple[int, int]:
@@ -100,6 +112,27 @@ class Command:
         """The HELLO flag: a handshake request, answered by a `Version` reply."""
         return bool(self.flags & FLAG_HELLO)
 
+    @property
+    def trim(self) -> bool:
+        """The TRIM flag: store `left`/`right` as each servo's stop pulse (version 3)."""
+        return bool(self.flags & FLAG_TRIM)
+
+
+def trim_command(seq: int, left_trim: int | None, right_trim: int | None) -> Command:
+    """The TRIM frame storing each servo's trim (PULSOUT units, -50..50): it carries the
+    stop pulses ``750 + trim``. With both trims None it is a query (the pulses 650, whose
+    bytes lie outside the stored range): the firmware stores nothing and reports what it
+    holds. Raises ValueError for a trim outside -50..50, or only one of them given."""
+    if left_trim is None and right_trim is None:
+        return Command(seq, PULSE_MIN, PULSE_MIN, FLAG_TRIM)
+    if left_trim is None or right_trim is None:
+        raise ValueError("give both trims, or neither (a query)")
+    for name, trim in (("left", left_trim), ("right", right_trim)):
+        if isinstance(trim, bool) or not isinstance(trim, int) or abs(trim) > TRIM_MAX:
+            raise ValueError(f"{name} trim must be a whole number of PULSOUT units in "
+                             f"-{TRIM_MAX}..{TRIM_MAX}, got {trim!r}")
+    return Command(seq, PULSE_STOP + left_trim, PULSE_STOP + right_trim, FLAG_TRIM)
+
 
 @dataclass(frozen=True)
 class Status:
@@ -132,7 +165,22 @@ class Version:
     version: int
 
 
-Frame = Command | Status | Version
+@dataclass(frozen=True)
+class Trims:
+    """Stamp to host, after a TRIM frame (version 3): each servo's stop pulse (PULSOUT
+    units) as the Stamp's EEPROM holds it after the store, read back. The trim is the stop
+    pulse less 750; every pulse the Stamp sends that servo has it added."""
+
+    left: int
+    right: int
+
+    @property
+    def trims(self) -> tuple[int, int]:
+        """(left, right) trims, PULSOUT units."""
+        return self.left - PULSE_STOP, self.right - PULSE_STOP
+
+
+Frame = Command | Status | Version | Trims
 
 
 def _seal(body: list[int]) -> bytes:
@@ -163,12 +211,23 @@ def encode_version(reply: Version) -> bytes:
     return _seal([SYNC, TYPE_VERSION, reply.seq & SEQ_MASK, reply.version & 0x7F])
 
 
+def encode_trims(reply: Trims) -> bytes:
+    """The 6 wire bytes of a trims reply: the stop pulses less 650, as pulse bytes."""
+    for name, pulse in (("left", reply.left), ("right", reply.right)):
+        if not PULSE_MIN <= pulse <= PULSE_MAX:
+            raise ValueError(f"{name} stop pulse must be {PULSE_MIN}..{PULSE_MAX} units, "
+                             f"got {pulse}")
+    return _seal([SYNC, TYPE_TRIMS, reply.left - PULSE_MIN, reply.right - PULSE_MIN])
+
+
 def encode(frame: Frame) -> bytes:
     """The wire bytes of any frame."""
     if isinstance(frame, Command):
         return encode_command(frame)
     if isinstance(frame, Status):
         return encode_status(frame)
+    if isinstance(frame, Trims):
+        return encode_trims(frame)
     return encode_version(frame)
 
 
@@ -249,6 +308,10 @@ def _parse(raw: bytes | bytearray) -> Frame | None:
         if raw[3] > PULSE_SPAN or raw[4] > PULSE_SPAN or raw[2] > SEQ_MASK:
             return None
         return Command(raw[2], raw[3] + PULSE_MIN, raw[4] + PULSE_MIN, raw[5])
+    if kind == TYPE_TRIMS:
+        if raw[2] > PULSE_SPAN or raw[3] > PULSE_SPAN:
+            return None
+        return Trims(raw[2] + PULSE_MIN, raw[3] + PULSE_MIN)
     if raw[2] > SEQ_MASK or raw[3] > 0x7F:
         return None
     if kind == TYPE_STATUS:

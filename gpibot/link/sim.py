@@ -15,6 +15,7 @@ from gpibot.errors import GpibotError
 from gpibot.link import protocol as p
 from gpibot.link.core import Ack, LinkConfig, LinkCore, LinkStats
 from gpibot.link.fakebot import FakeBot
+from gpibot.link.versions import check_driven, check_trims, trims_unanswered
 
 
 class SimLink:
@@ -77,7 +78,20 @@ class SimLink:
             self.advance(min(deadline, self.now + 0.01))
         if self.core.version is None:
             raise GpibotError(f"simulated robot: no handshake reply within {timeout_s:g} s")
-        return self.core.version
+        return check_driven("simulated robot", self.core.version)
+
+    def store_trims(self, left: int | None, right: int | None,
+                    timeout_s: float = 2.0) -> p.Trims:
+        """`Link.store_trims` in simulated time (at most `timeout_s` of it)."""
+        check_trims("simulated robot", self.core.version)
+        self.core.request_trims(left, right)
+        deadline = self.now + timeout_s
+        while self.core.trims_pending and self.now < deadline and not self._closed:
+            self.advance(min(deadline, self.now + 0.01))
+        if self.core.trims_pending or self.core.trims is None:
+            raise trims_unanswered("simulated robot", timeout_s, (left, right),
+                                   self.core.trims)
+        return self.core.trims
 
     def send(self, left: int, right: int, frame_id: Any = None) -> None:
         """Make (left, right) pulse widths, PULSOUT units, the latest command, at `now`."""

@@ -1,4 +1,4 @@
-"""The hand-written state machine of gpibot.bs2 (protocol version 2): an independent check
+"""The hand-written state machine of gpibot.bs2 (protocol version 3): an independent check
 on the interpreter.
 
 Before the fake robot ran the firmware file through `gpibot.firmware`, it was this hand
@@ -115,6 +115,7 @@ _SERIN_TEXT = ("SERIN RxPin, Baud, SerinMs, NoFrame, "
 _CHECK_TEXT = ("IF sumA <> checkA OR sumB <> checkB OR kind <> CmdType OR left > Span OR "
                "right > Span THEN BadCheck")
 STATEMENT_BITS = {
+    'GOSUB LoadTrims': 43,
     'cmdL = StopByte': 33,
     'cmdR = StopByte': 33,
     'quiet = WatchdogLoops': 31,
@@ -124,22 +125,26 @@ STATEMENT_BITS = {
     'IF Eb500 = 1 THEN Unpaired': 44,
     'IF Eb500 = 1 AND LinkPin = 0 THEN Unlinked': 81,
     'IF hello = 1 THEN': 51,
-    'sumA = HelloType + lastSeq + Version // 255': 89,
-    'sumB = lastSeq * 2 + Version + HelloB // 255': 106,
-    'SEROUT TxPin, Baud, [SyncByte, HelloType, lastSeq, Version, sumA, sumB]': 108,
-    'hello = 0': 30,
+    'IF trimmed = 1 THEN': 51,
+    'sumA = TrimType + left + right // 255': 93,
+    'sumB = left * 2 + right + TrimB // 255': 109,
+    'SEROUT TxPin, Baud, [SyncByte, TrimType, left, right, sumA, sumB]': 112,
+    'trimmed = 0': 30,
     'ELSE': 21,
+    'sumA = HelloType + lastSeq + Version // 255': 90,
+    'sumB = lastSeq * 2 + Version + HelloB // 255': 107,
+    'SEROUT TxPin, Baud, [SyncByte, HelloType, lastSeq, Version, sumA, sumB]': 109,
+    'hello = 0': 30,
     'sumA = ReplyType + lastSeq + status // 255': 93,
     'sumB = lastSeq * 2 + status + ReplyB // 255': 109,
     'SEROUT TxPin, Baud, [SyncByte, ReplyType, lastSeq, status, sumA, sumB]': 112,
-    'PULSOUT ServoL, cmdL + OffsetL': 54,
-    'PULSOUT ServoR, cmdR + OffsetR': 54,
+    'PULSOUT ServoL, cmdL + offL': 48,
+    'PULSOUT ServoR, cmdR + offR': 48,
     _SERIN_TEXT: 203,
     'sumA = seq + left + right + flags + CmdType // 255': 131,
     'sumB = seq * 4 + (left * 3) + (right * 2) + flags + CmdB // 255': 179,
     _CHECK_TEXT: 212,
-    'IF flags = FlagHello THEN Handshake': 48,
-    'IF flags <> 0 THEN BadFlags': 48,
+    'IF flags <> 0 THEN Flagged': 48,
     'sumA = seq - lastSeq & SeqMask': 71,
     'IF (boot = 0) AND ((sumA = 0) OR (sumA > SeqWindow)) THEN Stale': 124,
     'lastSeq = seq & SeqMask': 52,
@@ -148,6 +153,15 @@ STATEMENT_BITS = {
     'cmdR = right': 31,
     'quiet = 0': 28,
     'GOTO Main': 21,
+    'IF flags = FlagHello THEN Handshake': 48,
+    'IF flags <> FlagTrim THEN BadFlags': 48,
+    'READ Trims, sumA, sumB': 97,
+    'IF left < TrimLow OR left > TrimHigh OR right < TrimLow OR right > TrimHigh THEN Report': 174,
+    'IF left <> sumA THEN WRITE Trims, left': 114,
+    'IF right <> sumB THEN WRITE Trims + 1, right': 129,
+    'trimmed = 1': 30,
+    'status = OutTrim': 29,
+    'GOTO Answer': 21,
     'status = OutHello': 29,
     'hello = 1': 30,
     'outcome = OutTimeout': 28,
@@ -158,16 +172,26 @@ STATEMENT_BITS = {
     'quiet = quiet + 1 MAX WatchdogLoops': 66,
     'IF quiet = WatchdogLoops THEN': 52,
     'LOW ModePin': 17,
-    'PULSOUT ServoL, StopByte + OffsetL': 56,
-    'PULSOUT ServoR, StopByte + OffsetR': 56,
+    'PULSOUT ServoL, StopByte + offL': 50,
+    'PULSOUT ServoR, StopByte + offR': 50,
     'PAUSE UnlinkedMs': 15,
     'IF LinkPin = 0 THEN Unpaired': 51,
     'HIGH ModePin': 17,
+    'READ Trims, left, right': 97,
+    'offL = left + TrimBase': 54,
+    'offR = right + TrimBase': 54,
+    'RETURN': 7,
 }
 _COUNTER = {p.OUT_TIMEOUT: "timeouts", p.OUT_BAD_CHECK: "bad_checks",
             p.OUT_BAD_FLAGS: "bad_flags", p.OUT_STALE: "stale"}
-_PULSE_A = ("PULSOUT ServoL, cmdL + OffsetL", "PULSOUT ServoR, cmdR + OffsetR")
-_PULSE_STOP = ("PULSOUT ServoL, StopByte + OffsetL", "PULSOUT ServoR, StopByte + OffsetR")
+_PULSE_A = ("PULSOUT ServoL, cmdL + offL", "PULSOUT ServoR, cmdR + offR")
+_PULSE_STOP = ("PULSOUT ServoL, StopByte + offL", "PULSOUT ServoR, StopByte + offR")
+_LOAD_TRIMS = ("GOSUB LoadTrims", "READ Trims, left, right", "offL = left + TrimBase",
+               "offR = right + TrimBase", "RETURN")
+_ANSWER = ("lastSeq = seq & SeqMask", "cmdL = StopByte", "cmdR = StopByte", "quiet = 0",
+           "hello = 1", "GOTO Main")
+_TRIM_LOW, _TRIM_HIGH = 100 - p.TRIM_MAX, 100 + p.TRIM_MAX
+EEPROM_WRITE_S = 0.005  # a byte WRITE stores (the 24LC16B's write cycle)
 _CHECK = ("sumA = seq + left + right + flags + CmdType // 255",
           "sumB = seq * 4 + (left * 3) + (right * 2) + flags + CmdB // 255", _CHECK_TEXT)
 _MISSED = ("quiet = quiet + 1 MAX WatchdogLoops", "IF quiet = WatchdogLoops THEN")
@@ -208,7 +232,13 @@ class FakeBot:
         self.status = p.OUT_TIMEOUT | p.ST_STOPPED | p.ST_BOOT
         self.last_seq = 0
         self._hello = False
+        self._trimmed = False
+        # The EEPROM's two stop bytes (100 + trim), as flashing writes them; WRITE counts.
+        self.eeprom = [100 + self.firmware.trim_left, 100 + self.firmware.trim_right]
+        self.eeprom_writes = 0
+        self.stops = tuple(self.eeprom)
         self._t = start
+        self._run(*_LOAD_TRIMS, jumps=2)
         self._run(*_STOP, "quiet = WatchdogLoops", "status = OutTimeout", "stopped = 1",
                   "boot = 1", "IF Eb500 = 1 THEN Unpaired")
         self._unpaired = self._eb500  # Reset jumps to Unpaired on the eb500 build
@@ -320,8 +350,8 @@ class FakeBot:
         self._t += right * tm.pulse_unit_s
 
     def _pulses(self) -> None:
-        self._pulse_pair(_PULSE_A, self.cmd_left + p.PULSE_MIN + self.firmware.trim_left,
-                         self.cmd_right + p.PULSE_MIN + self.firmware.trim_right)
+        self._pulse_pair(_PULSE_A, self.cmd_left + p.PULSE_MIN - 100 + self.stops[0],
+                         self.cmd_right + p.PULSE_MIN - 100 + self.stops[1])
 
     def _step(self, t: float) -> bool:
         """Run one stretch of the loop that ends before `t`; False if the Stamp waits at `t`."""
@@ -342,9 +372,8 @@ class FakeBot:
     def _unpaired_loop(self) -> None:
         """Unpaired: stop pulses and a PAUSE until the eb500 reports a connection."""
         self.counters.unlinked_loops += 1
-        stop = p.PULSE_STOP
-        self._pulse_pair(_PULSE_STOP, stop + self.firmware.trim_left,
-                         stop + self.firmware.trim_right)
+        self._pulse_pair(_PULSE_STOP, p.PULSE_MIN + self.stops[0],
+                         p.PULSE_MIN + self.stops[1])
         self._run("PAUSE UnlinkedMs")
         self._t += UNLINKED_PAUSE_S
         if not self._connected(self._t):
@@ -365,11 +394,20 @@ class FakeBot:
             return
         self.counters.loops += 1
         self._run("IF Eb500 = 1 AND LinkPin = 0 THEN Unlinked")
-        if self._hello:
+        if self._hello and self._trimmed:
+            frame = p.encode_trims(p.Trims(p.PULSE_MIN + self.stops[0],
+                                           p.PULSE_MIN + self.stops[1]))
+            self._run("IF hello = 1 THEN", "IF trimmed = 1 THEN",
+                      "sumA = TrimType + left + right // 255",
+                      "sumB = left * 2 + right + TrimB // 255",
+                      "SEROUT TxPin, Baud, [SyncByte, TrimType, left, right, sumA, sumB]")
+        elif self._hello:
             frame = p.encode_version(p.Version(self.last_seq, self.firmware.version))
-            self._run("IF hello = 1 THEN", "sumA = HelloType + lastSeq + Version // 255",
+            self._run("IF hello = 1 THEN", "IF trimmed = 1 THEN",
+                      "sumA = HelloType + lastSeq + Version // 255",
                       "sumB = lastSeq * 2 + Version + HelloB // 255",
-                      "SEROUT TxPin, Baud, [SyncByte, HelloType, lastSeq, Version, sumA, sumB]")
+                      "SEROUT TxPin, Baud, [SyncByte, HelloType, lastSeq, Version, sumA, sumB]",
+                      jumps=1)
         else:
             frame = p.encode_status(p.Status(self.last_seq, self.status))
             self._run("IF hello = 1 THEN", "sumA = ReplyType + lastSeq + status // 255",
@@ -383,8 +421,10 @@ class FakeBot:
             self._emit(self._t + (k + 1) * byte_s, b,
                        arrival=arrival - (len(frame) - 1 - k) * spread)
         self._t += len(frame) * self.timing.byte_s
+        if self._hello and self._trimmed:
+            self._run("trimmed = 0", "ELSE", jumps=1)
         if self._hello:
-            self._hello = False
+            self._hello = self._trimmed = False
             self._run("hello = 0", "ELSE", jumps=1)
         self._pulses()
         self._run(_SERIN_TEXT)
@@ -435,23 +475,25 @@ class FakeBot:
             self._run("outcome = OutBadCheck", "GOTO Missed", jumps=1)
             self._missed(outcome)
             return
-        self._run("IF flags = FlagHello THEN Handshake", jumps=int(outcome == p.OUT_HELLO))
+        flagged = outcome in (p.OUT_HELLO, p.OUT_TRIM, p.OUT_BAD_FLAGS)
+        self._run("IF flags <> 0 THEN Flagged", jumps=int(flagged))
+        if flagged:
+            self._run("IF flags = FlagHello THEN Handshake", jumps=int(outcome == p.OUT_HELLO))
         if outcome == p.OUT_HELLO:
-            self.last_seq = self._got[1] & p.SEQ_MASK
             self.status = p.OUT_HELLO
-            self.cmd_left = self.cmd_right = p.PULSE_STOP - p.PULSE_MIN
-            self.quiet = 0
-            self._hello = True
             c.hellos += 1
-            self._run("lastSeq = seq & SeqMask", "status = OutHello", *_STOP, "quiet = 0",
-                      "hello = 1", "GOTO Main", jumps=1)
-            self._events.append((self._t, Applied(self._t, self.last_seq, p.PULSE_STOP,
-                                                  p.PULSE_STOP)))
+            self._run("status = OutHello")
+            self._answer()
             return
-        self._run("IF flags <> 0 THEN BadFlags", jumps=int(outcome == p.OUT_BAD_FLAGS))
+        if flagged:
+            self._run("IF flags <> FlagTrim THEN BadFlags",
+                      jumps=int(outcome == p.OUT_BAD_FLAGS))
         if outcome == p.OUT_BAD_FLAGS:
             self._run("outcome = OutBadFlags", "GOTO Missed", jumps=1)
             self._missed(outcome)
+            return
+        if outcome == p.OUT_TRIM:
+            self._store_trims()
             return
         self._run("sumA = seq - lastSeq & SeqMask",
                   "IF (boot = 0) AND ((sumA = 0) OR (sumA > SeqWindow)) THEN Stale",
@@ -471,6 +513,39 @@ class FakeBot:
                   "cmdR = right", "quiet = 0", "GOTO Main", jumps=1)
         self._events.append((self._t, Applied(self._t, self.last_seq, left + p.PULSE_MIN,
                                               right + p.PULSE_MIN)))
+
+    def _answer(self) -> None:
+        """Answer: accept the frame's seq, stop, reply V or T next."""
+        self.last_seq = self._got[1] & p.SEQ_MASK
+        self.cmd_left = self.cmd_right = p.PULSE_STOP - p.PULSE_MIN
+        self.quiet = 0
+        self._hello = True
+        self._run(*_ANSWER, jumps=1)
+        self._events.append((self._t, Applied(self._t, self.last_seq, p.PULSE_STOP,
+                                              p.PULSE_STOP)))
+
+    def _store_trims(self) -> None:
+        """TRIM: store the stop bytes that changed (a query, out of 50..150, stores none),
+        read them back, answer T."""
+        left, right = self._got[2:4]
+        query = not (_TRIM_LOW <= left <= _TRIM_HIGH and _TRIM_LOW <= right <= _TRIM_HIGH)
+        self._run("READ Trims, sumA, sumB", "IF left < TrimLow OR left > TrimHigh OR right "
+                  "< TrimLow OR right > TrimHigh THEN Report", jumps=int(query))
+        if not query:
+            for k, (text, value) in enumerate((("IF left <> sumA THEN WRITE Trims, left", left),
+                                               ("IF right <> sumB THEN WRITE Trims + 1, right",
+                                                right))):
+                changed = self.eeprom[k] != value
+                self._run(text, jumps=int(not changed))
+                if changed:
+                    self.eeprom[k] = value
+                    self.eeprom_writes += 1
+                    self._t += EEPROM_WRITE_S  # the chip's time, not the Stamp's
+        self.stops = (self.eeprom[0], self.eeprom[1])
+        self._run(*_LOAD_TRIMS, "trimmed = 1", "status = OutTrim", "GOTO Answer", jumps=3)
+        self.status = p.OUT_TRIM
+        self._trimmed = True
+        self._answer()
 
     def _missed(self, outcome: int) -> None:
         """Missed: count the loop; after WatchdogLoops of them, stop."""
@@ -500,6 +575,8 @@ class FakeBot:
             return p.OUT_BAD_CHECK
         if flags == p.FLAG_HELLO:
             return p.OUT_HELLO
+        if flags == p.FLAG_TRIM:
+            return p.OUT_TRIM
         if flags != 0:
             return p.OUT_BAD_FLAGS
         ahead = (s - self.last_seq) & p.SEQ_MASK

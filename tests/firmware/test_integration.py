@@ -40,7 +40,7 @@ def test_run_config_chooses_the_file_and_overrides_by_name(tmp_path: Path) -> No
     bot = FakeBot(firmware=cfg.sim.firmware)
     assert bot.firmware.path == SHIPPED
     assert (bot.stamp.constant("TrimL"), bot.stamp.constant("SerinMs")) == (3, 80)
-    assert bot.stamp.constant("OffsetL") == 650 + 3  # derived constants follow
+    assert bot.stamp.eeprom[bot.stamp.constant("Trims")] == 100 + 3  # DATA follows it
     with pytest.raises(GpibotError, match="expected NAME=VALUE"):
         FakeBot(firmware=apply_overrides(RunConfig(), ["sim.firmware.overrides=[TrimL]"])
                 .sim.firmware)

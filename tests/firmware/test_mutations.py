@@ -85,15 +85,18 @@ def test_watchdog_loops_moves_the_stop(mutant: Callable[[str, str], str]) -> Non
 
 
 def test_version_changes_the_handshake_answer(mutant: Callable[[str, str], str]) -> None:
-    path = mutant(r"^(Version\s+CON\s+)\d+", r"\g<1>7")
+    path = mutant(r"^(Version\s+CON\s+)\d+", r"\g<1>2")
     link = SimLink(FakeBot(firmware=Firmware(source=path)))
-    assert link.handshake() == 7
+    assert link.handshake() == 2  # still driven, but refused the TRIM frame by name
+    with pytest.raises(GpibotError, match="version 2 .*no TRIM frame"):
+        link.store_trims(1, 1)
     assert SimLink(FakeBot()).handshake() == p.VERSION
 
 
 def test_the_same_by_a_con_override() -> None:
     link = SimLink(FakeBot(firmware=Firmware(overrides=("Version=9",))))
-    assert link.handshake() == 9
+    with pytest.raises(GpibotError, match="protocol version 9 .unknown"):
+        link.handshake()
 
 
 def test_without_pulsout_the_wheels_never_move(mutant: Callable[[str, str], str]) -> None:

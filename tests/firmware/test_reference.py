@@ -28,18 +28,22 @@ reference = _reference()
 
 
 def frames(seed: int, n: int) -> list[bytes]:
-    """Command frames of every kind: good, stale, too far ahead, HELLO, reserved flags,
-    damaged checks, pulse bytes above 200, and the 0xFF that Fletcher mod 255 misses."""
+    """Command frames of every kind: good, stale, too far ahead, HELLO, TRIM (stores and
+    queries), reserved flags, damaged checks, pulse bytes above 200, and the 0xFF that
+    Fletcher mod 255 misses."""
     rng = random.Random(seed)
     out = []
     seq = 0
     for _ in range(n):
-        kind = rng.choice(["good"] * 4 + ["stale", "ahead", "hello", "flags", "damage",
-                                          "wide", "ff"])
+        kind = rng.choice(["good"] * 4 + ["stale", "ahead", "hello", "trim", "flags",
+                                          "damage", "wide", "ff"])
         step = {"stale": 0, "ahead": 64 + rng.randrange(60)}.get(kind, 1 + rng.randrange(3))
         seq = (seq + step) & p.SEQ_MASK
         left, right = rng.randrange(201), rng.randrange(201)
-        flags = {"hello": p.FLAG_HELLO, "flags": 2 + rng.randrange(100)}.get(kind, 0)
+        flags = {"hello": p.FLAG_HELLO, "trim": p.FLAG_TRIM,
+                 "flags": 3 + rng.randrange(100)}.get(kind, 0)
+        if kind == "trim":  # a few stop bytes outside 50..150: queries
+            left, right = 40 + rng.randrange(8) * 3, 40 + rng.randrange(121)
         if kind == "wide":
             left = 201 + rng.randrange(54)
         raw = bytearray(p._seal([p.SYNC, p.TYPE_COMMAND, seq, left, right, flags]))
@@ -86,6 +90,7 @@ def test_interpreter_and_hand_written_state_machine_agree_frame_for_frame() -> N
     assert outcomes == {p.OUT_APPLIED, p.OUT_BAD_CHECK, p.OUT_STALE, p.OUT_BAD_FLAGS,
                         p.OUT_TIMEOUT}
     assert any(isinstance(r, p.Version) for r in interpreted)  # HELLOs answered
+    assert any(isinstance(r, p.Trims) for r in interpreted)  # TRIMs answered
 
 
 def test_reference_bot_charges_the_statements_the_tokenizer_measures(compiles: Any) -> None:

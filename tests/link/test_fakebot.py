@@ -195,7 +195,8 @@ def test_rejections() -> None:
     assert exchange(bytes(bad)).outcome == p.OUT_BAD_CHECK
     assert exchange(raw_command(11, 100, 100)).outcome == p.OUT_STALE  # not newer
     assert exchange(raw_command(11 + 64, 100, 100)).outcome == p.OUT_STALE  # too far ahead
-    assert exchange(raw_command(12, 100, 100, flags=0x02)).outcome == p.OUT_BAD_FLAGS
+    assert exchange(raw_command(12, 100, 100, flags=0x04)).outcome == p.OUT_BAD_FLAGS
+    assert exchange(raw_command(12, 100, 100, flags=0x03)).outcome == p.OUT_BAD_FLAGS
     st = exchange(raw_command(12, 100, 100))
     assert st.outcome == p.OUT_APPLIED
     assert [a.seq for a in bot.applied] == [10, 11, 12]

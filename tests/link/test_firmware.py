@@ -125,7 +125,7 @@ def test_drift_is_detected() -> None:
     source = FIRMWARE.read_text()
     for old, new in (("Baud            CON     84", "Baud            CON     32"),
                      ("PulseMax        CON     850", "PulseMax        CON     900"),
-                     ("Version         CON     2", "Version         CON     3"),
+                     ("Version         CON     3", "Version         CON     4"),
                      ("SyncByte        CON     $FF", "SyncByte        CON     $AA"),
                      ("FrameLen        CON     8", "FrameLen        CON     9"),
                      ("flags, checkA, checkB]", "flags, checkA]"),
