@@ -57,6 +57,7 @@ from gpibot.errors import GpibotError
 from gpibot.link.api import RobotLink
 from gpibot.link.core import LinkStats
 from gpibot.link.link import Link
+from gpibot.link.versions import ensure_trims
 from gpibot.log import schemas as topics
 from gpibot.log.records import ack_payload, frame_records, measurement_payload
 from gpibot.log.writer import SessionWriter
@@ -230,6 +231,7 @@ class _Loop:
         url = self.bench.url if self.bench is not None else cfg.link.url
         self.link = Link.open(url, cfg.link, clock=self.clock)
         version = self.link.handshake()
+        ensure_trims(self.link, url, version, cfg.link.trims)
         self.link.stop()
         n = cfg.safety.link_check_round_trips
         sent_before = self.link.stats.frames_acked

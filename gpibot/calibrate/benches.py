@@ -19,6 +19,8 @@ from gpibot.bench.config import RunConfig
 from gpibot.bench.session import sim_tracker
 from gpibot.bench.simbench import SimBench
 from gpibot.config import load
+from gpibot.link import protocol as p
+from gpibot.link.api import RobotLink
 from gpibot.link.core import Ack
 from gpibot.link.link import Link
 from gpibot.link.sim import SimLink
@@ -32,6 +34,9 @@ class Bench(Protocol):
     """A camera and a link on one clock (s)."""
 
     version: int
+    trims: tuple[int, int] | None
+    """The trims stored in the robot while it calibrates (None: a firmware without the
+    TRIM frame, version 2, whose trims are its TrimL/TrimR constants)."""
 
     def now(self) -> float:
         """The bench's clock (s)."""
@@ -47,6 +52,13 @@ class Bench(Protocol):
 
     def close(self) -> None:
         """Stop the robot (until acknowledged, within the link's close timeout), close all."""
+
+    def store_trims(self, left: int, right: int) -> p.Trims:
+        """After `close`: connect again, store the trims in the robot's EEPROM, disconnect."""
+
+
+def _trims_in_force(link: RobotLink, version: int) -> tuple[int, int] | None:
+    return link.store_trims(None, None).trims if version >= p.TRIMS_SINCE else None
 
 
 class SimTimeBench:
@@ -65,6 +77,7 @@ class SimTimeBench:
         self.measurer = VisionMeasurer(floor, tracker)
         self.period_s = 1.0 / cfg.camera.fps
         self.version = self.link.handshake()
+        self.trims = _trims_in_force(self.link, self.version)
         self._t = self.link.now
 
     def now(self) -> float:
@@ -96,6 +109,13 @@ class SimTimeBench:
         self.source.close()
         self.sim.close()
 
+    def store_trims(self, left: int, right: int) -> p.Trims:
+        link = SimLink(self.sim.bot, self.link.core.config, start=self._t)
+        link.handshake()
+        held = link.store_trims(left, right)
+        link.close()
+        return held
+
 
 class DeviceBench:
     """A real camera (`cfg.camera`, with its floor calibration) and port (`cfg.link`)."""
@@ -113,6 +133,7 @@ class DeviceBench:
             raise
         try:
             self.version = self.link.handshake()
+            self.trims = _trims_in_force(self.link, self.version)
         except BaseException:
             self.close()
             raise
@@ -133,3 +154,8 @@ class DeviceBench:
     def close(self) -> None:
         self.link.close()
         self.source.close()
+
+    def store_trims(self, left: int, right: int) -> p.Trims:
+        with Link.open(self.link.config.url, self.link.config) as link:
+            link.handshake()
+            return link.store_trims(left, right)

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import shlex
 import sys
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import click
 
@@ -13,9 +14,13 @@ from gpibot.bench.cli import _yaml, stop_on_signals
 from gpibot.bench.config import RunConfig, load_run_config
 from gpibot.bench.session import SafetyStopError
 from gpibot.calibrate.fit import Observations, PlantFit, steady_points
-from gpibot.calibrate.fragment import describe, report, write_fragment
+from gpibot.calibrate.fragment import describe, report, trims, write_fragment
 from gpibot.calibrate.servos import CameraLostError, fit_recording, record
+from gpibot.errors import GpibotError
 from gpibot.jsonout import dumps
+
+if TYPE_CHECKING:
+    from gpibot.calibrate.benches import Bench
 
 _config = click.option("--config", "config_path", multiple=True,
                        type=click.Path(dir_okay=False, path_type=Path),
@@ -41,9 +46,12 @@ _json = click.option("--json", "as_json", is_flag=True, help="Print one JSON obj
 @click.option("--step-s", default=0.8, show_default=True, type=click.FloatRange(0.3, 3.0),
               help="Seconds each pulse step is held (the programme is 43 steps).")
 @click.option("--quiet", "-q", is_flag=True, help="No progress bar or messages on stderr.")
+@click.option("--store-trims/--no-store-trims", default=None,
+              help="Store the trims that put each stop at 750 in the robot's EEPROM "
+                   "(protocol version 3); default: ask on a terminal, else do not.")
 def servos_command(config_path: tuple[Path, ...], camera: str | None, port: str | None,
                    overrides: tuple[str, ...], out_path: Path | None, plot_path: Path | None,
-                   as_json: bool, step_s: float, quiet: bool) -> None:
+                   as_json: bool, step_s: float, quiet: bool, store_trims: bool | None) -> None:
     """Measure each servo's transfer curve, stop pulse, deadband and lag, and the wheelbase.
 
     Drives the robot through spins, short straight runs and pivots under the camera (at
@@ -52,7 +60,7 @@ def servos_command(config_path: tuple[Path, ...], camera: str | None, port: str 
     bench, in simulated time (--set sim.robot... changes the robot it calibrates). Exits 1
     on a safety stop or a lost robot, 2 if the fit is not identifiable (nothing written).
     """
-    from gpibot.calibrate.benches import Bench, DeviceBench, SimTimeBench
+    from gpibot.calibrate.benches import DeviceBench, SimTimeBench
 
     given = tuple(f"{k}={_yaml(v)}" for k, v in (("camera.source", camera),
                                                  ("link.url", port)) if v is not None)
@@ -85,16 +93,44 @@ def servos_command(config_path: tuple[Path, ...], camera: str | None, port: str 
     say("fitting ...")
     fit = fit_recording(cfg, rec)
     obs = Observations.build(rec.acks, rec.poses, cfg.camera.latency_s)
+    stored = offer_trims(bench, fit, store_trims, say)
+    in_force = bench.trims or (0, 0)
+    t = trims(fit, in_force)
     _finish(fit, obs, cfg, rec.robot_s, out_path, plot_path, as_json,
-            "gpibot calibrate servos", shlex.join(["gpibot", *sys.argv[1:]]))
+            "gpibot calibrate servos", shlex.join(["gpibot", *sys.argv[1:]]),
+            None if bench.trims is None else (in_force, (t["TrimL"], t["TrimR"])), stored)
+
+
+def offer_trims(bench: Bench, fit: PlantFit, store: bool | None,
+                say: Callable[[str], None]) -> bool:
+    """Store the trims that put each stop at 750, if asked (`store`; None: ask on a
+    terminal); whether they were stored. A firmware without the TRIM frame is said."""
+    if bench.trims is None:
+        if store:
+            raise GpibotError(f"--store-trims: the robot's firmware speaks protocol version "
+                              f"{bench.version}, which has no TRIM frame; flash "
+                              "firmware/gpibot.bs2")
+        return False
+    t = trims(fit, bench.trims)
+    if store is None:
+        store = sys.stdin.isatty() and click.confirm(
+            f"store trims {t['TrimL']:+d} (left) and {t['TrimR']:+d} (right) in the robot?",
+            default=True, err=True)
+    if not store:
+        return False
+    held = bench.store_trims(t["TrimL"], t["TrimR"])
+    say(f"trims stored: left {held.trims[0]:+d}, right {held.trims[1]:+d} (read back)")
+    return True
 
 
 def _finish(fit: PlantFit, obs: Observations, cfg: RunConfig, robot_s: float | None,
             out_path: Path | None, plot_path: Path | None, as_json: bool, title: str,
-            command: str) -> None:
-    r: dict[str, Any] = report(fit, robot_s)
+            command: str, trim_pair: tuple[tuple[int, int], tuple[int, int]] | None = None,
+            stored: bool = False) -> None:
+    r: dict[str, Any] = report(fit, robot_s, (0, 0) if trim_pair is None else trim_pair[0])
+    r["trims_stored"] = stored
     if out_path is not None:
-        write_fragment(out_path, fit, cfg, command)
+        write_fragment(out_path, fit, cfg, command, trim_pair, stored)
         r["out"] = str(out_path)
     if plot_path is not None:
         from gpibot.calibrate.plot import plot

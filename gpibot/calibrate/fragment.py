@@ -14,6 +14,7 @@ the factor the controller's tables already carry (docs/calibration.md).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from datetime import datetime, timezone
 from pathlib import Path
@@ -27,11 +28,20 @@ from gpibot.calibrate.fit import PlantFit, wheel
 from gpibot.calibrate.model import WHEEL_NAMES
 
 
-def fragment(fit: PlantFit, cfg: RunConfig) -> dict[str, Any]:
-    """The config fragment as a mapping (see the module docstring)."""
+def fragment(fit: PlantFit, cfg: RunConfig,
+             trims: tuple[tuple[int, int], tuple[int, int]] | None = None
+             ) -> dict[str, Any]:
+    """The config fragment as a mapping (see the module docstring). `trims` is (the trims
+    in force while calibrating, the trims the fragment's tables are for): the servo sees
+    command + trim, so a servo whose trim grows by d stops d units lower in commands; the
+    tables move by that, and `link.trims` names the trims they are for (never counted
+    twice: the tables are in command units for exactly those trims). None: the trims are
+    unknown (identify from logs): tables as measured, no `link.trims`."""
     servo: dict[str, Any] = {}
-    for side in ("left", "right"):
-        pulses, speeds = wheel(fit, side).table()
+    for k, side in enumerate(("left", "right")):
+        shift = 0 if trims is None else trims[1][k] - trims[0][k]
+        curve = wheel(fit, side)
+        pulses, speeds = dataclasses.replace(curve, stop_pulse=curve.stop_pulse - shift).table()
         servo[f"{side}_pulses"] = list(pulses)
         servo[f"{side}_speeds_rad_s"] = list(speeds)
     for side in ("left", "right"):
@@ -41,7 +51,9 @@ def fragment(fit: PlantFit, cfg: RunConfig) -> dict[str, Any]:
     limit = cfg.controller.wheel_speed_limit_rad_s  # None: the servo map's range
     if limit is None or limit > reach:
         controller["wheel_speed_limit_rad_s"] = math.floor(100 * reach) / 100
-    return {"controller": controller}
+    if trims is None:
+        return {"controller": controller}
+    return {"controller": controller, "link": {"trims": list(trims[1])}}
 
 
 def reach_rad_s(fit: PlantFit) -> float:
@@ -54,19 +66,27 @@ def reach_rad_s(fit: PlantFit) -> float:
     return out
 
 
-def write_fragment(path: Path, fit: PlantFit, cfg: RunConfig, source: str) -> None:
-    """Write the fragment as YAML with a header saying where it came from."""
+def write_fragment(path: Path, fit: PlantFit, cfg: RunConfig, source: str,
+                   trims: tuple[tuple[int, int], tuple[int, int]] | None = None,
+                   stored: bool = False) -> None:
+    """Write the fragment as YAML with a header saying where it came from (`trims` as for
+    `fragment`; `stored`: the new trims are already in the robot's EEPROM)."""
     head = (f"# {source}, {datetime.now(timezone.utc).strftime('%Y-%m-%d %H:%M UTC')}: "
             f"{fit.duration_s:.0f} s, {fit.poses} poses, residuals {fit.position_rms_mm:.2f} "
             f"mm / {fit.heading_rms_deg:.2f} deg rms.\n"
             f"# Stop pulses {fit.plant.left.stop_pulse:.1f} (left) and "
-            f"{fit.plant.right.stop_pulse:.1f} (right). Use: gpibot run --config {path.name}\n")
-    body = yaml.safe_dump(fragment(fit, cfg), sort_keys=False, default_flow_style=None,
+            f"{fit.plant.right.stop_pulse:.1f} (right)" + (".\n" if trims is None else
+            f" with trims {trims[0][0]:+d}/{trims[0][1]:+d}; the tables are for trims "
+            f"{trims[1][0]:+d}/{trims[1][1]:+d}" + (" (stored in the robot).\n" if stored else
+            f": store them first, gpibot link trim PORT --from {path.name}.\n"))
+            + f"# Use: gpibot run --config {path.name}\n")
+    body = yaml.safe_dump(fragment(fit, cfg, trims), sort_keys=False, default_flow_style=None,
                           width=100)
     path.write_text(head + body, encoding="utf-8")
 
 
-def report(fit: PlantFit, robot_s: float | None = None) -> dict[str, Any]:
+def report(fit: PlantFit, robot_s: float | None = None,
+           in_force: tuple[int, int] = (0, 0)) -> dict[str, Any]:
     """The --json object: per wheel its numbers and table, the robot's, quality."""
     out: dict[str, Any] = {}
     intervals: dict[str, Any] = {}
@@ -93,7 +113,7 @@ def report(fit: PlantFit, robot_s: float | None = None) -> dict[str, Any]:
     intervals["radius_ratio"] = [round(fit.radius_ratio * (1 - rel), 5),
                                  round(fit.radius_ratio * (1 + rel), 5)]
     out.update({
-        "firmware_trims": trims(fit),
+        "firmware_trims": trims(fit, in_force),
         "wheelbase_m": round(fit.plant.wheelbase_m, 5),
         "radius_ratio": round(fit.radius_ratio, 5),
         "wheel_radius_m": fit.plant.radius_m,
@@ -107,11 +127,12 @@ def report(fit: PlantFit, robot_s: float | None = None) -> dict[str, Any]:
     return out
 
 
-def trims(fit: PlantFit) -> dict[str, int]:
-    """The firmware's TrimL and TrimR (PULSOUT units) that would put each stop at 750: the
-    Stamp adds the trim to every pulse, so the trim is the stop pulse less 750."""
-    return {"TrimL": round(fit.plant.left.stop_pulse - 750),
-            "TrimR": round(fit.plant.right.stop_pulse - 750)}
+def trims(fit: PlantFit, in_force: tuple[int, int] = (0, 0)) -> dict[str, int]:
+    """The trims (PULSOUT units, as TrimL/TrimR) that would put each stop at 750: the
+    Stamp adds the trim to every pulse, so the trim is the stop pulse the calibration saw
+    (in commands) plus the trim in force then, less 750."""
+    return {"TrimL": round(fit.plant.left.stop_pulse + in_force[0] - 750),
+            "TrimR": round(fit.plant.right.stop_pulse + in_force[1] - 750)}
 
 
 def describe(r: dict[str, Any]) -> str:
@@ -130,8 +151,9 @@ def describe(r: dict[str, Any]) -> str:
     if q["assumed"]:
         lines.append(f"held   {', '.join(q['assumed'])} (not seen: see docs/calibration.md)")
     t = r["firmware_trims"]
-    lines.append(f"trims  to stop at 750 without tables: TrimL CON {t['TrimL']}, TrimR CON "
-                 f"{t['TrimR']} in firmware/gpibot.bs2 (reflash, then calibrate again)")
+    verb = "stored" if r.get("trims_stored") else "to store"
+    lines.append(f"trims  {verb}: left {t['TrimL']:+d}, right {t['TrimR']:+d} PULSOUT units "
+                 "(gpibot link trim PORT --left N --right N, or --from the fragment)")
     for key in ("out", "plot"):
         if key in r:
             lines.append(f"{key:<7}{r[key]}")

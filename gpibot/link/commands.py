@@ -9,11 +9,12 @@ import sys
 import threading
 import time
 from dataclasses import asdict
+from pathlib import Path
 from typing import Any
 
 import click
 
-from gpibot.config import ConfigError, build
+from gpibot.config import ConfigError, build, load_yaml
 from gpibot.errors import GpibotError
 from gpibot.link import protocol as p
 from gpibot.link.core import LinkConfig
@@ -313,3 +314,72 @@ def fake_robot_command(use_pty: bool, tcp: str | None, link_path: str | None, se
     click.echo("fake robot: " + ", ".join(f"{k} {v}" for k, v in counts.items()), err=True)
     if isinstance(server, PtyServer) and server.error:
         raise GpibotError(server.error)
+
+
+TRIM = click.IntRange(-p.TRIM_MAX, p.TRIM_MAX)
+
+
+@link_group.command(name="trim")
+@click.argument("port")
+@click.option("--left", type=TRIM, help="left servo's trim, PULSOUT units (2 us)")
+@click.option("--right", type=TRIM, help="right servo's trim, PULSOUT units (2 us)")
+@click.option("--from", "from_path", type=click.Path(dir_okay=False, path_type=Path),
+              help="take both trims from a calibration fragment (gpibot calibrate servos "
+                   "--out FILE writes one: its link.trims)")
+@click.option("--baud", default=p.BAUD, show_default=True, type=click.IntRange(1))
+@click.option("--json", "as_json", is_flag=True, help="print one JSON object")
+def trim_command(port: str, left: int | None, right: int | None, from_path: Path | None,
+                 baud: int, as_json: bool) -> None:
+    """Store each servo's trim in the robot's EEPROM (no reflash), or show the stored ones.
+
+    PORT is what `gpibot link check` takes (a device, socket://, fakebot://). A trim is
+    added to every pulse the Stamp sends that servo, so that 750 stops it; the firmware
+    writes only a trim that changed and reads them back to confirm. Without --left,
+    --right or --from: print the trims stored. The robot stops.
+    """
+    if from_path is not None:
+        if left is not None or right is not None:
+            raise GpibotError("link trim: give --from FILE or --left/--right, not both")
+        left, right = trims_from_file(from_path)
+    elif (left is None) != (right is None):
+        raise GpibotError("link trim: give both --left and --right (or --from FILE)")
+    held = store_trims(port, left, right, baud=baud)
+    report = {"port": port, "stored": left is not None,
+              "left": held.trims[0], "right": held.trims[1],
+              "stop_pulses": [held.left, held.right]}
+    if as_json:
+        click.echo(json.dumps(report, sort_keys=True))
+    else:
+        verb = "stored" if left is not None else "in force"
+        click.echo(f"trims {verb}: left {held.trims[0]:+d}, right {held.trims[1]:+d} PULSOUT "
+                   f"units (stop pulses {held.left} and {held.right}, read back from the "
+                   "robot's EEPROM)")
+
+
+def store_trims(port: str, left: int | None, right: int | None, *,
+                baud: int = p.BAUD) -> p.Trims:
+    """Open `port`, handshake, store the trims (both None: read them), close; the stop
+    pulses the robot reports. GpibotError names a firmware without the TRIM frame."""
+    try:
+        config = build(LinkConfig, {"url": port, "baud": baud}, "link trim")
+    except ConfigError as exc:
+        raise GpibotError(str(exc)) from None
+    with Link.open(port, config) as link:
+        link.handshake()
+        return link.store_trims(left, right)
+
+
+def trims_from_file(path: Path) -> tuple[int, int]:
+    """The (left, right) trims a calibration fragment names (`link.trims`). GpibotError
+    naming the file and the key when it cannot be read or holds no valid trims."""
+    link = load_yaml(path).get("link")
+    trims = link.get("trims") if isinstance(link, dict) else None
+    if trims is None:
+        raise GpibotError(f"{path}: no link.trims (a fragment from gpibot calibrate servos "
+                          "--out FILE has them)")
+    if not isinstance(trims, list) or len(trims) != 2 or not all(
+            isinstance(t, int) and not isinstance(t, bool) and abs(t) <= p.TRIM_MAX
+            for t in trims):
+        raise GpibotError(f"{path}: link.trims: expected [left, right], whole PULSOUT units "
+                          f"in -{p.TRIM_MAX}..{p.TRIM_MAX}, got {trims!r}")
+    return trims[0], trims[1]

@@ -74,6 +74,10 @@ class LinkConfig:
     reconnect_s: float = field(default=0.5, metadata=bounds(gt=0, doc="between reopen attempts"))
     close_timeout_s: float = field(default=0.3, metadata=bounds(
         ge=0, doc="on close, keep sending stop until acknowledged, at most this long"))
+    trims: tuple[int, ...] = field(default=(), metadata=bounds(
+        doc="(left, right) servo trims, PULSOUT units -50..50, that the controller's servo "
+            "tables assume are stored in the robot (a calibration fragment names them; "
+            "`gpibot link trim PORT --from FILE` stores them); empty: not stated"))
     dtr: bool = field(default=False, metadata=bounds(
         doc="assert DTR and RTS; false because DTR resets a Stamp on its programming port"))
 

@@ -3,8 +3,13 @@ by name, that `Link` and `SimLink` share (docs/protocol.md, section 7)."""
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from gpibot.errors import GpibotError
 from gpibot.link import protocol as p
+
+if TYPE_CHECKING:
+    from gpibot.link.api import RobotLink
 
 
 def _named(version: int) -> str:
@@ -31,6 +36,23 @@ def check_trims(port: str, version: int | None) -> None:
                           f"{_named(version)}, which has no TRIM frame; flash "
                           f"firmware/gpibot.bs2 (version {p.VERSION}) to store trims, or set "
                           "TrimL/TrimR in it")
+
+
+def ensure_trims(link: RobotLink, port: str, version: int, trims: tuple[int, ...]) -> None:
+    """Make the robot hold `trims` (`LinkConfig.trims`: the ones the servo tables assume),
+    after the handshake. The firmware writes only a byte that changed, so when they are
+    already stored this costs one TRIM exchange and no EEPROM wear; after a reflash (which
+    writes TrimL/TrimR back) it stores them again. Nothing to do for empty `trims`."""
+    if not trims:
+        return
+    if len(trims) != 2 or any(abs(t) > p.TRIM_MAX for t in trims):
+        raise GpibotError(f"link.trims: expected [left, right] in -{p.TRIM_MAX}..{p.TRIM_MAX} "
+                          f"PULSOUT units, got {list(trims)}")
+    if version < p.TRIMS_SINCE:
+        if tuple(trims) == (0, 0):
+            return  # the tables assume no trim: the firmware's TrimL/TrimR must be 0 too
+        check_trims(port, version)
+    link.store_trims(trims[0], trims[1])
 
 
 def trims_unanswered(port: str, timeout_s: float, asked: tuple[int | None, int | None],

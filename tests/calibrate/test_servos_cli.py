@@ -38,7 +38,15 @@ def test_recovers_the_changed_stop_pulse_and_the_untouched_one(calibrated):
 def test_the_fragment_loads_as_a_run_config_and_the_plot_is_written(calibrated):
     report, out = calibrated
     cfg = load_run_config(out / "servos.yaml")
-    assert list(cfg.controller.servo.left_pulses) == report["left"]["pulses"]
+    # The tables are for the trims the fragment names (link.trims, not yet stored here): a
+    # servo trimmed by d stops at the command d below the stop the calibration saw.
+    trims = (report["firmware_trims"]["TrimL"], report["firmware_trims"]["TrimR"])
+    assert cfg.link.trims == trims and not report["trims_stored"]
+    servo = cfg.controller.servo
+    for side, d in zip(("left", "right"), trims, strict=True):
+        pulses, speeds = getattr(servo, f"{side}_pulses"), getattr(servo, f"{side}_speeds_rad_s")
+        zero = [p for p, v in zip(pulses, speeds, strict=True) if v == 0]
+        assert abs((min(zero) + max(zero)) / 2 - (report[side]["stop_pulse"] - d)) <= 1.0
     assert cfg.controller.servo.right_lag_s == pytest.approx(report["right"]["lag_s"])
     assert cfg.controller.wheelbase_m == pytest.approx(report["wheelbase_m"])
     assert (out / "cal.png").stat().st_size > 10_000
@@ -128,3 +136,39 @@ def test_ctrl_c_stops_the_robot_and_fits_nothing():
     assert (last.left, last.right) == (750, 750)
     assert bench.sim.bot.applied[0].left == 750 and max(a.left for a in
                                                          bench.sim.bot.applied) == 850
+
+
+def test_store_trims_puts_the_stops_in_the_fake_robots_eeprom_and_moves_the_tables(tmp_path):
+    """--store-trims stores round(stop - 750) per wheel in the simulated robot; the fragment's
+    tables are then for those trims (stop within a unit of 750: the trim is not counted
+    twice) and name them in link.trims, which `gpibot run` stores at connect."""
+    out = tmp_path / "servos.yaml"
+    result = CliRunner().invoke(cli, ["calibrate", "servos", *FAST, "--set",
+                                      "sim.robot.left.stop_pulse=756", "--store-trims",
+                                      "--json", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    report = json.loads(result.output)
+    trims = [report["firmware_trims"]["TrimL"], report["firmware_trims"]["TrimR"]]
+    assert report["trims_stored"] and trims[0] == 6 and trims[1] in (-3, -2)
+    data = yaml.safe_load(out.read_text())
+    assert data["link"]["trims"] == trims
+    assert "(stored in the robot)" in out.read_text()
+    servo = data["controller"]["servo"]
+    for side in ("left", "right"):
+        zero = [p for p, v in zip(servo[f"{side}_pulses"], servo[f"{side}_speeds_rad_s"],
+                                  strict=True) if v == 0]
+        assert zero and abs((min(zero) + max(zero)) / 2 - 750) <= 1.0, (side, zero)
+    assert load_run_config(out).link.trims == tuple(trims)
+
+
+def test_the_bench_stores_trims_in_the_robot_it_calibrated():
+    from gpibot.calibrate.benches import SimTimeBench
+
+    cfg = load_run_config(None, ("sim.calibration=exact", "camera.fps=15"))
+    bench = SimTimeBench(cfg, (0.0, 0.0, 0.0))
+    assert bench.version == 3 and bench.trims == (0, 0)
+    bench.close()
+    assert bench.store_trims(5, -2).trims == (5, -2)
+    stamp = bench.sim.bot.stamp
+    at = stamp.constant("Trims")
+    assert (stamp.eeprom[at], stamp.eeprom[at + 1]) == (105, 98)
