@@ -89,6 +89,8 @@ HOST = {
     "WatchdogLoops": p.WATCHDOG_LOOPS, "FlagHello": p.FLAG_HELLO,
     "OutApplied": p.OUT_APPLIED, "OutTimeout": p.OUT_TIMEOUT, "OutBadCheck": p.OUT_BAD_CHECK,
     "OutStale": p.OUT_STALE, "OutBadFlags": p.OUT_BAD_FLAGS, "OutHello": p.OUT_HELLO,
+    "TrimType": p.TYPE_TRIMS, "FlagTrim": p.FLAG_TRIM, "TrimMax": p.TRIM_MAX,
+    "OutTrim": p.OUT_TRIM,
 }
 
 
