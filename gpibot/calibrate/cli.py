@@ -74,6 +74,9 @@ def servos_command(config_path: tuple[Path, ...], camera: str | None, port: str 
         bench: Bench = SimTimeBench(cfg, ((a[0] + a[1]) / 2, (a[2] + a[3]) / 2, 0.0))
     else:
         bench = DeviceBench(cfg)
+    if store_trims and bench.trims is None:
+        bench.close()
+        raise _no_trim_frame(bench)
     with stop_on_signals() as stop, click.progressbar(
             length=1000, label="calibrating", file=sys.stderr, hidden=quiet) as bar:
         done = [0]
@@ -107,9 +110,7 @@ def offer_trims(bench: Bench, fit: PlantFit, store: bool | None,
     terminal); whether they were stored. A firmware without the TRIM frame is said."""
     if bench.trims is None:
         if store:
-            raise GpibotError(f"--store-trims: the robot's firmware speaks protocol version "
-                              f"{bench.version}, which has no TRIM frame; flash "
-                              "firmware/gpibot.bs2")
+            raise _no_trim_frame(bench)
         return False
     t = trims(fit, bench.trims)
     if store is None:
@@ -121,6 +122,12 @@ def offer_trims(bench: Bench, fit: PlantFit, store: bool | None,
     held = bench.store_trims(t["TrimL"], t["TrimR"])
     say(f"trims stored: left {held.trims[0]:+d}, right {held.trims[1]:+d} (read back)")
     return True
+
+
+def _no_trim_frame(bench: Bench) -> GpibotError:
+    return GpibotError(f"--store-trims: the robot's firmware speaks protocol version "
+                       f"{bench.version}, which has no TRIM frame; flash firmware/gpibot.bs2 "
+                       "(or use --no-store-trims)")
 
 
 def _finish(fit: PlantFit, obs: Observations, cfg: RunConfig, robot_s: float | None,

@@ -38,7 +38,7 @@ from collections import OrderedDict, deque
 from dataclasses import dataclass, field
 from typing import Any
 
-from gpibot.config import bounds
+from gpibot.config import ConfigError, bounds
 from gpibot.link import protocol as p
 
 
@@ -75,11 +75,18 @@ class LinkConfig:
     close_timeout_s: float = field(default=0.3, metadata=bounds(
         ge=0, doc="on close, keep sending stop until acknowledged, at most this long"))
     trims: tuple[int, ...] = field(default=(), metadata=bounds(
+        ge=-p.TRIM_MAX, le=p.TRIM_MAX,
         doc="(left, right) servo trims, PULSOUT units -50..50, that the controller's servo "
             "tables assume are stored in the robot (a calibration fragment names them; "
-            "`gpibot link trim PORT --from FILE` stores them); empty: not stated"))
+            "`gpibot run` stores them at connect, `gpibot link trim PORT --from FILE` too); "
+            "empty: not stated"))
     dtr: bool = field(default=False, metadata=bounds(
         doc="assert DTR and RTS; false because DTR resets a Stamp on its programming port"))
+
+    def __post_init__(self) -> None:
+        if len(self.trims) not in (0, 2):
+            raise ConfigError(f"link.trims: expected [left, right] or [] (not stated), got "
+                              f"{list(self.trims)}")
 
     @property
     def frame_interval_s(self) -> float:

@@ -172,3 +172,10 @@ def test_the_bench_stores_trims_in_the_robot_it_calibrated():
     stamp = bench.sim.bot.stamp
     at = stamp.constant("Trims")
     assert (stamp.eeprom[at], stamp.eeprom[at + 1]) == (105, 98)
+
+
+def test_store_trims_on_a_version_2_firmware_is_refused_before_driving():
+    result = CliRunner().invoke(cli, ["calibrate", "servos", *FAST, "--store-trims", "--set",
+                                      "sim.firmware.overrides=[Version=2]"])
+    assert result.exit_code != 0
+    assert "protocol version 2, which has no TRIM frame" in result.output

@@ -198,3 +198,14 @@ def test_link_trim_names_a_firmware_without_the_frame() -> None:
     code, out = _trim("fakebot://?con.Version=2", "--left", "1", "--right", "1")
     assert code != 0
     assert "protocol version 2" in out and "no TRIM frame" in out
+
+
+def test_the_config_names_bad_trims() -> None:
+    from gpibot.bench.config import load_run_config
+    from gpibot.config import ConfigError
+
+    assert load_run_config(None, ("link.trims=[2, -3]",)).link.trims == (2, -3)
+    with pytest.raises(ConfigError, match=r"link.trims\[0\]: expected a number <= 50, got 70"):
+        load_run_config(None, ("link.trims=[70, 0]",))
+    with pytest.raises(ConfigError, match=r"link.trims: expected \[left, right\] or \[\]"):
+        load_run_config(None, ("link.trims=[1, 2, 3]",))
