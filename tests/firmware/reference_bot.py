@@ -7,7 +7,7 @@ behaviour is compared with a second reading of the same firmware
 (tests/firmware/test_reference.py). The product never runs it. What follows is the
 translation's own description.
 
-`FakeBot` runs ``firmware/gpibot.bs2`` (protocol version 2) statement for statement, in
+`FakeBot` runs ``firmware/gpibot.bs2`` (protocol version 3) statement for statement, in
 simulated time, behind a byte stream. It reproduces what makes the real robot hard to talk to:
 
 * the loop: reply, pulse pair, ``SERIN`` (an inactivity timeout that restarts on every byte),
@@ -18,6 +18,8 @@ simulated time, behind a byte stream. It reproduces what makes the real robot ha
 * the eb500: while its connection is down (`Faults.connect_after_s`, pairing) the Stamp
   sends nothing and pulses stop;
 * the watchdog, the check (a pulse byte above 200 fails it too) and sequence rejection.
+* the TRIM frame: the two stop bytes of its EEPROM, written only when they change
+  (`eeprom_writes`), read back into the pulses, answered with a T reply.
 
 Statement costs (`STATEMENT_BITS`, `StampTiming`): the BS2 fetches its program from a
 serial EEPROM as it runs, so a statement takes longer the more token bits it has. The model

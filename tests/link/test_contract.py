@@ -121,3 +121,14 @@ def test_close_stops_the_robot_and_is_idempotent(link: RobotLink) -> None:
 def test_wait_acks_gives_up_after_its_timeout(link: RobotLink) -> None:
     link.handshake()
     assert not link.wait_acks(link.stats.frames_acked + 10**6, timeout_s=0.2)
+
+
+def test_trims_read_back_and_storing_them_again_changes_nothing(link: RobotLink) -> None:
+    """A TRIM query, then a store of the very trims it reported: on a real robot this writes
+    nothing to its EEPROM (the firmware writes only a trim that changed)."""
+    if link.handshake() < p.TRIMS_SINCE:
+        pytest.skip("the robot's firmware has no TRIM frame (protocol version 2)")
+    held = link.store_trims(None, None, timeout_s=WAIT_S)
+    assert all(abs(t) <= p.TRIM_MAX for t in held.trims)
+    assert link.store_trims(*held.trims, timeout_s=WAIT_S) == held
+    _drive(link, p.PULSE_STOP, p.PULSE_STOP, 2)  # commands flow again afterwards
