@@ -96,30 +96,26 @@ def servos_command(config_path: tuple[Path, ...], camera: str | None, port: str 
     say("fitting ...")
     fit = fit_recording(cfg, rec)
     obs = Observations.build(rec.acks, rec.poses, cfg.camera.latency_s)
-    stored = offer_trims(bench, fit, store_trims, say)
-    in_force = bench.trims or (0, 0)
-    t = trims(fit, in_force)
+    pair, stored = None, False
+    if bench.trims is not None:  # a firmware with the TRIM frame
+        t = trims(fit, bench.trims)
+        pair = (bench.trims, (t["TrimL"], t["TrimR"]))
+        stored = offer_trims(bench, pair[1], store_trims, say)
     _finish(fit, obs, cfg, rec.robot_s, out_path, plot_path, as_json,
-            "gpibot calibrate servos", shlex.join(["gpibot", *sys.argv[1:]]),
-            None if bench.trims is None else (in_force, (t["TrimL"], t["TrimR"])), stored)
+            "gpibot calibrate servos", shlex.join(["gpibot", *sys.argv[1:]]), pair, stored)
 
 
-def offer_trims(bench: Bench, fit: PlantFit, store: bool | None,
+def offer_trims(bench: Bench, new: tuple[int, int], store: bool | None,
                 say: Callable[[str], None]) -> bool:
-    """Store the trims that put each stop at 750, if asked (`store`; None: ask on a
-    terminal); whether they were stored. A firmware without the TRIM frame is said."""
-    if bench.trims is None:
-        if store:
-            raise _no_trim_frame(bench)
-        return False
-    t = trims(fit, bench.trims)
+    """Store the (left, right) trims `new` in the robot if asked (`store`; None: ask on a
+    terminal, else do not); whether they were stored."""
     if store is None:
         store = sys.stdin.isatty() and click.confirm(
-            f"store trims {t['TrimL']:+d} (left) and {t['TrimR']:+d} (right) in the robot?",
+            f"store trims {new[0]:+d} (left) and {new[1]:+d} (right) in the robot?",
             default=True, err=True)
     if not store:
         return False
-    held = bench.store_trims(t["TrimL"], t["TrimR"])
+    held = bench.store_trims(*new)
     say(f"trims stored: left {held.trims[0]:+d}, right {held.trims[1]:+d} (read back)")
     return True
 
