@@ -8,19 +8,21 @@ radii and wheelbase +-3 %), on the simulated bench:
 
 1. `gpibot calibrate servos` (the same code, in simulated time, rendered floor calibration):
    error of each stop pulse (units), of each curve (largest error over 650..850, % of that
-   wheel's top speed), of each lag (%), of the radius ratio (%);
+   wheel's top speed), of each lag (%), of the radius ratio (%), and how many of the 95 %
+   intervals hold the truth;
 2. the loop of `gpibot run` for `--run-s` seconds on the nominal tables, logged, then
-   `gpibot identify` on that log: stop and curve errors again. The loop runs in simulated
+   `gpibot identify` on that log: stop and curve errors again, over 650..850 and inside
+   the pulses the session supports (`PlantFit.supported`). The loop runs in simulated
    time (`gpibot.calibrate.simrun`): on a shared 2-core machine a real-time run stalls;
 3. the same loop with the calibration's fragment: mean tracking error (mm, truth against
-   reference after settle_s) and command roughness (mean |change| from one frame to the
-   next, both wheels, after settle_s, of the pulse widths and of the commanded wheel
-   speeds), side by side with step 2.
+   reference after settle_s) and command jitter (`roughness`), side by side with step 2.
 
 Curves are compared as the calibration states them: effective wheel speeds (ground speed
-over the controller's radius), against the true curve times true radius over that radius
-(a camera cannot separate the two; docs/calibration.md). Both runs allow 5 cm of creep while
-held still (safety.max_still_motion_m), since an untrimmed servo creeps at 750.
+over the controller's radius), against the true curve times true radius over that radius;
+the radius ratio likewise, as `gpibot.calibrate.model.radius_ratio` of the true curves (a
+camera cannot separate radius from servo speed; docs/calibration.md). Both runs allow 5 cm
+of creep while held still (safety.max_still_motion_m), since an untrimmed servo creeps at
+750. The last lines printed count what meets each acceptance line.
 """
 
 from __future__ import annotations
@@ -37,16 +39,19 @@ import yaml
 
 from gpibot.bench.config import RunConfig, load_run_config
 from gpibot.calibrate.benches import SimTimeBench
-from gpibot.calibrate.fit import NotIdentifiableError, PlantFit, fit_plant
+from gpibot.calibrate.fit import NotIdentifiableError, Observations, PlantFit, fit_plant
 from gpibot.calibrate.fragment import fragment
 from gpibot.calibrate.identify import observations_from_logs
-from gpibot.calibrate.model import WheelCurve
+from gpibot.calibrate.model import WheelCurve, radius_ratio
 from gpibot.calibrate.servos import fit_recording, record
 from gpibot.calibrate.simrun import run_simulated
 from gpibot.config import to_dict
+from gpibot.control.servo_map import ServoMap
+from gpibot.control.unicycle import UnicycleConfig
 from gpibot.log import schemas as topics
 from gpibot.log.reader import read_session
 from gpibot.plants.boebot import BoeBotParams, ServoParams
+from gpibot.replay.rerun import session_config
 
 NOMINAL_TOP = 5.03
 GRID = np.arange(650, 851)
@@ -68,68 +73,114 @@ def hidden_robot(rng: np.random.Generator, skip: int = 0) -> BoeBotParams:
                         left=servo(), right=servo())
 
 
-def true_curve(robot: BoeBotParams, side: str, radius_m: float) -> np.ndarray:
-    """The true effective speed (rad/s at the controller's radius) over GRID, forward +."""
+def true_speed(robot: BoeBotParams, side: str, pulses: np.ndarray,
+               radius_m: float) -> np.ndarray:
+    """The true steady speed of a wheel (effective rad/s at `radius_m`, forward +) at
+    pulse widths `pulses` (units), same shape."""
     s: ServoParams = getattr(robot, side)
     r = robot.wheel_radius_left_m if side == "left" else robot.wheel_radius_right_m
     sign = 1 if side == "left" else -1
-    return np.array([s.speed(sign * (p - s.stop_pulse)) for p in GRID]) * r / radius_m
+    return np.array([s.speed(sign * (q - s.stop_pulse)) for q in pulses]) * r / radius_m
+
+
+def true_curve(robot: BoeBotParams, side: str, radius_m: float) -> np.ndarray:
+    """The true effective speed (rad/s at the controller's radius) over GRID, forward +."""
+    return true_speed(robot, side, GRID, radius_m)
+
+
+def true_vector(robot: BoeBotParams, radius_m: float) -> np.ndarray:
+    """The truth in the fit's 13 numbers (`PARAMETER_NAMES`; speeds effective)."""
+    out = []
+    for side, r in (("left", robot.wheel_radius_left_m), ("right", robot.wheel_radius_right_m)):
+        s: ServoParams = getattr(robot, side)
+        top = s.top_speed_rad_s * r / radius_m
+        out += [s.stop_pulse, s.deadband_units, top, top * s.reverse_scale, s.softness_units,
+                s.lag_s]
+    return np.array([*out, robot.wheelbase_m])
 
 
 def errors(fit: PlantFit, robot: BoeBotParams, radius_m: float,
-           used: dict[str, tuple[float, float]] | None = None) -> dict[str, float | str]:
-    """Stop (units), curve (% of top), lag (%) per wheel; radius ratio (%). With `used`
-    (per wheel, the range of pulses a session held), also the curve error inside it."""
+           supported: bool = False) -> dict[str, float | str]:
+    """Stop (units), curve (% of top), lag (%) per wheel; radius ratio (%); how many of the
+    fitted numbers' 95 % intervals hold the truth (`covered` of `intervals`), and whether
+    the ratio's does. With `supported`, also the curve error inside the pulses the
+    observations support (`PlantFit.supported`)."""
     out: dict[str, float | str] = {}
-    tops = {}
     for side in ("left", "right"):
         w: WheelCurve = getattr(fit.plant, side)
         true = true_curve(robot, side, radius_m)
-        servo: ServoParams = getattr(robot, side)
-        radius = robot.wheel_radius_left_m if side == "left" else robot.wheel_radius_right_m
-        tops[side] = servo.top_speed_rad_s * radius  # the asymptote, as radius_ratio's
         out[f"{side}_stop"] = w.stop_pulse - getattr(robot, side).stop_pulse
         gap = np.abs(w.speed(GRID) - true) / np.max(np.abs(true))
         out[f"{side}_curve_pct"] = 100 * float(np.max(gap))
-        if used is not None:
-            lo, hi = used[side]
-            pulses = GRID
-            inside = (pulses >= lo) & (pulses <= hi)
+        if supported:
+            lo, hi = fit.supported[side]
+            inside = np.abs(GRID - (lo + hi) / 2) <= (hi - lo) / 2
             out[f"{side}_curve_used_pct"] = 100 * float(np.max(gap[inside]))
         out[f"{side}_lag_pct"] = 100 * (w.lag_s / getattr(robot, side).lag_s - 1)
-    out["ratio_pct"] = 100 * (fit.radius_ratio / (tops["right"] / tops["left"]) - 1)
+    truth = radius_ratio(true_curve(robot, "left", radius_m), true_curve(robot, "right",
+                                                                         radius_m))
+    out["ratio_pct"] = 100 * (fit.radius_ratio / truth - 1)
+    out["ratio_covered"] = float(abs(fit.radius_ratio - truth) <= fit.ratio_half_width)
+    fitted = [k for k, n in enumerate(fit.names) if n not in fit.assumed]
+    miss = np.abs(fit.plant.vector() - true_vector(robot, radius_m)) > fit.half_width
+    out["intervals"] = float(len(fitted))
+    out["covered"] = float(len(fitted) - int(miss[fitted].sum()))
     return out
 
 
-def run(cfg: RunConfig, log: Path) -> dict[str, float | None]:
-    """One logged run in simulated time; its mean tracking error and command roughness."""
+def run(cfg: RunConfig, log: Path, robot: BoeBotParams) -> dict[str, float | None]:
+    """One logged run in simulated time; its mean tracking error and command jitter."""
     r = run_simulated(cfg, log)
     return {"error_mm": r.error_mm, "diverged_at_s": r.diverged_at_s,
-            **roughness(log, cfg.settle_s)}
+            **roughness(log, cfg.settle_s, robot, cfg.controller)}
 
 
-def roughness(log: Path, settle_s: float) -> dict[str, float]:
-    """Mean |change| from one frame to the next, after `settle_s`, of both wheels' commands:
-    the pulse widths (units, what the servos get) and the wheel speeds (rad/s, what the
-    controller asks; each on its own tables)."""
+def roughness(log: Path, settle_s: float, robot: BoeBotParams,
+              controller: UnicycleConfig) -> dict[str, float]:
+    """Command jitter after `settle_s`: the rms of the second difference from frame to
+    frame, both wheels, of the commanded wheel speeds (`jitter_rad_s`, rad/s, the
+    controller's output), of the pulse widths (`jitter_units`), and of the speeds those
+    pulses ask of the true servos (`jitter_true_rad_s`, rad/s at the controller's radius:
+    what the wheels are really told, whatever tables made the pulses). A second difference
+    leaves out the trajectory's own steady change of speed, which the mean |change| of the
+    earlier benchmark mostly measured. Also that mean |change| of the pulses
+    (`roughness`, units), for comparison, and `table_gain`: the median over the commands of
+    the true servo's slope over the tables' (speed per unit, both wheels), how much more
+    the robot does than the controller's tables say; 1 when the tables are right."""
     cmds = read_session(log, topics={topics.COMMAND}).topic(topics.COMMAND)
     after = [c for c in cmds if c["t_ctrl"] >= settle_s]
     p = np.array([[c["left_pulse"], c["right_pulse"]] for c in after], float).reshape(-1, 2)
     w = np.array([[c["left_rad_s"], c["right_rad_s"]] for c in after], float).reshape(-1, 2)
-    if len(p) < 2:
-        return {"roughness": float("nan"), "roughness_rad_s": float("nan")}
+    if len(p) < 3:
+        return dict.fromkeys(("roughness", "jitter_units", "jitter_rad_s",
+                              "jitter_true_rad_s", "table_gain"), float("nan"))
+    radius_m = controller.wheel_radius_m
+    true = np.column_stack([true_speed(robot, "left", p[:, 0], radius_m),
+                            true_speed(robot, "right", p[:, 1], radius_m)])
+    tables = ServoMap(controller.servo)
+    gains = []
+    for side, wheel_map, q in (("left", tables.left, p[:, 0]), ("right", tables.right, p[:, 1])):
+        slope = (true_speed(robot, side, q + 1, radius_m)
+                 - true_speed(robot, side, q - 1, radius_m))
+        table = np.array([wheel_map.speed(x + 1) - wheel_map.speed(x - 1) for x in q])
+        ok = np.abs(table) > 1e-9
+        gains.append(slope[ok] / table[ok])
+
+    def jitter(x: np.ndarray) -> float:
+        return float(np.sqrt(np.mean(np.diff(x, 2, axis=0) ** 2)))
+
     return {"roughness": float(np.mean(np.abs(np.diff(p, axis=0)))),
-            "roughness_rad_s": float(np.mean(np.abs(np.diff(w, axis=0))))}
+            "jitter_units": jitter(p), "jitter_rad_s": jitter(w),
+            "jitter_true_rad_s": jitter(true),
+            "table_gain": float(np.median(np.concatenate(gains)))}
 
 
 def identify(log: Path, robot: BoeBotParams, cfg: RunConfig) -> dict[str, float | str]:
     """`gpibot identify` on one log: its errors against the truth, or why it refused."""
     obs, _ = observations_from_logs([log])
-    used = {"left": (float(obs.left.min()), float(obs.left.max())),
-            "right": (float(obs.right.min()), float(obs.right.max()))}
     try:
         return errors(fit_plant(obs, cfg.controller.wheel_radius_m, cfg.controller.wheelbase_m,
-                                one_way_ok=True), robot, cfg.controller.wheel_radius_m, used)
+                                one_way_ok=True), robot, cfg.controller.wheel_radius_m, True)
     except NotIdentifiableError as exc:
         return {"refused": str(exc)}
 
@@ -143,20 +194,37 @@ def main() -> None:
     ap.add_argument("--json", type=Path)
     ap.add_argument("--logs", type=Path, help="keep the run logs and fragments here")
     ap.add_argument("--rescore", action="store_true",
-                    help="only re-score the logs kept in --logs (identify, roughness), for "
-                         "the robots of --json, and print the tables again")
+                    help="only re-score what --logs kept (refit each calibration recording, "
+                         "identify, roughness), for the robots of --json, and print the "
+                         "tables again")
+    ap.add_argument("--slip", type=float, default=BoeBotParams().slip_std,
+                    help="the hidden robots' slip noise (std of the multiplicative "
+                         "ground-speed noise; the simulator's default)")
+    ap.add_argument("--calibration-only", action="store_true",
+                    help="calibrate each robot and score it; no runs, no identify")
     args = ap.parse_args()
     if args.rescore:
         rows = json.loads(args.json.read_text())
         settle = RunConfig().settle_s
         for r in rows:
-            robot = hidden_robot(np.random.default_rng(args.seed), skip=r["robot"])
+            robot = replace(hidden_robot(np.random.default_rng(args.seed), skip=r["robot"]),
+                            slip_std=r["truth"]["slip_std"])
+            cfg = RunConfig()
+            rec = json.loads((args.logs / f"recording{r['robot']}.json").read_text())
+            obs = Observations.build([tuple(a) for a in rec["acks"]],
+                                     [tuple(p) for p in rec["poses"]], cfg.camera.latency_s)
+            r["calibration"] = errors(fit_plant(obs, cfg.controller.wheel_radius_m,
+                                                cfg.controller.wheelbase_m), robot,
+                                      cfg.controller.wheel_radius_m)
+            if "nominal_run" not in r:
+                continue
             r["identify"] = {name: identify(args.logs / f"{name}{r['robot']}.mcap", robot,
                                             RunConfig())
                              for name in ("nominal", "calibrated")}
             for name in ("nominal", "calibrated"):
-                r[f"{name}_run"].update(roughness(args.logs / f"{name}{r['robot']}.mcap",
-                                                  settle))
+                log = args.logs / f"{name}{r['robot']}.mcap"
+                logged = session_config(read_session(log, topics=set()))
+                r[f"{name}_run"].update(roughness(log, settle, robot, logged.controller))
         args.json.write_text(json.dumps(rows, indent=1))
         print(table(rows))
         return
@@ -168,7 +236,7 @@ def main() -> None:
         tmp = str(args.logs or scratch)
         Path(tmp).mkdir(parents=True, exist_ok=True)
         for k in range(args.robots):
-            robot = hidden_robot(rng)
+            robot = replace(hidden_robot(rng), slip_std=args.slip)
             cfg = replace(base, sim=replace(base.sim, robot=robot, seed=k))
             a = cfg.arena_m
             t0 = time.perf_counter()
@@ -176,23 +244,28 @@ def main() -> None:
                          step_s=args.step_s)
             cal = fit_recording(cfg, rec)
             wall = time.perf_counter() - t0
+            (Path(tmp) / f"recording{k}.json").write_text(json.dumps(
+                {"acks": rec.acks, "poses": rec.poses, "robot_s": rec.robot_s}))
+            row = {"robot": k, "truth": to_dict(robot), "calibration_robot_s": rec.robot_s,
+                   "calibration_wall_s": wall, "calibration": errors(cal, robot, radius)}
+            rows.append(row)
+            if args.calibration_only:
+                print(json.dumps(row), flush=True)
+                continue
             frag = Path(tmp) / f"robot{k}.yaml"
             frag.write_text(yaml.safe_dump(fragment(cal, cfg)))
-            nominal = run(cfg, Path(tmp) / f"nominal{k}.mcap")
+            nominal = run(cfg, Path(tmp) / f"nominal{k}.mcap", robot)
             merged = yaml.safe_load(frag.read_text())
             data = to_dict(cfg)
             data["controller"].update({k2: v for k2, v in merged["controller"].items()
                                        if k2 != "servo"})
             data["controller"]["servo"].update(merged["controller"]["servo"])
             calibrated_cfg = load_run_config(_write(Path(tmp) / f"cfg{k}.yaml", data))
-            calibrated = run(calibrated_cfg, Path(tmp) / f"calibrated{k}.mcap")
+            calibrated = run(calibrated_cfg, Path(tmp) / f"calibrated{k}.mcap", robot)
             identified = {name: identify(Path(tmp) / f"{name}{k}.mcap", robot, cfg)
                           for name in ("nominal", "calibrated")}
-            row = {"robot": k, "truth": to_dict(robot), "calibration_robot_s": rec.robot_s,
-                   "calibration_wall_s": wall, "calibration": errors(cal, robot, radius),
-                   "identify": identified, "nominal_run": nominal,
-                   "calibrated_run": calibrated}
-            rows.append(row)
+            row.update({"identify": identified, "nominal_run": nominal,
+                        "calibrated_run": calibrated})
             print(json.dumps(row), flush=True)
     print(table(rows))
     if args.json:
@@ -214,32 +287,73 @@ def _ident(i: dict) -> str:
 
 def _run(r: dict) -> str:
     lost = f" (lost at {r['diverged_at_s']:.1f} s)" if r["diverged_at_s"] is not None else ""
-    return f"{r['error_mm']:.2f}{lost} | {r['roughness']:.2f} | {r['roughness_rad_s']:.3f}"
+    return (f"{r['error_mm']:.2f}{lost} | {r['table_gain']:.2f} | {r['jitter_rad_s']:.4f} | "
+            f"{r['jitter_true_rad_s']:.4f} | {r['jitter_units']:.2f} | {r['roughness']:.2f}")
 
 
 def table(rows: list[dict]) -> str:
-    """The Markdown tables of docs/calibration.md."""
+    """The Markdown tables of docs/calibration.md, and a summary of the counts."""
     out = ["| robot | true stops L / R | stop error L / R | curve error L / R % | "
-           "lag error L / R % | ratio error % |", "|---|---|---|---|---|---|"]
+           "lag error L / R % | ratio error % | ratio's interval holds the truth | "
+           "intervals holding the truth |", "|---|---|---|---|---|---|---|---|"]
     for r in rows:
         c, t = r["calibration"], r["truth"]
         out.append(f"| {r['robot']} | {t['left']['stop_pulse']:.1f} / "
                    f"{t['right']['stop_pulse']:.1f} | {c['left_stop']:+.2f} / "
                    f"{c['right_stop']:+.2f} | {c['left_curve_pct']:.1f} / "
                    f"{c['right_curve_pct']:.1f} | {c['left_lag_pct']:+.0f} / "
-                   f"{c['right_lag_pct']:+.0f} | {c['ratio_pct']:+.2f} |")
+                   f"{c['right_lag_pct']:+.0f} | {c['ratio_pct']:+.2f} | "
+                   f"{'yes' if c['ratio_covered'] else 'no'} | "
+                   f"{c['covered']:.0f} of {c['intervals']:.0f} |")
+    if any("nominal_run" not in r for r in rows):
+        return "\n".join([*out, "", summary(rows)])
     out += ["", "| robot | nominal-table run: stop error L / R | curve error L / R % | "
-            "inside the pulses used % | calibrated-table run: stop error L / R | curve error "
-            "L / R % | inside the pulses used % |", "|---|---|---|---|---|---|---|"]
+            "inside the supported pulses % | calibrated-table run: stop error L / R | curve "
+            "error L / R % | inside the supported pulses % |", "|---|---|---|---|---|---|---|"]
     for r in rows:
         i = r["identify"]
         out.append(f"| {r['robot']} | {_ident(i['nominal'])} | {_ident(i['calibrated'])} |")
-    out += ["", "| robot | nominal tables: mean error mm | roughness units/frame | rad/s "
-            "per frame | calibrated: mean error mm | roughness units/frame | rad/s per frame |",
-            "|---|---|---|---|---|---|---|"]
+    out += ["", "| robot | nominal tables: mean error mm | table gain | jitter rad/s | "
+            "jitter at the servos rad/s | jitter units | mean change units | calibrated: mean "
+            "error mm | table gain | jitter rad/s | jitter at the servos rad/s | jitter units "
+            "| mean change units |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         out.append(f"| {r['robot']} | {_run(r['nominal_run'])} | {_run(r['calibrated_run'])} |")
+    out += ["", summary(rows)]
     return "\n".join(out)
+
+
+def summary(rows: list[dict]) -> str:
+    """How many robots (wheels) meet each acceptance line, and the intervals' coverage."""
+    cal = [r["calibration"] for r in rows]
+    worst = {"stop": max(abs(c[f"{s}_stop"]) for c in cal for s in ("left", "right")),
+             "curve": max(c[f"{s}_curve_pct"] for c in cal for s in ("left", "right")),
+             "lag": max(abs(c[f"{s}_lag_pct"]) for c in cal for s in ("left", "right"))}
+    n = len(rows)
+    lines = [
+        f"calibration: stops within {worst['stop']:.2f} units, curves within "
+        f"{worst['curve']:.1f} %, lags within {worst['lag']:.0f} %; radius ratio within "
+        f"0.5 % on {sum(abs(c['ratio_pct']) <= 0.5 for c in cal)} of {n} (largest "
+        f"{max(abs(c['ratio_pct']) for c in cal):.2f} %)",
+        f"95 % intervals holding the truth: {sum(c['covered'] for c in cal):.0f} of "
+        f"{sum(c['intervals'] for c in cal):.0f} numbers, the ratio's on "
+        f"{sum(c['ratio_covered'] for c in cal):.0f} of {n}",
+    ]
+    if any("nominal_run" not in r for r in rows):
+        return "\n".join(lines)
+    ids = [i for r in rows for i in r["identify"].values() if "refused" not in i]
+    better = {key: sum(r["calibrated_run"][key] < r["nominal_run"][key] for r in rows)
+              for key in ("error_mm", "jitter_rad_s", "jitter_true_rad_s", "jitter_units")}
+    lines += [
+        f"identify ({len(ids)} logs fitted): stops within "
+        f"{max(abs(i[f'{s}_stop']) for i in ids for s in ('left', 'right')):.2f} units; "
+        f"curves within {max(i[f'{s}_curve_used_pct'] for i in ids for s in ('left', 'right')):.1f}"
+        f" % inside the supported pulses, "
+        f"{max(i[f'{s}_curve_pct'] for i in ids for s in ('left', 'right')):.1f} % over 650..850",
+        "calibrated run lower than nominal: " + ", ".join(
+            f"{key} on {v} of {n}" for key, v in better.items()),
+    ]
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":

@@ -5,10 +5,10 @@ when) and the camera's poses; never the simulator's truth. The residuals compare
 poses with the plant's prediction from a recent measured pose: the track is cut into windows
 of `WINDOW_S`, and every pose is predicted from the first measured pose of its window, so
 errors do not accumulate over the session. The fit is `scipy.optimize.least_squares`
-(bounded trust region); confidence intervals come from its Jacobian (covariance
-``s^2 (J^T J)^-1``, 95 %, normal approximation). Slip noise and tracking errors that are
-correlated over a window make them optimistic; docs/calibration.md compares them with the
-true errors on hidden robots.
+(bounded trust region). Its 95 % confidence intervals treat each window as one independent
+sample (`clustered_covariance`, a delete-one-window jackknife), because slip noise and
+tracking errors are correlated within a window; docs/calibration.md counts how often they
+hold the truth on hidden robots.
 """
 
 from __future__ import annotations
@@ -19,7 +19,15 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import least_squares
 
-from gpibot.calibrate.model import WHEEL_NAMES, Plant, WheelCurve, predict, track
+from gpibot.calibrate.model import (
+    COMMAND_PULSES,
+    WHEEL_NAMES,
+    Plant,
+    WheelCurve,
+    predict,
+    radius_ratio,
+    track,
+)
 from gpibot.errors import GpibotError
 from gpibot.link.commands import one_way_latency_s
 
@@ -189,19 +197,41 @@ class PlantFit:
     poses: int
     commands: int
     duration_s: float
+    supported: dict[str, tuple[int, int]]
+    ratio_half_width: float
     assumed: tuple[str, ...] = ()
     names: tuple[str, ...] = field(default=PARAMETER_NAMES)
 
     @property
     def radius_ratio(self) -> float:
-        """Right over left effective forward top speed (see `gpibot.calibrate.fragment`)."""
-        return self.plant.right.top_forward_rad_s / self.plant.left.top_forward_rad_s
+        """The ground-speed ratio of the wheels (`gpibot.calibrate.model.radius_ratio`)."""
+        return plant_ratio(self.plant)
 
     def interval(self, name: str) -> tuple[float, float]:
         """The 95 % confidence interval of parameter `name`."""
         k = self.names.index(name)
         value = float(self.plant.vector()[k])
         return value - float(self.half_width[k]), value + float(self.half_width[k])
+
+
+def plant_ratio(plant: Plant) -> float:
+    """`radius_ratio` of a plant's two curves over the command range."""
+    return radius_ratio(plant.left.speed(COMMAND_PULSES), plant.right.speed(COMMAND_PULSES))
+
+
+def supported_pulses(obs: Observations, quantile: float = 0.01) -> dict[str, tuple[int, int]]:
+    """Per wheel, the pulse widths (units) the observations support: the range each wheel
+    held for all but `quantile` of the time at either end. Outside it a fitted curve is
+    the model's extrapolation, not a measurement."""
+    held = np.diff(np.append(obs.t_cmd, max(obs.t[-1], obs.t_cmd[-1])))
+    out = {}
+    for name, pulses in (("left", obs.left), ("right", obs.right)):
+        order = np.argsort(pulses, kind="stable")
+        share = np.cumsum(held[order]) / max(float(held.sum()), 1e-12)
+        lo = pulses[order][min(int(np.searchsorted(share, quantile)), share.size - 1)]
+        hi = pulses[order][min(int(np.searchsorted(share, 1 - quantile)), share.size - 1)]
+        out[name] = (int(lo), int(hi))
+    return out
 
 
 def fit_plant(obs: Observations, radius_m: float, wheelbase_m: float,
@@ -276,10 +306,8 @@ def fit_plant(obs: Observations, radius_m: float, wheelbase_m: float,
                 f"not identifiable: {name} ran to its bound {lo if at_low else hi:g}; the "
                 "observations do not determine it (a longer or livelier session will)")
     pos, th = raw(sol.x)
-    dof = max(sol.fun.size - sol.x.size, 1)
-    s2 = float(sol.fun @ sol.fun) / dof
     try:
-        cov = np.linalg.inv(sol.jac.T @ sol.jac) * s2
+        cov = clustered_covariance(sol.jac, sol.fun, residual_windows(w.anchor, soft))
     except np.linalg.LinAlgError:
         raise NotIdentifiableError("not identifiable: the fit's Jacobian is singular; the "
                                    "observations did not excite every parameter") from None
@@ -287,12 +315,54 @@ def fit_plant(obs: Observations, radius_m: float, wheelbase_m: float,
     half[free] = Z95 * np.sqrt(np.maximum(np.diag(cov), 0.0))
     for dst, src in ties:
         half[dst] = half[src]
-    if not np.all(np.isfinite(half)):
+    # The ratio's interval by the delta method, through the tied numbers too.
+    def ratio_of(x: np.ndarray) -> float:
+        return plant_ratio(Plant.from_vector(expand(x), radius_m))
+
+    step = 1e-6 * np.maximum(np.abs(sol.x), 1.0)
+    grad = np.array([(ratio_of(sol.x + e) - ratio_of(sol.x - e)) / (2 * h)
+                     for e, h in zip(np.diag(step), step, strict=True)])
+    ratio_half = Z95 * math.sqrt(max(float(grad @ cov @ grad), 0.0))
+    if not np.all(np.isfinite(half)) or not math.isfinite(ratio_half):
         raise NotIdentifiableError("not identifiable: a confidence interval is not finite")
     return PlantFit(Plant.from_vector(expand(sol.x), radius_m), half,
                     1e3 * float(np.sqrt(np.mean(pos ** 2))),
                     math.degrees(float(np.sqrt(np.mean(th ** 2)))), int(obs.t.size),
-                    int(obs.t_cmd.size), obs.duration_s, tuple(assumed))
+                    int(obs.t_cmd.size), obs.duration_s, supported_pulses(obs), ratio_half,
+                    tuple(assumed))
+
+
+def residual_windows(anchor: np.ndarray, prior_rows: list[int]) -> np.ndarray:
+    """The window each residual of `fit_plant` belongs to, shape (3 M' + P,): x, y and
+    heading of each predicted pose go with its anchor's window; each prior row is its own."""
+    n = int(anchor.max()) + 1 if anchor.size else 0
+    return np.concatenate([anchor, anchor, anchor, n + np.arange(len(prior_rows))])
+
+
+def clustered_covariance(jac: np.ndarray, fun: np.ndarray, cluster: np.ndarray) -> np.ndarray:
+    """Covariance of a least-squares solution whose residuals are correlated within clusters
+    and independent between them: the delete-one-cluster jackknife, each deletion by one
+    Gauss-Newton step from the solution (the "CR3" cluster-robust estimator).
+
+    jac: (N, P) Jacobian and fun: (N,) residuals at the solution; cluster: (N,) integer
+    labels. Slip noise and tracking errors are correlated over a window (every pose of it
+    is predicted from one anchor pose), so ``s^2 (J^T J)^-1``, which treats the N residuals
+    as independent, is several times too narrow; between windows they are nearly
+    independent. The plain cluster sandwich is still too narrow with a few dozen windows
+    and 13 numbers; the jackknife is not (docs/calibration.md measures the coverage).
+    Raises `numpy.linalg.LinAlgError` for a singular Jacobian."""
+    full = jac.T @ jac
+    np.linalg.inv(full)  # a singular Jacobian raises here, whatever the clusters
+    groups = np.unique(cluster, return_inverse=True)[1]
+    shifts = []
+    for g in range(int(groups.max()) + 1):
+        rows = groups == g
+        jg = jac[rows]
+        shifts.append(np.linalg.solve(full - jg.T @ jg, jg.T @ fun[rows]))
+    d = np.array(shifts)
+    d -= d.mean(axis=0)
+    n = d.shape[0]
+    return d.T @ d * (n - 1) / n
 
 
 def wheel(fit: PlantFit, side: str) -> WheelCurve:

@@ -6,10 +6,12 @@ slower wheel cannot reach it, `controller.wheel_speed_limit_rad_s` lowered to wh
 (the controller refuses a limit beyond its tables). `gpibot run
 --config FRAGMENT` loads it as it is (every other key keeps its default).
 
-`radius_ratio` is the right wheel's effective forward top speed over the left's. A camera
-sees ground speed only, so a wheel's radius and its servo's speed scale are one factor to
-it: the ratio is the radius ratio when the two servos are equally fast, and either way it is
-the factor the controller's tables already carry (docs/calibration.md).
+`radius_ratio` is the right wheel's mean ground speed over the left's across the command
+range (`gpibot.calibrate.model.radius_ratio`). A camera sees ground speed only, so a wheel's
+radius and its servo's speed scale are one factor to it: the ratio is the radius ratio when
+the two servos are alike, and either way it is the factor the controller's tables already
+carry (docs/calibration.md). Each wheel's `supported_pulses` is the range its observations
+cover; outside it the tables continue the fitted tanh, whose shape there is the model's.
 """
 
 from __future__ import annotations
@@ -79,19 +81,16 @@ def report(fit: PlantFit, robot_s: float | None = None) -> dict[str, Any]:
                      "top_reverse_rad_s": round(w.top_reverse_rad_s, 4),
                      "softness_units": round(w.softness_units, 2),
                      "lag_s": round(w.lag_s, 4), "pulses": list(pulses),
-                     "speeds_rad_s": list(speeds)}
+                     "speeds_rad_s": list(speeds),
+                     "supported_pulses": list(fit.supported[side])}
         for n in WHEEL_NAMES:
             lo, hi = fit.interval(f"{side}.{n}")
             name = f"{side}.{n}"
             intervals[name] = None if name in fit.assumed else [round(lo, 4), round(hi, 4)]
     lo, hi = fit.interval("wheelbase_m")
     intervals["wheelbase_m"] = [round(lo, 5), round(hi, 5)]
-    k_l = fit.names.index("left.top_forward_rad_s")
-    k_r = fit.names.index("right.top_forward_rad_s")
-    rel = math.hypot(fit.half_width[k_l] / fit.plant.left.top_forward_rad_s,
-                     fit.half_width[k_r] / fit.plant.right.top_forward_rad_s)
-    intervals["radius_ratio"] = [round(fit.radius_ratio * (1 - rel), 5),
-                                 round(fit.radius_ratio * (1 + rel), 5)]
+    intervals["radius_ratio"] = [round(fit.radius_ratio - fit.ratio_half_width, 5),
+                                 round(fit.radius_ratio + fit.ratio_half_width, 5)]
     out.update({
         "firmware_trims": trims(fit),
         "wheelbase_m": round(fit.plant.wheelbase_m, 5),
@@ -124,7 +123,7 @@ def describe(r: dict[str, Any]) -> str:
                      f"{w['top_reverse_rad_s']:.2f} back rad/s, lag {1e3 * w['lag_s']:.0f} ms")
     q = r["quality"]
     lines += [f"robot  wheelbase {1e3 * r['wheelbase_m']:.1f} mm, radius ratio "
-              f"{r['radius_ratio']:.4f} (right/left effective)",
+              f"{r['radius_ratio']:.4f} (right/left ground speed)",
               f"fit    {q['poses']} poses, residuals {q['position_rms_mm']:.2f} mm and "
               f"{q['heading_rms_deg']:.2f} deg rms, {r['duration_s']:.1f} s"]
     if q["assumed"]:

@@ -93,6 +93,21 @@ class Plant:
         return np.concatenate([self.left.vector(), self.right.vector(), [self.wheelbase_m]])
 
 
+COMMAND_PULSES = np.arange(650, 851)
+"""The host's command range (units), over which `radius_ratio` compares the wheels."""
+
+
+def radius_ratio(left_rad_s: np.ndarray, right_rad_s: np.ndarray) -> float:
+    """The right wheel's mean ground speed over the left's across the command range, both
+    ways: each argument a wheel's speeds (effective rad/s) at `COMMAND_PULSES`, shape (201,).
+
+    A camera sees each wheel's radius times its servo's speed, never either alone
+    (docs/calibration.md), so this is the wheel radius ratio of the robot with two identical
+    servos that moves as this one does: how much more ground the right wheel covers than
+    the left for the same commands."""
+    return float(np.mean(np.abs(right_rad_s)) / np.mean(np.abs(left_rad_s)))
+
+
 @dataclass(frozen=True)
 class Track:
     """The predicted motion on a regular grid: times (s), and the cumulative integrals from

@@ -3,8 +3,16 @@
 import numpy as np
 import pytest
 
-from gpibot.calibrate.fit import NotIdentifiableError, Observations, check_identifiable, fit_plant
-from gpibot.calibrate.model import Plant, WheelCurve, predict, track
+from gpibot.calibrate.fit import (
+    NotIdentifiableError,
+    Observations,
+    check_identifiable,
+    clustered_covariance,
+    fit_plant,
+    plant_ratio,
+    supported_pulses,
+)
+from gpibot.calibrate.model import COMMAND_PULSES, Plant, WheelCurve, predict, radius_ratio, track
 from gpibot.calibrate.programme import programme
 
 TRUE = Plant(WheelCurve(1, 745.3, 2.5, 5.4, 5.1, 36.0, 0.045),
@@ -45,6 +53,37 @@ def test_fit_recovers_the_plant_within_its_intervals_and_the_acceptance_bounds()
         assert lo < got.stop_pulse < hi and hi - lo < 1.0
     assert abs(fit.plant.wheelbase_m - TRUE.wheelbase_m) < 0.002
     assert fit.position_rms_mm < 0.6
+    assert abs(fit.radius_ratio - plant_ratio(TRUE)) < fit.ratio_half_width < 0.01
+    # The programme runs every wheel over the whole command range.
+    assert fit.supported == {"left": (650, 850), "right": (650, 850)}
+
+
+def test_radius_ratio_is_the_ratio_of_mean_ground_speeds_over_the_command_range():
+    left = TRUE.left.speed(COMMAND_PULSES)
+    assert radius_ratio(left, 1.02 * left) == pytest.approx(1.02)
+    assert radius_ratio(left, -left[::-1]) == pytest.approx(1.0)
+
+
+def test_window_correlated_errors_widen_the_intervals_as_much_as_they_should():
+    """A mean from 40 windows of 30 samples, each window sharing one offset: the samples
+    are not 1200 independent ones but 40, and the jackknife over windows says so."""
+    rng = np.random.default_rng(3)
+    windows = np.repeat(np.arange(40), 30)
+    spread = []
+    for _ in range(200):
+        fun = rng.standard_normal(40)[windows] + 0.1 * rng.standard_normal(windows.size)
+        fun -= fun.mean()  # residuals at the least-squares mean
+        spread.append(clustered_covariance(np.ones((windows.size, 1)), fun, windows)[0, 0])
+    # The mean of 40 window offsets of variance 1 (plus a little) has variance 1/40.
+    assert np.median(spread) == pytest.approx(1 / 40, rel=0.15)
+
+
+def test_supported_pulses_are_the_range_held_all_but_a_percent_of_the_time():
+    t = np.arange(0, 100.0, 1.0)
+    left = np.where(t < 99, 760.0, 850.0)  # 850 for the last second of 100: not supported
+    poses = np.arange(0, 101.0)
+    obs = Observations(t, left, np.full(t.size, 740.0), poses, poses, poses, poses)
+    assert supported_pulses(obs) == {"left": (760, 760), "right": (740, 740)}
 
 
 def test_one_direction_only_is_refused_with_the_reason():

@@ -34,6 +34,10 @@ def test_identify_recovers_the_stop_pulses_from_a_closed_loop_session(logs):
     # The rose never reverses a wheel: the backward speed and deadband are held, and said.
     assert "left.top_reverse_rad_s" in r["quality"]["assumed"]
     assert r["quality"]["intervals"]["left.deadband_units"] is None
+    # ... and the report says which part of each curve the session measured.
+    for side in ("left", "right"):
+        lo, hi = r[side]["supported_pulses"]
+        assert 700 <= lo < hi <= 800
     assert load_run_config(logs / "plant.yaml").controller.servo.left_lag_s == \
         pytest.approx(r["left"]["lag_s"])
 
