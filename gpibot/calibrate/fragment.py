@@ -126,6 +126,11 @@ def describe(r: dict[str, Any]) -> str:
               f"{r['radius_ratio']:.4f} (right/left ground speed)",
               f"fit    {q['poses']} poses, residuals {q['position_rms_mm']:.2f} mm and "
               f"{q['heading_rms_deg']:.2f} deg rms, {r['duration_s']:.1f} s"]
+    spans = [f"{r[side]['supported_pulses'][0]}..{r[side]['supported_pulses'][1]} ({side})"
+             for side in ("left", "right") if r[side]["supported_pulses"] != [650, 850]]
+    if spans:
+        lines.append(f"data   pulses {', '.join(spans)}; outside them the curves are the "
+                     "model's extrapolation")
     if q["assumed"]:
         lines.append(f"held   {', '.join(q['assumed'])} (not seen: see docs/calibration.md)")
     t = r["firmware_trims"]
