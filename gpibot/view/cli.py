@@ -13,7 +13,7 @@ import click
 
 from gpibot.bench.config import RunConfig
 from gpibot.bench.session import RunResult, run_session
-from gpibot.view.hub import ViewHub
+from gpibot.view.hub import RUN_PUSH_HZ, ViewHub
 from gpibot.view.server import Replay, ViewError, ViewServer, is_loopback, parse_address
 from gpibot.view.snapshot import LoopFrame, Publish
 from gpibot.vision.calibration import FloorCalibration
@@ -44,7 +44,8 @@ def serve_view(address: str | None, public: bool, mode: str, *,
         return
     say = echo or (lambda msg: click.echo(msg, err=True))
     host, port = parse_address(address, public=public)
-    hub = ViewHub(mode, arena_m=arena_m, on_stop=on_stop)
+    hub = ViewHub(mode, arena_m=arena_m, on_stop=on_stop,
+                  push_hz=RUN_PUSH_HZ if mode == "run" else None)
     if size is not None:
         hub.set_scene(floor, size, **scene)
     server = ViewServer(hub, host, port, replay)

@@ -7,8 +7,14 @@
 view thread, the encoder or a browser. A frame the view thread has not taken when the next
 arrives is replaced (counted in `dropped`); nothing queues. The view thread does all the
 converting, projecting and JPEG encoding, and only encodes while a browser is connected.
-Each browser's handler thread waits for a newer version and sends the newest state, so a
+Each browser's handler thread waits for a newer push and sends the newest state, so a
 slow browser misses frames instead of holding anyone up.
+
+Pushes to the browsers are paced (`push_hz`, `RUN_PUSH_HZ` during a run): a browser drawing
+the page on the loop's own cores takes CPU time in proportion to the messages and images it
+is sent, so during a run it gets the newest state and image ten times a second (the plots
+still get every frame's point) and the JPEG is encoded for those pushes only. A push is
+never delayed: the stop, the end of the session, events and the scene go at once.
 """
 
 from __future__ import annotations
@@ -38,20 +44,26 @@ MAX_WIDTH_PX = 640
 GRID_STEP_M = 0.1
 """Spacing of the reprojected floor grid, m."""
 
+RUN_PUSH_HZ = 10.0
+"""Pushes (state and image) to the browsers a second during a run, Hz. The camera setup
+and replay are not paced: no loop shares the cores there."""
+
 
 class ViewHub:
     """The view's state (see the module docstring).
 
     mode: "run", "setup" or "replay" (what the page shows); arena_m: (x_min, x_max, y_min,
     y_max) m, drawn on the floor, or None; on_stop: called (on an HTTP thread) when the
-    page's Stop is pressed; it must only set a flag, as the Ctrl-C handler does.
+    page's Stop is pressed; it must only set a flag, as the Ctrl-C handler does; push_hz:
+    at most this many pushes to the browsers a second (Hz), or None for every frame.
     """
 
     def __init__(self, mode: str, *, arena_m: tuple[float, float, float, float] | None = None,
                  on_stop: Callable[[], None] | None = None, jpeg_quality: int = 75,
-                 max_width_px: int = MAX_WIDTH_PX, clock: Callable[[], float] = time.monotonic
-                 ) -> None:
+                 max_width_px: int = MAX_WIDTH_PX, clock: Callable[[], float] = time.monotonic,
+                 push_hz: float | None = None) -> None:
         self.mode, self.arena_m, self.on_stop = mode, arena_m, on_stop
+        self.push_period_s = 1.0 / push_hz if push_hz else 0.0
         self.jpeg_quality, self.max_width_px, self.clock = jpeg_quality, max_width_px, clock
         self._slot: LoopFrame | ViewFrame | None = None
         self._slot_lock = threading.Lock()
@@ -62,6 +74,8 @@ class ViewHub:
         self._thread: threading.Thread | None = None
         # Read by the handler threads under _cond:
         self.version = 0
+        self.push_version = 0
+        self._last_push = -math.inf
         self.lifecycle = "starting"
         self.published = 0
         self.dropped = 0
@@ -112,8 +126,7 @@ class ViewHub:
         with self._cond:
             self.summary = summary
             self.lifecycle = "stopped"
-            self.version += 1
-            self._cond.notify_all()
+            self._bump(push=True)
 
     def request_stop(self) -> None:
         """The page's Stop: the same flag as Ctrl-C (`on_stop`)."""
@@ -121,8 +134,7 @@ class ViewHub:
             self.stop_requested = True
             if self.stop_requested_at is None:
                 self.stop_requested_at = self.clock()
-            self.version += 1
-            self._cond.notify_all()
+            self._bump(push=True)
         if self.on_stop is not None:
             self.on_stop()
 
@@ -182,8 +194,7 @@ class ViewHub:
             self._held = item
             if self.lifecycle == "starting" and item.step is not None:
                 self.lifecycle = "running"
-            self.version += 1
-            self._cond.notify_all()
+            self._bump(push=False)
 
     def set_scene(self, floor: FloorCalibration | None, size: tuple[int, int],
                   **extra: Any) -> None:
@@ -195,23 +206,25 @@ class ViewHub:
         with self._cond:
             self.scene = scene
             self.scene_version += 1
-            self.version += 1
-            self._cond.notify_all()
+            self._bump(push=True)
 
     def _set_floor(self, floor: FloorCalibration, image: np.ndarray | None) -> None:
         if floor is not self._floor and image is not None:
             self.set_scene(floor, (image.shape[1], image.shape[0]))
 
     def _update(self, vf: ViewFrame | None, messages: list[str]) -> None:
+        now = self.clock()
+        starts = self.lifecycle == "starting" and vf is not None and vf.driving
+        push = bool(messages) or starts or now - self._last_push >= self.push_period_s
         jpeg = None
-        if vf is not None and vf.image is not None and self.clients > 0:
+        if push and vf is not None and vf.image is not None and self.clients > 0:
             jpeg = self.encode(vf.image)
         point = vf.point() if vf is not None and vf.driving else None
         with self._cond:
             self.events.extend(messages)
             if vf is not None:
                 self.latest, self._held = vf, None
-                if self.lifecycle == "starting" and vf.driving:
+                if starts:
                     self.lifecycle = "running"
             if point is not None:
                 self._seq += 1
@@ -221,8 +234,16 @@ class ViewHub:
             if jpeg is not None and vf is not None:
                 self.jpeg, self.jpeg_frame = jpeg, vf.frame
                 self.jpeg_version += 1
-            self.version += 1
-            self._cond.notify_all()
+            if push:
+                self._last_push = now
+            self._bump(push)
+
+    def _bump(self, push: bool) -> None:
+        """A new state (under _cond); with `push`, one the browsers are sent now."""
+        self.version += 1
+        if push:
+            self.push_version += 1
+        self._cond.notify_all()
 
     def encode(self, image: np.ndarray) -> bytes | None:
         """`image` as JPEG bytes, at most `max_width_px` wide."""
@@ -250,12 +271,16 @@ class ViewHub:
                     "frames_dropped_by_view": self.dropped, "events": list(self.events),
                     "summary": self.summary, "version": self.version}
 
-    def wait(self, version: int, timeout_s: float) -> int:
-        """Wait up to `timeout_s` (s) for a version newer than `version`; the newest."""
+    def wait(self, version: int, timeout_s: float, *, push: bool = False) -> int:
+        """Wait up to `timeout_s` (s) for a version newer than `version`; the newest. With
+        `push`, versions are those of the pushes to the browsers (paced by `push_hz`)."""
+        def newest() -> int:
+            return self.push_version if push else self.version
+
         with self._cond:
-            if self.version <= version and not self._closed:
-                self._cond.wait(timeout_s)
-            return self.version
+            if newest() <= version and not self._closed:
+                self._cond.wait_for(lambda: newest() > version or self._closed, timeout_s)
+            return newest()
 
     def message(self, since_point: int, since_jpeg: int, since_scene: int
                 ) -> tuple[dict[str, Any], int, int, int]:
@@ -291,7 +316,7 @@ class ViewHub:
             self._cond.notify_all()
 
     def delivered(self, client: int, version: int) -> None:
-        """`client` has been sent everything up to `version`."""
+        """`client` has been sent everything up to push `version`."""
         with self._cond:
             self._delivered[client] = version
             self._cond.notify_all()
@@ -301,7 +326,7 @@ class ViewHub:
         (so that the page shows how the session ended)."""
         deadline = self.clock() + timeout_s
         with self._cond:
-            while any(v < self.version for v in self._delivered.values()):
+            while any(v < self.push_version for v in self._delivered.values()):
                 left = deadline - self.clock()
                 if left <= 0:
                     return

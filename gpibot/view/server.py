@@ -291,7 +291,7 @@ class _Handler(BaseHTTPRequestHandler):
         try:
             version, marks = -1, (0, 0, 0)
             while not self.server.closing:
-                newest = hub.wait(version, 1.0)
+                newest = hub.wait(version, 1.0, push=True)
                 if newest == version:
                     self.wfile.write(b": idle\n\n")  # finds a browser that went away
                     self.wfile.flush()

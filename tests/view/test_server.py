@@ -289,3 +289,27 @@ def test_a_stalled_browser_never_holds_up_the_producer(
     assert hub.published == 300 and hub.dropped > 0
     assert hub.latest is not None and hub.latest.frame == 299
     stalled.close()
+
+
+def test_pushes_are_paced_and_the_jpeg_is_encoded_for_them_only(image: np.ndarray) -> None:
+    """At 10 pushes a second and frames 35 ms apart, one frame in three is pushed (and
+    encoded); every frame's point is kept for the plots; Stop is pushed at once."""
+    now = [0.0]
+    hub = _SpyHub("run", push_hz=10.0, clock=lambda: now[0])
+    hub.start()
+    try:
+        hub.open_client()
+        pushes = []
+        for k in range(30):
+            hub.publish(_frame(k, image))
+            _wait_frame(hub, k)
+            pushes.append(hub.push_version)
+            now[0] += 0.035
+        # Frames 0 (which starts the run), 3, 6, ..., 27.
+        assert pushes[-1] - pushes[0] == 9 and hub.jpeg_version == 10
+        assert len(hub.points) == 30
+        before = hub.push_version
+        hub.request_stop()
+        assert hub.wait(before, 1.0, push=True) == before + 1
+    finally:
+        hub.close()

@@ -3,14 +3,15 @@
 "use strict";
 
 const WINDOW_S = 30;            // plots and paths: the last 30 s
-const PLOT_PERIOD_MS = 100;     // plots and figures redrawn at most 10 times a second: the
+const PLOT_PERIOD_MS = 200;     // plots and figures redrawn at most 5 times a second: the
                                 // browser shares the cores with the loop
 const COLORS = { reference: "#2ca02c", estimate: "#ff7f0e", measured: "#1f77b4",
                  truth: "#999999", left: "#1f77b4", right: "#d62728" };
 
 const view = {
   scene: null, points: [], overlay: null, state: null, image: null, imageFrame: -1,
-  now: null, replay: null, playing: false, dirty: true,
+  now: null, replay: null, playing: false, dirty: true, plotsDirty: true, stateDirty: true,
+  fresh: true,
 };
 window.gpibotView = view;        // for the browser tests
 
@@ -21,24 +22,56 @@ const $ = (id) => document.getElementById(id);
 function onMessage(msg) {
   if (msg.scene) setScene(msg.scene);
   if (msg.points && msg.points.length && !view.replay) {
+    // A new connection (after the tab was hidden) is sent the whole 30 s again.
+    if (view.fresh) view.points = [];
     for (const p of msg.points) view.points.push(p);
     const last = view.points[view.points.length - 1].t;
     let cut = 0;
     while (cut < view.points.length && last - view.points[cut].t > WINDOW_S) cut++;
     if (cut) view.points.splice(0, cut);
+    view.plotsDirty = true;
   }
-  if (msg.overlay !== undefined) view.overlay = msg.overlay;
-  if (msg.jpeg) {
-    const img = new Image();
-    img.onload = () => { view.image = img; view.imageFrame = msg.jpeg_frame; view.dirty = true; };
-    img.src = "data:image/jpeg;base64," + msg.jpeg;
-  }
+  view.fresh = false;
+  // The overlay is drawn with the image it belongs to: the canvas changes only when a new
+  // image has been decoded (or, with no image, with the plots).
+  if (msg.jpeg) showJpeg(Promise.resolve(base64Blob(msg.jpeg)), msg.jpeg_frame, msg.overlay);
   if (msg.state) {
     view.state = msg.state;
     if (!view.replay && msg.state.t !== null) view.now = msg.state.t;
     view.stateDirty = true;
   }
-  view.dirty = true;
+  schedule();
+}
+
+function base64Blob(text) {
+  let bytes;
+  if (Uint8Array.fromBase64) bytes = Uint8Array.fromBase64(text);
+  else {
+    const bin = atob(text);
+    bytes = new Uint8Array(bin.length);
+    for (let i = 0; i < bin.length; i++) bytes[i] = bin.charCodeAt(i);
+  }
+  return new Blob([bytes], { type: "image/jpeg" });
+}
+
+// One JPEG is decoded at a time, off the page's main thread (createImageBitmap); one that
+// arrives meanwhile waits in a single slot, replaced by any newer one.
+let decoding = false, waiting = null;
+
+async function showJpeg(blob, frame, overlay) {
+  if (decoding) { waiting = [blob, frame, overlay]; return; }
+  decoding = true;
+  try {
+    const bitmap = await createImageBitmap(await blob);
+    if (view.image) view.image.close();
+    view.image = bitmap; view.imageFrame = frame; view.overlay = overlay; view.dirty = true;
+    schedule();
+  } catch (e) {
+    // a frame that does not decode is skipped; the next one replaces it
+  } finally {
+    decoding = false;
+    if (waiting) { const next = waiting; waiting = null; showJpeg(...next); }
+  }
 }
 
 function setScene(scene) {
@@ -58,7 +91,8 @@ async function loadTimeline() {
   slider.min = tl.t0; slider.max = tl.t1; slider.step = 1 / 30; slider.value = tl.t0;
   view.now = tl.t0;
   $("replay").hidden = false;
-  view.dirty = true;
+  view.dirty = view.plotsDirty = view.stateDirty = true;
+  schedule();
 }
 
 // ---- status -------------------------------------------------------------------------
@@ -72,8 +106,8 @@ function fmt(v, digits = 1, unit = "") {
 function showState(s) {
   const pill = $("state");
   const label = s.mode === "run" ? s.state : s.mode;
-  pill.textContent = s.stop_requested && s.state !== "stopped" ? "stopping" : label;
-  pill.className = "pill " + label;
+  setText(pill, s.stop_requested && s.state !== "stopped" ? "stopping" : label);
+  if (pill.className !== "pill " + label) pill.className = "pill " + label;
   if (s.state === "stopped") $("stop").disabled = true;
   const rows = [["frame", fmt(s.frame, 0)], ["time", fmt(s.t, 2, "s")]];
   if (s.mode !== "setup") {
@@ -97,24 +131,40 @@ function showState(s) {
     if (key in s) rows.push([label, fmt(s[key], digits, unit)]);
   }
   rows.push(["view: frames dropped", s.frames_dropped_by_view + " of " + s.frames_published]);
-  const table = $("figures");
-  table.replaceChildren(...rows.map(([k, v, bad]) => {
-    const tr = document.createElement("tr");
-    const a = document.createElement("td"); a.textContent = k;
-    const b = document.createElement("td"); b.textContent = v; if (bad) b.className = "bad";
-    tr.append(a, b);
-    return tr;
-  }));
-  const events = $("events");
-  events.replaceChildren(...(s.events || []).map((e) => {
-    const li = document.createElement("li"); li.textContent = e; return li;
-  }));
-  events.scrollTop = events.scrollHeight;
-  if (s.summary) {
+  setRows($("figures"), rows);
+  const events = $("events"), list = s.events || [];
+  if (list.join("\n") !== shown.events) {
+    shown.events = list.join("\n");
+    events.replaceChildren(...list.map((e) => {
+      const li = document.createElement("li"); li.textContent = e; return li;
+    }));
+    events.scrollTop = events.scrollHeight;
+  }
+  if (s.summary && !shown.summary) {
+    shown.summary = true;
     $("summary-title").hidden = false; $("summary").hidden = false;
     $("summary").textContent = JSON.stringify(s.summary, null, 1);
   }
-  $("clock").textContent = s.t !== null ? "t " + s.t.toFixed(1) + " s" : "";
+  setText($("clock"), s.t !== null ? "t " + s.t.toFixed(1) + " s" : "");
+}
+
+// The figures change a few cells at a time: only those are written, so the page is laid
+// out again only where text changed.
+const shown = { events: null, summary: false };
+
+function setText(element, text) {
+  if (element.textContent !== text) element.textContent = text;
+}
+
+function setRows(table, rows) {
+  while (table.rows.length > rows.length) table.deleteRow(-1);
+  while (table.rows.length < rows.length) { const tr = table.insertRow(); tr.insertCell(); tr.insertCell(); }
+  rows.forEach(([k, v, bad], i) => {
+    const [a, b] = table.rows[i].cells;
+    setText(a, k); setText(b, String(v));
+    const cls = bad ? "bad" : "";
+    if (b.className !== cls) b.className = cls;
+  });
 }
 
 function replayState() {
@@ -263,53 +313,63 @@ function drawPlots() {
 
 // ---- replay -------------------------------------------------------------------------
 
-let pending = false, lastTick = null, lastPlot = -Infinity;
+let lastTick = null, lastPlot = -Infinity, frameRequested = false, plotTimer = null;
 
 function replayFrame() {
   const tl = view.replay;
   if (!tl || !tl.video) return;
   const pts = visiblePoints();
   const p = pts[pts.length - 1];
-  if (!p || p.frame === view.imageFrame) return;
-  if (pending) return;
-  pending = true;
-  const img = new Image(), frame = p.frame;
-  img.onload = () => { view.image = img; view.imageFrame = frame; pending = false; view.dirty = true; };
-  img.onerror = () => { pending = false; };
-  img.src = "/api/frame.jpg?frame=" + frame;
+  if (!p || p.frame === view.imageFrame || decoding) return;
+  showJpeg(fetch("/api/frame.jpg?frame=" + p.frame).then((r) => r.blob()), p.frame, null);
+}
+
+// Nothing is drawn unless something changed: each change asks for one animation frame
+// (coalescing all messages since the last), and the plots and figures wait for their period.
+function schedule() {
+  if (!frameRequested && !document.hidden) { frameRequested = true; requestAnimationFrame(tick); }
 }
 
 function tick(ts) {
+  frameRequested = false;
   if (view.replay && view.playing) {
     if (lastTick !== null) {
       view.now = Math.min(view.replay.t1, view.now + (ts - lastTick) / 1000);
       $("slider").value = view.now;
       if (view.now >= view.replay.t1) togglePlay(false);
-      view.dirty = true;
     }
     lastTick = ts;
+    view.plotsDirty = view.stateDirty = true;
+    schedule();
   }
   if (view.replay) {
     replayFrame();
     $("replay-time").textContent = (view.now - view.replay.t0).toFixed(2) + " / " +
       (view.replay.t1 - view.replay.t0).toFixed(1) + " s";
   }
-  if (view.dirty) { view.dirty = false; drawImage(); }
-  if (ts - lastPlot >= PLOT_PERIOD_MS || (view.state && view.state.state === "stopped")) {
-    lastPlot = ts;
-    drawPlots();
-    if (view.state && (view.stateDirty || view.replay)) {
-      view.stateDirty = false;
-      showState(view.replay ? replayState() : view.state);
-    }
+  const slow = view.plotsDirty || view.stateDirty || (view.dirty && !view.image);
+  if (view.dirty && view.image) { view.dirty = false; drawImage(); }
+  if (!slow) return;
+  const wait = PLOT_PERIOD_MS - (ts - lastPlot);
+  const final = view.state && view.state.state === "stopped";
+  if (wait > 0 && !final) {
+    if (plotTimer === null) plotTimer = setTimeout(() => { plotTimer = null; schedule(); }, wait);
+    return;
   }
-  requestAnimationFrame(tick);
+  lastPlot = ts;
+  if (!view.image) { view.dirty = false; drawImage(); }
+  if (view.plotsDirty) { view.plotsDirty = false; drawPlots(); }
+  if (view.state && view.stateDirty) {
+    view.stateDirty = false;
+    showState(view.replay ? replayState() : view.state);
+  }
 }
 
 function togglePlay(on) {
   view.playing = on;
   lastTick = null;
   $("play").textContent = on ? "Pause" : "Play";
+  schedule();
 }
 
 // ---- wiring -------------------------------------------------------------------------
@@ -318,14 +378,33 @@ $("stop").addEventListener("click", async () => {
   $("stop").disabled = true;
   await fetch("/api/stop", { method: "POST" });
 });
-$("slider").addEventListener("input", (e) => { view.now = Number(e.target.value); view.dirty = true; });
+$("slider").addEventListener("input", (e) => {
+  view.now = Number(e.target.value);
+  view.dirty = view.plotsDirty = view.stateDirty = true;
+  schedule();
+});
 $("play").addEventListener("click", () => togglePlay(!view.playing));
 
-const events = new EventSource("/api/events");
-events.onmessage = (e) => onMessage(JSON.parse(e.data));
-events.onerror = () => {
-  if (!view.state || view.state.state !== "stopped") {
-    $("state").textContent = "disconnected"; $("state").className = "pill";
+// A hidden tab draws nothing and closes its stream, so the server stops encoding for it.
+let events = null;
+
+function connect() {
+  view.fresh = true;
+  events = new EventSource("/api/events");
+  events.onmessage = (e) => onMessage(JSON.parse(e.data));
+  events.onerror = () => {
+    if (!view.state || view.state.state !== "stopped") {
+      $("state").textContent = "disconnected"; $("state").className = "pill";
+    }
+  };
+}
+
+document.addEventListener("visibilitychange", () => {
+  if (document.hidden && events) { events.close(); events = null; }
+  else if (!document.hidden) {
+    if (!events && !(view.state && view.state.state === "stopped")) connect();
+    view.dirty = view.plotsDirty = view.stateDirty = true;
+    schedule();
   }
-};
-requestAnimationFrame(tick);
+});
+if (!document.hidden) connect();
