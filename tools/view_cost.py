@@ -7,9 +7,11 @@ and selenium) or a reader of the push channel in this process (`--client sse`, t
 case for the interpreter lock, since it decodes every message here). Each session's host
 time per frame (frame available -> command handed to the link, the summary's host_ms) is
 reduced to p50 and p99, and the medians over the sessions of each kind are compared. The
-publish call itself, made after the command is sent, is timed as well.
+publish call itself, made after the command is sent, is timed as well. With the browser,
+the CPU time its processes took (renderer, GPU process, the rest) is reported beside them,
+in CPU seconds per minute: the robust figure on a shared machine, where p99 is noisy.
 
-    python tools/view_cost.py --pairs 3 --duration 15 --client browser
+    python tools/view_cost.py --pairs 3 --duration 30 --blocks 3 --client browser
 """
 
 from __future__ import annotations
@@ -20,12 +22,15 @@ import os
 import shutil
 import statistics
 import threading
+import time
 import urllib.request
 from collections.abc import Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import psutil  # type: ignore[import-untyped]
 from threadpoolctl import threadpool_limits
 
 from gpibot.bench.cli import prompt_thread_switches
@@ -44,8 +49,49 @@ def _sse_reader(url: str, stop: threading.Event) -> None:
                 json.loads(line[6:])
 
 
+class BrowserCpu:
+    """CPU time of a browser's processes (the children of its driver), by process type."""
+
+    def __init__(self, driver_pid: int) -> None:
+        self.driver = psutil.Process(driver_pid)
+
+    def sample(self) -> dict[int, tuple[str, float]]:
+        """pid -> (type, user + system CPU s so far) for every browser process now."""
+        out = {}
+        for p in self.driver.children(recursive=True):
+            try:
+                kind = next((a.split("=", 1)[1] for a in p.cmdline() if a.startswith("--type=")),
+                            "browser")
+                t = p.cpu_times()
+            except psutil.Error:  # it ended meanwhile
+                continue
+            out[p.pid] = (kind, t.user + t.system)
+        return out
+
+    @staticmethod
+    def used(before: dict[int, tuple[str, float]], after: dict[int, tuple[str, float]]
+             ) -> dict[str, float]:
+        """CPU s by type between two samples (a process gone by `after` is not counted)."""
+        used: dict[str, float] = {}
+        for pid, (kind, s) in after.items():
+            used[kind] = used.get(kind, 0.0) + s - before.get(pid, (kind, 0.0))[1]
+        return used
+
+
+@dataclass
+class Browser:
+    """A selenium driver and the CPU meter of its browser's processes."""
+
+    driver: Any
+    cpu: BrowserCpu
+
+    def get(self, url: str) -> None:
+        """Load `url` and wait for it, as selenium does."""
+        self.driver.get(url)
+
+
 @contextmanager
-def _browser() -> Iterator[Any]:
+def _browser() -> Iterator[Browser]:
     from selenium import webdriver
     from selenium.webdriver.chrome.service import Service
 
@@ -56,7 +102,7 @@ def _browser() -> Iterator[Any]:
     chrome = webdriver.Chrome(options=options,
                               service=Service(shutil.which("chromedriver") or "chromedriver"))
     try:
-        yield chrome
+        yield Browser(chrome, BrowserCpu(chrome.service.process.pid))
     finally:
         chrome.quit()
 
@@ -80,6 +126,7 @@ def one_session(settings: tuple[str, ...], viewed: bool, client: str,
 
     if viewed:
         threading.Thread(target=watch, daemon=True).start()
+    before, t0 = (browser.cpu.sample(), time.monotonic()) if client == "browser" else ({}, 0.0)
     result = run_viewed(cfg, "127.0.0.1:0" if viewed else None, False, stop=threading.Event(),
                         say=lambda msg: None, echo=urls.append,
                         timing=(lambda lf, s: publish_s.append(s)) if viewed else None)
@@ -91,6 +138,9 @@ def one_session(settings: tuple[str, ...], viewed: bool, client: str,
            "host_p99_ms": host["p99"]}
     if publish_s:
         out.update(_percentiles_us("publish", publish_s))
+    if client == "browser":
+        out["browser_cpu_s_per_min"] = _per_minute(
+            BrowserCpu.used(before, browser.cpu.sample()), time.monotonic() - t0)
     return out
 
 
@@ -105,6 +155,20 @@ def blocks_session(settings: tuple[str, ...], block_s: float, client: str,
     phase = ["switching"]
     host: dict[str, list[float]] = {"watched": [], "unwatched": []}
     publish: dict[str, list[float]] = {"watched": [], "unwatched": []}
+    cpu: dict[str, dict[str, float]] = {"watched": {}, "unwatched": {}}
+    counted_s = {"watched": 0.0, "unwatched": 0.0}
+
+    def block(kind: str) -> bool:
+        """Count `kind` for `block_s` (and the browser's CPU meanwhile); True when done."""
+        phase[0] = kind
+        if client != "browser":
+            return done.wait(block_s)
+        before, t0 = browser.cpu.sample(), time.monotonic()
+        finished = done.wait(block_s)
+        for k, v in BrowserCpu.used(before, browser.cpu.sample()).items():
+            cpu[kind][k] = cpu[kind].get(k, 0.0) + v
+        counted_s[kind] += time.monotonic() - t0
+        return finished
 
     def watch() -> None:
         url = _wait_url(urls, done)
@@ -120,10 +184,7 @@ def blocks_session(settings: tuple[str, ...], block_s: float, client: str,
             elif client == "browser":
                 browser.get("about:blank")
             watched = not watched
-            if done.wait(GUARD_S):
-                return
-            phase[0] = "watched" if watched else "unwatched"
-            if done.wait(block_s):
+            if done.wait(GUARD_S) or block("watched" if watched else "unwatched"):
                 return
             stop_reader.set()
 
@@ -144,7 +205,15 @@ def blocks_session(settings: tuple[str, ...], block_s: float, client: str,
         out[kind] = {"frames": len(ms), "host_p50_ms": float(np.percentile(ms, 50)),
                      "host_p99_ms": float(np.percentile(ms, 99)),
                      **_percentiles_us("publish", publish[kind])}
+        if client == "browser":
+            out[kind]["browser_cpu_s_per_min"] = _per_minute(cpu[kind], counted_s[kind])
     return out
+
+
+def _per_minute(cpu_s: dict[str, float], seconds: float) -> dict[str, float]:
+    """CPU s by process type over `seconds` of wall time -> CPU s per minute, with a total."""
+    rate = {k: v * 60.0 / seconds for k, v in sorted(cpu_s.items()) if v > 0}
+    return {**rate, "total": sum(rate.values())}
 
 
 GUARD_S = 0.5
@@ -204,9 +273,12 @@ def summarise(runs: list[dict[str, Any]], client: str) -> dict[str, Any]:
     def med(viewed: bool, key: str) -> float:
         return statistics.median(r[key] for r in runs if r["viewed"] == viewed and key in r)
 
-    off = {k: med(False, k) for k in ("host_p50_ms", "host_p99_ms")}
-    on = {k: med(True, k) for k in ("host_p50_ms", "host_p99_ms", "publish_p50_us",
-                                     "publish_p99_us")}
+    off: dict[str, Any] = {k: med(False, k) for k in ("host_p50_ms", "host_p99_ms")}
+    on: dict[str, Any] = {k: med(True, k) for k in ("host_p50_ms", "host_p99_ms",
+                                                    "publish_p50_us", "publish_p99_us")}
+    if client == "browser":
+        off["browser_cpu_s_per_min"] = _median_cpu([r for r in runs if not r["viewed"]])
+        on["browser_cpu_s_per_min"] = _median_cpu([r for r in runs if r["viewed"]])
     return {"client": client, "sessions_each": len(runs) // 2, "without_view": off,
             "with_view": on, "p50_diff_ms": on["host_p50_ms"] - off["host_p50_ms"],
             "p99_diff_ms": on["host_p99_ms"] - off["host_p99_ms"],
@@ -224,6 +296,7 @@ def table(r: dict[str, Any]) -> str:
         f"with view        {on['host_p50_ms']:6.3f}   {on['host_p99_ms']:6.3f}",
         f"difference       {r['p50_diff_ms']:+6.3f}   {r['p99_diff_ms']:+6.3f}",
         f"publish call     p50 {on['publish_p50_us']:.1f} us, p99 {on['publish_p99_us']:.1f} us",
+        *_cpu_lines(off, on, "without view", "with view"),
         f"load average     {' '.join(f'{v:.2f}' for v in r['load_average'])}"])
 
 
@@ -236,6 +309,9 @@ def summarise_blocks(runs: list[dict[str, Any]], client: str, block_s: float
     keys = ("host_p50_ms", "host_p99_ms", "publish_p50_us", "publish_p99_us")
     out: dict[str, Any] = {kind: {k: med(kind, k) for k in keys}
                            for kind in ("unwatched", "watched")}
+    if client == "browser":
+        for kind in ("unwatched", "watched"):
+            out[kind]["browser_cpu_s_per_min"] = _median_cpu([r[kind] for r in runs])
     out.update(client=client, sessions=len(runs), block_s=block_s,
                frames={kind: sum(r[kind]["frames"] for r in runs)
                        for kind in ("unwatched", "watched")},
@@ -257,7 +333,25 @@ def table_blocks(r: dict[str, Any]) -> str:
         f"watched          {w['host_p50_ms']:6.3f}   {w['host_p99_ms']:6.3f}   "
         f"{w['publish_p50_us']:14.1f}   {w['publish_p99_us']:6.1f}   {r['frames']['watched']}",
         f"difference       {r['p50_diff_ms']:+6.3f}   {r['p99_diff_ms']:+6.3f}",
+        *_cpu_lines(u, w, "not watched", "watched"),
         f"load average     {' '.join(f'{v:.2f}' for v in r['load_average'])}"])
+
+
+def _median_cpu(parts: list[dict[str, Any]]) -> dict[str, float]:
+    """The median over sessions of each process type's CPU s per minute."""
+    kinds = sorted({k for p in parts for k in p["browser_cpu_s_per_min"]})
+    return {k: statistics.median(p["browser_cpu_s_per_min"].get(k, 0.0) for p in parts)
+            for k in kinds}
+
+
+def _cpu_lines(a: dict[str, Any], b: dict[str, Any], a_name: str, b_name: str) -> list[str]:
+    """The browser's CPU by process type, two kinds of block side by side (none for sse)."""
+    if "browser_cpu_s_per_min" not in a:
+        return []
+    ca, cb = a["browser_cpu_s_per_min"], b["browser_cpu_s_per_min"]
+    kinds = [k for k in sorted(set(ca) | set(cb)) if k != "total"] + ["total"]
+    return [f"browser CPU, s per minute ({a_name} / {b_name}):",
+            *(f"  {k:<22} {ca.get(k, 0.0):6.2f} / {cb.get(k, 0.0):6.2f}" for k in kinds)]
 
 
 if __name__ == "__main__":

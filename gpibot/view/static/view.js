@@ -3,6 +3,7 @@
 "use strict";
 
 const WINDOW_S = 30;            // plots and paths: the last 30 s
+const IMAGE_CSS_PX = 704;       // the image's width on the page (view.css), px
 const PLOT_PERIOD_MS = 200;     // plots and figures redrawn at most 5 times a second: the
                                 // browser shares the cores with the loop
 const COLORS = { reference: "#2ca02c", estimate: "#ff7f0e", measured: "#1f77b4",
@@ -22,7 +23,7 @@ const $ = (id) => document.getElementById(id);
 function onMessage(msg) {
   if (msg.scene) setScene(msg.scene);
   if (msg.points && msg.points.length && !view.replay) {
-    // A new connection (after the tab was hidden) is sent the whole 30 s again.
+    // A new connection (after an error, or the tab was hidden) is sent the whole 30 s again.
     if (view.fresh) view.points = [];
     for (const p of msg.points) view.points.push(p);
     const last = view.points[view.points.length - 1].t;
@@ -189,14 +190,17 @@ function drawImage() {
   const pts = visiblePoints();
   const hasImage = view.image && scene && scene.size;
   if (hasImage) {
-    const [w, h] = scene.size;
-    const k = Math.max(1, Math.min(2, Math.ceil(704 / w)));
-    if (canvas.width !== w * k || canvas.height !== h * k) { canvas.width = w * k; canvas.height = h * k; }
+    // The canvas has the JPEG's own pixels (at most 640 wide) and the page scales it to
+    // IMAGE_CSS_PX: the browser draws and composites no more pixels than it was sent.
+    const img = view.image;
+    if (canvas.width !== img.width || canvas.height !== img.height) {
+      canvas.width = img.width; canvas.height = img.height;
+    }
+    const k = img.width / scene.size[0];           // canvas px per camera px
     ctx.setTransform(1, 0, 0, 1, 0, 0);
-    ctx.drawImage(view.image, 0, 0, canvas.width, canvas.height);
+    ctx.drawImage(img, 0, 0);
     ctx.setTransform(k, 0, 0, k, 0, 0);
-    ctx.lineWidth = 1 / k;
-    drawPixelOverlays(ctx, scene, pts, k);
+    drawPixelOverlays(ctx, scene, pts, img.width / IMAGE_CSS_PX / k);
     canvas.dataset.frame = view.imageFrame;
   } else {
     drawFloorMap(ctx, canvas, scene, pts);
@@ -215,21 +219,22 @@ function polyline(ctx, pts, color, width) {
   ctx.stroke();
 }
 
-function drawPixelOverlays(ctx, scene, pts, k) {
-  for (const line of scene.grid || []) polyline(ctx, line, "rgba(102,204,255,0.45)", 0.7 / k * 2);
-  polyline(ctx, scene.arena || [], "rgba(102,204,255,0.95)", 2 / k);
+function drawPixelOverlays(ctx, scene, pts, px) {
+  // Drawn in camera px; `px` camera px make one px on the screen (widths are screen px).
+  for (const line of scene.grid || []) polyline(ctx, line, "rgba(102,204,255,0.45)", 1.4 * px);
+  polyline(ctx, scene.arena || [], "rgba(102,204,255,0.95)", 2 * px);
   for (const name of ["truth", "reference", "estimate", "measured"]) {
-    polyline(ctx, pts.map((p) => p[name + "_px"]), COLORS[name], 2 / k);
+    polyline(ctx, pts.map((p) => p[name + "_px"]), COLORS[name], 2 * px);
   }
   const o = view.replay ? null : view.overlay;
   if (o && o.window) {
     const [u0, v0, u1, v1] = o.window;
-    ctx.strokeStyle = "#e0e000"; ctx.lineWidth = 1.5 / k; ctx.setLineDash([4 / k, 3 / k]);
+    ctx.strokeStyle = "#e0e000"; ctx.lineWidth = 1.5 * px; ctx.setLineDash([4 * px, 3 * px]);
     ctx.strokeRect(u0, v0, u1 - u0, v1 - v0); ctx.setLineDash([]);
   }
   if (o && o.marker) {
     const [u, v] = o.marker;
-    ctx.strokeStyle = "#ff00ff"; ctx.lineWidth = 2 / k;
+    ctx.strokeStyle = "#ff00ff"; ctx.lineWidth = 2 * px;
     ctx.beginPath(); ctx.arc(u, v, 6, 0, 2 * Math.PI); ctx.stroke();
     if (o.heading) { ctx.beginPath(); ctx.moveTo(u, v); ctx.lineTo(o.heading[0], o.heading[1]); ctx.stroke(); }
   }
@@ -288,7 +293,7 @@ function plot(id, pts, series, minSpan) {
   ctx.fillText(hi.toPrecision(3), 2, T + 9); ctx.fillText(lo.toPrecision(3), 2, H - B);
   ctx.fillText("-30 s", L, H - 4); ctx.fillText("now", W - R - 20, H - 4);
   for (const s of series) {
-    ctx.strokeStyle = s.color; ctx.lineWidth = 1.5; ctx.beginPath();
+    ctx.strokeStyle = s.color; ctx.lineWidth = 1; ctx.beginPath();   // hairlines: cheapest
     let pen = false;
     for (const p of pts) {
       const v = s.get(p);
@@ -389,8 +394,8 @@ $("play").addEventListener("click", () => togglePlay(!view.playing));
 let events = null;
 
 function connect() {
-  view.fresh = true;
   events = new EventSource("/api/events");
+  events.onopen = () => { view.fresh = true; };   // on every (re)connection
   events.onmessage = (e) => onMessage(JSON.parse(e.data));
   events.onerror = () => {
     if (!view.state || view.state.state !== "stopped") {
