@@ -207,6 +207,10 @@ def blocks_session(settings: tuple[str, ...], block_s: float, client: str,
                      **_percentiles_us("publish", publish[kind])}
         if client == "browser":
             out[kind]["browser_cpu_s_per_min"] = _per_minute(cpu[kind], counted_s[kind])
+            # Per loop frame as well: on a loaded machine the loop makes fewer frames, and
+            # the page, which is sent what the loop makes, less work.
+            out[kind]["browser_cpu_ms_per_frame"] = (
+                sum(cpu[kind].values()) * 1e3 / max(len(ms), 1))
     return out
 
 
@@ -312,6 +316,8 @@ def summarise_blocks(runs: list[dict[str, Any]], client: str, block_s: float
     if client == "browser":
         for kind in ("unwatched", "watched"):
             out[kind]["browser_cpu_s_per_min"] = _median_cpu([r[kind] for r in runs])
+            out[kind]["browser_cpu_ms_per_frame"] = statistics.median(
+                r[kind]["browser_cpu_ms_per_frame"] for r in runs)
     out.update(client=client, sessions=len(runs), block_s=block_s,
                frames={kind: sum(r[kind]["frames"] for r in runs)
                        for kind in ("unwatched", "watched")},
@@ -350,8 +356,12 @@ def _cpu_lines(a: dict[str, Any], b: dict[str, Any], a_name: str, b_name: str) -
         return []
     ca, cb = a["browser_cpu_s_per_min"], b["browser_cpu_s_per_min"]
     kinds = [k for k in sorted(set(ca) | set(cb)) if k != "total"] + ["total"]
-    return [f"browser CPU, s per minute ({a_name} / {b_name}):",
-            *(f"  {k:<22} {ca.get(k, 0.0):6.2f} / {cb.get(k, 0.0):6.2f}" for k in kinds)]
+    lines = [f"browser CPU, s per minute ({a_name} / {b_name}):",
+             *(f"  {k:<22} {ca.get(k, 0.0):6.2f} / {cb.get(k, 0.0):6.2f}" for k in kinds)]
+    if "browser_cpu_ms_per_frame" in a:
+        lines.append(f"  {'ms per loop frame':<22} {a['browser_cpu_ms_per_frame']:6.2f} / "
+                     f"{b['browser_cpu_ms_per_frame']:6.2f}")
+    return lines
 
 
 if __name__ == "__main__":
