@@ -210,5 +210,22 @@ def test_camera_setup_shows_the_figures(browser: Any, tmp_path: Path) -> None:
             assert not browser.find_element("id", "stop").is_displayed()
             assert len(_get(url + "api/scene")["grid"]) > 4
             _screenshot(browser, "view-setup", tmp_path)
+            _hidden_tab_closes_its_stream(browser, hub)
         finally:
             setup.close()
+
+
+def _hidden_tab_closes_its_stream(browser: Any, hub: Any) -> None:
+    """Another tab in front hides the page: it closes its push channel (the server then
+    encodes nothing for it), and opens it again, drawing new images, when shown."""
+    page = browser.current_window_handle
+    _until("the page's push channel", lambda: hub.clients == 1)
+    browser.switch_to.new_window("tab")
+    try:
+        _until("the hidden page to close its push channel", lambda: hub.clients == 0)
+    finally:
+        browser.close()
+        browser.switch_to.window(page)
+    shown = _attr(browser, "image", "data-frame")
+    _until("the page, shown again, to reconnect", lambda: hub.clients == 1)
+    _until("a newer image once shown", lambda: _attr(browser, "image", "data-frame") > shown)
