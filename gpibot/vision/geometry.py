@@ -160,3 +160,9 @@ def floor_homography(cam: CameraIntrinsics, pose: Pose3D, z_m: float = 0.0) -> n
     to_image = cam.matrix @ np.column_stack([rot[:, 0], rot[:, 1], z_m * rot[:, 2] + t])
     h = np.linalg.inv(to_image)
     return h / h[2, 2]
+
+
+def mean_side_px(quad: np.ndarray) -> float:
+    """The mean length (px) of the four sides of a quadrilateral (4, 2) px."""
+    d = quad - quad[[1, 2, 3, 0]]
+    return float(np.sqrt((d * d).sum(axis=1)).mean())
