@@ -36,7 +36,7 @@ import numpy as np
 from gpibot.config import bounds
 from gpibot.errors import GpibotError
 from gpibot.vision.apriltag3 import FAMILIES, AprilTag3
-from gpibot.vision.geometry import CameraIntrinsics, undistort_normalized
+from gpibot.vision.geometry import CameraIntrinsics, mean_side_px, undistort_normalized
 from gpibot.vision.marker import MarkerConfig, aruco_dictionary
 from gpibot.vision.tag_template import MATCH_CORRELATION, match_score, refine_corners
 
@@ -92,6 +92,15 @@ class FiducialSettings:
     candidate_window_px: int = field(default=7, metadata=bounds(
         ge=3, doc="AprilTag 3 decoder: the adaptive-threshold window of the one OpenCV pass "
                   "that proposes quads, px (odd)"))
+
+
+def fiducial_settings(corner_refinement: str) -> FiducialSettings:
+    """The settings for `corner_refinement` whatever the dictionary: OpenCV's own
+    refinements (contour, subpix, edge) with OpenCV's decoder, which alone offers them, the
+    others with the default decoder (AprilTag 3 for AprilTag families)."""
+    opencv = corner_refinement not in _APRILTAG3_REFINEMENTS + ("template",)
+    return FiducialSettings(corner_refinement=corner_refinement,
+                            decoder="opencv" if opencv else "auto")
 
 
 @dataclass(frozen=True)
@@ -262,15 +271,18 @@ class Tracker:
         return det
 
     def _read_quads(self, grey: np.ndarray, quads: list[np.ndarray],
-                    found: list[tuple[np.ndarray, int]]) -> None:
+                    found: list[tuple[np.ndarray, int]], until: int | None = None) -> None:
         """AprilTag 3 on a crop around each quad (4, 2) px of `grey`, appending to `found`
-        the tags (corners in `grey`'s pixels, id) not already there."""
+        the tags (corners in `grey`'s pixels, id) not already there; with `until`, only
+        until a tag of that id (-1: any) is found."""
         h, w = grey.shape
         for q in quads:
+            if until is not None and any(until in (-1, i) for _, i in found):
+                return
             if any(cv2.pointPolygonTest(c.astype(np.float32), q.mean(axis=0), False) >= 0
                    for c, _ in found):
                 continue
-            side = float(np.linalg.norm(q - np.roll(q, 1, axis=0), axis=1).mean())
+            side = mean_side_px(q)
             # The white margin AprilTag needs is a cell; a third of the side keeps it and
             # the threshold's surroundings in the crop however OpenCV misjudged the quad.
             pad = 0.35 * side + 3
@@ -295,13 +307,15 @@ class Tracker:
         for one_pass in (True, False):
             corners, _, rejected = self._detector(max(grey.shape), one_pass).detectMarkers(grey)
             self._read_quads(grey, [c.reshape(4, 2).astype(np.float64) for c in corners], found)
-            # The quads OpenCV could not read cost the most; they are read only while the
-            # followed marker is missing (so a second copy of it that OpenCV cannot read
-            # either goes unnoticed: the frame is not called ambiguous).
-            want = self.config.marker.marker_id
-            if not any(want in (-1, i) for _, i in found):
-                self._read_quads(grey, [c.reshape(4, 2).astype(np.float64) for c in rejected],
-                                 found)
+            # The quads OpenCV could not read cost the most (a frame has a few, mostly
+            # clutter); they are read only until the followed marker is found (so a second
+            # copy of it that OpenCV cannot read either goes unnoticed: the frame is not
+            # called ambiguous), in a window nearest its centre, the prediction, first.
+            quads = [c.reshape(4, 2).astype(np.float64) for c in rejected]
+            if not whole:
+                middle = np.array(grey.shape[::-1]) / 2
+                quads.sort(key=lambda q: float(np.abs(q.mean(axis=0) - middle).sum()))
+            self._read_quads(grey, quads, found, until=self.config.marker.marker_id)
             if found:
                 break
             if not whole:
@@ -474,7 +488,7 @@ def _refine_edges(grey: np.ndarray, quad: np.ndarray, cells: int,
     the pixels of `grey`, whose top-left pixel is `origin` in the frame `camera` describes.
     """
     centre = quad.mean(axis=0)
-    side = float(np.mean(np.linalg.norm(quad - np.roll(quad, -1, axis=0), axis=1)))
+    side = mean_side_px(quad)
     reach = max(0.6 * side / cells, 1.0)
     offsets = np.arange(-reach, reach + 1e-9, 0.2)
     lines = []
