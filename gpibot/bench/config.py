@@ -23,11 +23,12 @@ import yaml
 from gpibot.config import ConfigError, bounds, build, load_yaml, replace_path, to_dict
 from gpibot.control.servo_map import ServoMap, ServoMapConfig, WheelMap
 from gpibot.control.unicycle import UnicycleConfig
-from gpibot.errors import DesignError
+from gpibot.errors import DesignError, GpibotError
 from gpibot.link.core import LinkConfig
 from gpibot.link.fakebot import Faults, Firmware
 from gpibot.plants.boebot import BoeBotParams
 from gpibot.sims.boebot import TrajectoryConfig
+from gpibot.vision.marker import aruco_dictionary
 
 SIM_PREFIX = "sim://"
 
@@ -111,6 +112,9 @@ class SimBenchConfig:
     marker_size_m: float = field(default=0.1, metadata=bounds(
         gt=0, doc="side of the ArUco marker on the robot (m): 17 px at 352 px over 2.05 m; "
                   "an 8 cm one was lost in ~3 % of frames"))
+    marker_dictionary: str = field(default="apriltag_36h11", metadata=bounds(
+        doc="fiducial family of the marker on the robot; an AprilTag, which AprilTag 3 reads "
+            "in the hard preset where OpenCV loses a 4x4_50 in 1 frame of 10 (docs/vision.md)"))
     marker_supersample: int = field(default=2, metadata=bounds(
         ge=1, le=32, doc="antialiasing inside the robot's footprint; 8 renders a frame about "
                          "3x slower than 2 (docs/run.md, tools/render_cost.py)"))
@@ -121,11 +125,11 @@ class SimBenchConfig:
         choices=("rendered", "exact"),
         doc="rendered: calibrate camera and floor from rendered board views, as a user "
             "would (seconds at start, real calibration error); exact: the renderer's model"))
-    corner_refinement: str = field(default="contour", metadata=bounds(
+    corner_refinement: str = field(default="auto", metadata=bounds(
         choices=CORNER_REFINEMENTS,
         doc="tracker corner refinement on the synthetic frames (when camera.tracker is "
-            "empty): contour measured 0.28 mm mean error in 0.2 ms here, edge 0.25 mm in "
-            "0.9 ms (tools/bench_refinement.py, docs/bench.md)"))
+            "empty): auto is AprilTag 3 with the template refinement for an AprilTag; "
+            "contour, subpix and edge read with OpenCV's decoder (docs/vision.md)"))
     roi_half_px: int = field(default=24, metadata=bounds(
         ge=0, doc="tracker search window half-size around the prediction, px at 352 px "
                   "wide (scaled with the image width: the marker grows with it)"))
@@ -187,6 +191,10 @@ def check(cfg: RunConfig, where: str) -> RunConfig:
     for key, path in (("camera.floor", cfg.camera.floor), ("camera.tracker", cfg.camera.tracker)):
         if path and not Path(path).is_file():
             raise ConfigError(f"{where}: {key}: no such file {path!r}")
+    try:
+        aruco_dictionary(cfg.sim.marker_dictionary)
+    except GpibotError as exc:
+        raise ConfigError(f"{where}: sim.marker_dictionary: {exc}") from None
     check_servo_tables(cfg.controller.servo, where)
     return cfg
 

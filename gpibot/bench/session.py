@@ -65,7 +65,8 @@ from gpibot.vision.calibration import load_floor, save_floor
 from gpibot.vision.camera import DeviceSource, FrameSource, open_source
 from gpibot.vision.marker import MarkerConfig
 from gpibot.vision.pipeline import Measurement, VisionMeasurer, load_tracker
-from gpibot.vision.tracker import FiducialSettings, TrackerConfig
+from gpibot.vision.render import CAMERA_PRESETS
+from gpibot.vision.tracker import TrackerConfig, fiducial_settings
 
 Clock = Callable[[], float]
 
@@ -507,4 +508,5 @@ def sim_tracker(cfg: RunConfig, marker: MarkerConfig, width_px: int) -> TrackerC
     search window (scaled to an image `width_px` wide)."""
     roi = round(cfg.sim.roi_half_px * width_px / 352)
     return TrackerConfig(marker=marker, roi_half_px=roi,
-                         fiducial=FiducialSettings(corner_refinement=cfg.sim.corner_refinement))
+                         fiducial=fiducial_settings(cfg.sim.corner_refinement),
+                         exposure_s=CAMERA_PRESETS[cfg.sim.camera_preset].get("exposure_s", 0.0))

@@ -37,7 +37,8 @@ def scene_url(cfg: RunConfig) -> str:
     cx, cy = cfg.sim.camera_xy_m
     scene = (f"field_of_view_m={cfg.sim.field_of_view_m!r}&camera_xy_m=[{cx!r},{cy!r}]"
              f"&marker_supersample={cfg.sim.marker_supersample}"
-             f"&marker.size_m={cfg.sim.marker_size_m!r}")
+             f"&marker.size_m={cfg.sim.marker_size_m!r}"
+             f"&marker.dictionary={cfg.sim.marker_dictionary}")
     scene += "".join(f"&{k}={v!r}" for k, v in CAMERA_PRESETS[cfg.sim.camera_preset].items())
     _, _, query = cfg.camera.source.partition("?")
     return f"sim://?{scene}" + (f"&{query}" if query else "")

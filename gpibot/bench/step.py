@@ -14,6 +14,7 @@ told the measurement is missing, and predicts.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -66,6 +67,7 @@ class FrameProcessor:
         self.quantum, self.camera_latency_s, self.max_age_s = quantum, camera_latency_s, max_age_s
         self.t_go: float | None = None
         self._last_position: tuple[float, float] | None = None
+        self._last_speed: float | None = None
 
     def go(self, t_go: float) -> None:
         """Controller time starts now: `t_go` (s, session clock)."""
@@ -74,7 +76,8 @@ class FrameProcessor:
     def measure(self, frame: Frame) -> Measurement:
         """Track the robot in `frame`, searching first around the controller's last
         position estimate (or, before the first step, where the tracker last saw it)."""
-        return self.measurer.measure(frame, predict_xy=self._last_position)
+        return self.measurer.measure(frame, predict_xy=self._last_position,
+                                     predict_speed_mps=self._last_speed)
 
     def process(self, frame: Frame, t_available: float) -> Step:
         """Run one frame through tracker, controller and link; needs `go` first."""
@@ -91,5 +94,6 @@ class FrameProcessor:
         self.send(cmd.pulses[0], cmd.pulses[1], frame.index)
         t_sent = self.clock()
         self._last_position = (float(cmd.position[0]), float(cmd.position[1]))
+        self._last_speed = math.hypot(float(cmd.velocity[0]), float(cmd.velocity[1]))
         return Step(frame, t_available, t_start, t_tracked, t_controlled, t_sent, m, t_ctrl,
                     xy, age, late, cmd)

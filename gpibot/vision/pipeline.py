@@ -25,7 +25,10 @@ from gpibot.errors import GpibotError
 from gpibot.vision.calibration import FloorCalibration, load_floor
 from gpibot.vision.camera import Frame
 from gpibot.vision.geometry import plane_to_pixels
-from gpibot.vision.tracker import Detection, FrameError, Tracker, TrackerConfig
+from gpibot.vision.tracker import Detection, FrameError, Motion, Tracker, TrackerConfig
+
+_AHEAD_M = 0.01
+"""How far ahead of the marker (m) its heading and scale in the image are taken."""
 
 
 @dataclass(frozen=True)
@@ -102,18 +105,32 @@ class VisionMeasurer:
                         theta_rad: float | None = None) -> tuple[float, float]:
         """Where the marker should appear (px) for the axle midpoint at `xy_m` (m) and heading
         `theta_rad` (the last measured heading if None)."""
+        return self._predict(xy_m, theta_rad)[0]
+
+    def _predict(self, xy_m: tuple[float, float], theta_rad: float | None
+                 ) -> tuple[tuple[float, float], float, float]:
+        """The marker's predicted pixel (px), its heading in the image (rad, as
+        `Detection.heading_px`) and the image's scale along that heading (px per m)."""
         m = self.tracker.config.marker
         theta = theta_rad if theta_rad is not None else (self._last_theta or 0.0)
         c, s = math.cos(theta), math.sin(theta)
         ox, oy = m.offset_m
-        centre = np.array([[xy_m[0] + c * ox - s * oy, xy_m[1] + s * ox + c * oy]])
-        px = plane_to_pixels(centre, self.floor.camera, self.floor.pose, m.height_m)[0]
-        return (float(px[0]), float(px[1]))
+        centre = (xy_m[0] + c * ox - s * oy, xy_m[1] + s * ox + c * oy)
+        ahead = (centre[0] + _AHEAD_M * c, centre[1] + _AHEAD_M * s)
+        px = plane_to_pixels(np.array([centre, ahead]), self.floor.camera, self.floor.pose,
+                             m.height_m)
+        du, dv = px[1] - px[0]
+        return ((float(px[0, 0]), float(px[0, 1])), math.atan2(-dv, du),
+                math.hypot(du, dv) / _AHEAD_M)
 
     def measure(self, frame: Frame, *, predict_xy: tuple[float, float] | None = None,
-                predict_theta: float | None = None) -> Measurement:
+                predict_theta: float | None = None,
+                predict_speed_mps: float | None = None) -> Measurement:
         """Measure the robot in `frame`. `predict_xy` (m) and `predict_theta` (rad), if
-        given, centre the search; otherwise the last position found is used.
+        given, centre the search; otherwise the last position found is used. The predicted
+        heading (else the last measured one) tells copies of the marker apart, and with
+        `predict_speed_mps` (m/s, the robot's speed) and the tracker's `exposure_s` it gives
+        the marker's smear, which the template refinement models (`Motion`).
 
         Raises `FrameError` for a frame that is not the calibrated size.
         """
@@ -124,11 +141,15 @@ class VisionMeasurer:
                 raise FrameError(f"frame {frame.index} is {image.shape[1]}x{image.shape[0]}, "
                                  f"but the calibration is for {w}x{h}; recalibrate or set the "
                                  f"camera to {w}x{h}")
-        hint = (self.predicted_pixel(predict_xy, predict_theta) if predict_xy is not None
-                else self._last_px)
+        hint, motion = self._last_px, None
+        if predict_xy is not None:
+            hint, heading, px_per_m = self._predict(predict_xy, predict_theta)
+            known = predict_theta is not None or self._last_theta is not None
+            smear = (predict_speed_mps or 0.0) * self.tracker.config.exposure_s * px_per_m
+            motion = Motion(heading_px=heading if known else None, smear_px=smear)
         # The window must hold the marker whatever the resolution: at least twice its size.
         half = max(self.tracker.config.roi_half_px, round(2 * self._last_size_px))
-        found = self.tracker.track(image, hint, half)
+        found = self.tracker.track(image, hint, half, motion)
         if not isinstance(found, Detection):
             self._last_px = None
             return Measurement(frame.t, frame.index, None, None, None, None, found.reason,

@@ -86,10 +86,29 @@ class _Aligner:
 _EYE = np.eye(3)
 
 
-@lru_cache(maxsize=64)
-def _aligner(dictionary: str, marker_id: int, px_per_cell: int) -> _Aligner:
+SMEAR_STEP = 0.25
+"""Smears are rounded to this many template px, so a few templates serve a moving robot."""
+
+
+def _smear_kernel(length: float) -> np.ndarray:
+    """A horizontal box (1, k) of `length` template px (> 0), its end taps fractional, sum 1:
+    the image of a point moving uniformly by `length` during the exposure."""
+    k = math.ceil(length) + 1 | 1  # odd, so the box stays centred
+    x = np.arange(k) - k // 2
+    taps = np.clip(length / 2 + 0.5 - np.abs(x), 0.0, 1.0)
+    return (taps / taps.sum()).astype(np.float32)[None, :]
+
+
+@lru_cache(maxsize=256)
+def _aligner(dictionary: str, marker_id: int, px_per_cell: int, smear_steps: int = 0
+             ) -> _Aligner:
+    """The aligner for the pattern at `px_per_cell`, smeared along its +x by `smear_steps` *
+    `SMEAR_STEP` template px (the robot's travel during the exposure)."""
     image, model = _template(dictionary, marker_id, px_per_cell)
     t = cv2.GaussianBlur(image, (0, 0), TEMPLATE_BLUR, borderType=cv2.BORDER_REPLICATE)
+    if smear_steps > 0:
+        t = cv2.filter2D(t, -1, _smear_kernel(smear_steps * SMEAR_STEP),
+                         borderType=cv2.BORDER_REPLICATE)
     h, w = t.shape
     c = (w - 1) / 2
     norm = np.array([[1 / c, 0, -1], [0, 1 / c, -1], [0, 0, 1]])
@@ -112,16 +131,18 @@ def _aligner(dictionary: str, marker_id: int, px_per_cell: int) -> _Aligner:
 
 
 def refine_corners(grey: np.ndarray, corners_px: np.ndarray, dictionary: str,
-                   marker_id: int, iterations: int = 5) -> np.ndarray:
+                   marker_id: int, iterations: int = 5, smear_px: float = 0.0) -> np.ndarray:
     """Corners (4, 2) px of marker `marker_id` of `dictionary` in `grey` ((H, W) uint8),
     refined from `corners_px` (4, 2) px, OpenCV's order, integer pixel centres, by at most
-    `iterations` Gauss-Newton steps. Returns the input unchanged when the alignment does
-    not match (correlation under `MIN_CORRELATION`) or moves a corner by more than half a
-    cell."""
+    `iterations` Gauss-Newton steps. `smear_px` is how far (px) the marker moved along its
+    own +x (the robot's forward) during the exposure: the template is smeared alike. Returns
+    the input unchanged when the alignment does not match (correlation under
+    `MIN_CORRELATION`) or moves a corner by more than 0.35 of a cell."""
     cell = mean_side_px(corners_px) / _cells(dictionary, marker_id)
     # About one template pixel per image pixel, but at least 2 per cell so each cell edge is
     # a step, and at most 4: beyond that a bigger template only costs time.
-    a = _aligner(dictionary, marker_id, min(max(round(cell), 2), 4))
+    s = min(max(round(cell), 2), 4)
+    a = _aligner(dictionary, marker_id, s, round(abs(smear_px) * s / cell / SMEAR_STEP))
     h, w = grey.shape
     pad = cell + 3  # the template's one-cell margin, and room to move
     x0, y0 = (max(int(v), 0) for v in corners_px.min(axis=0) - pad)
@@ -154,7 +175,9 @@ def refine_corners(grey: np.ndarray, corners_px: np.ndarray, dictionary: str,
     if gain * math.sqrt(a.tt / max(centred, 1e-12)) < MIN_CORRELATION:
         return corners_px
     out = cv2.perspectiveTransform(a.model[None], warp @ a.norm)[0] + (x0, y0)
-    if not np.isfinite(out).all() or np.abs(out - corners_px).max() > 0.5 * cell:
+    # A good start is within a few tenths of a cell; a fit that moves a corner further has
+    # slid off (one Swarmathon tag, partly shadowed, moved 1.5 px the wrong way).
+    if not np.isfinite(out).all() or np.abs(out - corners_px).max() > 0.35 * cell:
         return corners_px
     return out
 

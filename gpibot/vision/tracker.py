@@ -98,7 +98,7 @@ def fiducial_settings(corner_refinement: str) -> FiducialSettings:
     """The settings for `corner_refinement` whatever the dictionary: OpenCV's own
     refinements (contour, subpix, edge) with OpenCV's decoder, which alone offers them, the
     others with the default decoder (AprilTag 3 for AprilTag families)."""
-    opencv = corner_refinement not in _APRILTAG3_REFINEMENTS + ("template",)
+    opencv = corner_refinement not in _APRILTAG3_REFINEMENTS
     return FiducialSettings(corner_refinement=corner_refinement,
                             decoder="opencv" if opencv else "auto")
 
@@ -126,6 +126,9 @@ class TrackerConfig:
                   "widens it to twice the marker's size); 0: always search the whole frame"))
     fiducial: FiducialSettings = field(default_factory=FiducialSettings)
     disc: DiscSettings = field(default_factory=DiscSettings)
+    exposure_s: float = field(default=0.0, metadata=bounds(
+        ge=0, le=1, doc="the camera's exposure time (s): with the predicted speed, how far the "
+                        "marker smears, which the template refinement models; 0: not modelled"))
 
 
 @dataclass(frozen=True)
@@ -145,6 +148,21 @@ class Detection:
     marker_id: int | None
     area_px: float
     searched: str
+
+
+@dataclass(frozen=True)
+class Motion:
+    """How the loop expects the marker to look in this frame.
+
+    `heading_px` is the predicted heading in the image (rad, as `Detection.heading_px`): of
+    several candidates only those within `heading_tol_rad` of it are kept. `smear_px` is
+    how far the marker travels along its own +x (the robot's forward) during the exposure,
+    px: the template refinement fits a pattern smeared alike.
+    """
+
+    heading_px: float | None = None
+    heading_tol_rad: float = 0.5
+    smear_px: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -188,12 +206,13 @@ class Tracker:
             self._refinement = auto if f.corner_refinement == "auto" else f.corner_refinement
 
     def track(self, image: np.ndarray | None, predicted_px: tuple[float, float] | None = None,
-              half_px: int | None = None) -> Detection | Missing:
+              half_px: int | None = None, motion: Motion | None = None) -> Detection | Missing:
         """Find the marker in `image` ((H, W, 3) uint8 BGR, or (H, W) grey for fiducials).
 
         With `predicted_px` (u, v) and a non-zero `roi_half_px`, search that window first (of
         half side `half_px` if given, else `roi_half_px`) and the whole frame only if it yields
-        nothing; an ambiguous window is not retried.
+        nothing; an ambiguous window is not retried. `motion`, if given, is the predicted
+        heading and smear (`Motion`).
         """
         image = self._check(image)
         if image is None:
@@ -205,10 +224,10 @@ class Tracker:
             x0, y0 = max(u - half, 0), max(v - half, 0)
             x1, y1 = min(u + half + 1, w), min(v + half + 1, h)
             if x1 - x0 > 8 and y1 - y0 > 8:
-                found = self._find(image[y0:y1, x0:x1], (x0, y0), "roi")
+                found = self._find(image[y0:y1, x0:x1], (x0, y0), "roi", motion)
                 if isinstance(found, Detection) or found.ambiguous:
                     return found
-        return self._find(image, (0, 0), "frame")
+        return self._find(image, (0, 0), "frame", motion)
 
     def _check(self, image: np.ndarray | None) -> np.ndarray | None:
         if image is None or image.size == 0:
@@ -226,11 +245,11 @@ class Tracker:
                              f"mode or a fiducial marker")
         return image
 
-    def _find(self, image: np.ndarray, origin: tuple[int, int],
-              searched: str) -> Detection | Missing:
+    def _find(self, image: np.ndarray, origin: tuple[int, int], searched: str,
+              motion: Motion | None) -> Detection | Missing:
         if self.config.marker.kind == "disc":
             return self._find_disc(image, origin, searched)
-        return self._find_fiducial(image, origin, searched)
+        return self._find_fiducial(image, origin, searched, motion or Motion())
 
     # -- fiducials ---------------------------------------------------------------------------
 
@@ -293,10 +312,12 @@ class Tracker:
                 if not any(np.abs(c - tag.corners_px).max() < 2 for c, _ in found):
                     found.append((tag.corners_px, tag.tag_id))
 
-    def _refined(self, grey: np.ndarray, corners: np.ndarray, marker_id: int) -> np.ndarray:
+    def _refined(self, grey: np.ndarray, corners: np.ndarray, marker_id: int,
+                 smear_px: float = 0.0) -> np.ndarray:
         if self._refinement != "template":
             return corners
-        return refine_corners(grey, corners, self.config.marker.dictionary, marker_id)
+        return refine_corners(grey, corners, self.config.marker.dictionary, marker_id,
+                              smear_px=smear_px)
 
     def _detect_apriltag3(self, grey: np.ndarray, whole: bool
                           ) -> tuple[list[np.ndarray], list[int]]:
@@ -324,15 +345,16 @@ class Tracker:
                 break
         return [c for c, _ in found], [i for _, i in found]
 
-    def detect_all(self, image: np.ndarray, origin: tuple[int, int] = (0, 0)
-                   ) -> tuple[list[np.ndarray], list[int]]:
+    def detect_all(self, image: np.ndarray, origin: tuple[int, int] = (0, 0),
+                   smear_px: float = 0.0) -> tuple[list[np.ndarray], list[int]]:
         """Every fiducial of the configured dictionary in `image`: corners, each (4, 2) px in
         OpenCV's order and pixel convention (centres at integers, also for the "apriltag"
         refinement and the AprilTag 3 decoder), and ids. For calibration from floor markers
         and for tests.
 
         `image` may be a crop whose top-left pixel is `origin` in the full frame; corners are
-        returned in full-frame pixels (the camera model applies to those). The AprilTag 3
+        returned in full-frame pixels (the camera model applies to those). `smear_px` is the
+        markers' travel during the exposure (`Motion`). The AprilTag 3
         decoder reads the whole image here, thoroughly (10 ms or more); the tracker's own
         search takes the quicker route through proposed quads."""
         if self.config.marker.kind != "aruco":
@@ -343,7 +365,8 @@ class Tracker:
         grey = checked if checked.ndim == 2 else cv2.cvtColor(checked, cv2.COLOR_BGR2GRAY)
         if self._apriltag is not None:
             tags = self._apriltag3(0.0).detect(grey)
-            return ([self._refined(grey, t.corners_px, t.tag_id) + origin for t in tags],
+            return ([self._refined(grey, t.corners_px, t.tag_id, smear_px) + origin
+                     for t in tags],
                     [t.tag_id for t in tags])
         shift = np.asarray(origin, dtype=np.float64)
         corners, ids, rejected = self._detector(max(grey.shape)).detectMarkers(grey)
@@ -366,19 +389,21 @@ class Tracker:
             cells = self._dictionary.markerSize + 2
             quads = [_refine_edges(grey, q, cells, self.camera, shift) for q in quads]
         elif method == "template":
-            quads = [self._refined(grey, q, i) for q, i in zip(quads, found, strict=True)]
+            quads = [self._refined(grey, q, i, smear_px)
+                     for q, i in zip(quads, found, strict=True)]
         return [q + shift for q in quads], found
 
-    def _find_fiducial(self, image: np.ndarray, origin: tuple[int, int],
-                       searched: str) -> Detection | Missing:
+    def _find_fiducial(self, image: np.ndarray, origin: tuple[int, int], searched: str,
+                       motion: Motion) -> Detection | Missing:
         if self._apriltag is None:
-            corners, ids = self.detect_all(image, origin)
+            corners, ids = self.detect_all(image, origin, motion.smear_px)
         else:
             grey = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
             corners, ids = self._detect_apriltag3(grey, searched == "frame")
             want = self.config.marker.marker_id
             # Only the followed marker is worth the refinement's time.
-            corners = [(self._refined(grey, c, i) if want in (-1, i) else c) + origin
+            corners = [(self._refined(grey, c, i, motion.smear_px) if want in (-1, i) else c)
+                       + origin
                        for c, i in zip(corners, ids, strict=True)]
         want = self.config.marker.marker_id
         hits = [(c, i) for c, i in zip(corners, ids, strict=True) if want < 0 or i == want]
@@ -386,15 +411,19 @@ class Tracker:
             seen = f" (saw ids {', '.join(map(str, sorted(ids)))})" if ids else ""
             label = "a marker" if want < 0 else f"marker id {want}"
             return Missing(f"no {label} in the {searched}{seen}", searched)
+        if len(hits) > 1 and motion.heading_px is not None:
+            # The prediction tells copies apart; it never rejects a lone marker, which a
+            # wrong prediction (a robot picked up and turned) would then lose for good.
+            hits = [h for h in hits if abs(_wrap(marker_heading(h[0]) - motion.heading_px))
+                    <= motion.heading_tol_rad] or hits
         if len(hits) > 1:
             label = "markers" if want < 0 else f"markers with id {want}"
             return Missing(f"ambiguous: {len(hits)} {label} in the {searched}", searched, True)
         c, marker_id = hits[0]
         centre = _diagonal_crossing(c)
-        forward = (c[1] + c[2] - c[0] - c[3]) / 2
         return Detection(
             centre_px=(float(centre[0]), float(centre[1])), corners_px=c,
-            heading_px=float(math.atan2(-forward[1], forward[0])), marker_id=marker_id,
+            heading_px=marker_heading(c), marker_id=marker_id,
             area_px=float(abs(cv2.contourArea(c.astype(np.float32)))), searched=searched)
 
     # -- discs -------------------------------------------------------------------------------
@@ -463,6 +492,17 @@ def _coverage_centroid(image: np.ndarray, mask: np.ndarray, contour: np.ndarray,
         return (m["m10"] / m["m00"], m["m01"] / m["m00"])
     gy, gx = np.mgrid[y0:y1, x0:x1]
     return (float((weight * gx).sum() / total), float((weight * gy).sum() / total))
+
+
+def marker_heading(c: np.ndarray) -> float:
+    """The +x direction (rad, counter-clockwise as seen) of a marker with corners (4, 2) px."""
+    forward = (c[1] + c[2] - c[0] - c[3]) / 2
+    return float(math.atan2(-forward[1], forward[0]))
+
+
+def _wrap(angle: float) -> float:
+    """`angle` (rad) in [-pi, pi)."""
+    return (angle + math.pi) % math.tau - math.pi
 
 
 def _diagonal_crossing(c: np.ndarray) -> np.ndarray:
