@@ -110,7 +110,7 @@ class SimBenchConfig:
     camera_xy_m: tuple[float, float] = field(default=(0.75, 0.75), metadata=bounds(
         doc="floor point under the lens (m)"))
     marker_size_m: float = field(default=0.1, metadata=bounds(
-        gt=0, doc="side of the ArUco marker on the robot (m): 17 px at 352 px over 2.05 m; "
+        gt=0, doc="side of the marker on the robot (m): 17 px at 352 px over 2.05 m; "
                   "an 8 cm one was lost in ~3 % of frames"))
     marker_dictionary: str = field(default="apriltag_36h11", metadata=bounds(
         doc="fiducial family of the marker on the robot; an AprilTag, which AprilTag 3 reads "

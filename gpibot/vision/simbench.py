@@ -100,7 +100,8 @@ class RenderedTracker:
     the floor from a board on the floor, both rendered; nothing is taken from the renderer's
     truth. `preset` names the camera's conditions (`render.CAMERA_PRESETS`); with an
     exposure, the robot is smeared along the arc it follows at the speed and turn rate of
-    its last two calls (the exposure centred on `t`)."""
+    its last two calls (the exposure centred on `t`). The tracker is told the speed of its own
+    last two measurements, for the smear (`gpibot.vision.tracker.Motion`)."""
 
     def __init__(self, arena_m: tuple[float, float, float, float], marker: str = "aruco", *,
                  seed: int = 0, width: int = 352, height: int = 288,
@@ -110,9 +111,11 @@ class RenderedTracker:
         self.camera = SyntheticCamera(self.scene)
         intrinsics = calibrate_scene_camera(self.scene)
         self.measurer = VisionMeasurer(calibrate_scene_floor(self.scene, intrinsics),
-                                       TrackerConfig(marker=self.scene.marker))
+                                       TrackerConfig(marker=self.scene.marker,
+                                                     exposure_s=self.scene.exposure_s))
         self.frames = 0
         self.last: Measurement | None = None
+        self._speed: float | None = None
         self._previous: tuple[float, Pose] | None = None
 
     def _exposure(self, t: float, pose: Pose) -> list[Pose]:
@@ -130,6 +133,12 @@ class RenderedTracker:
     def __call__(self, t: float, pose: Pose) -> np.ndarray | None:
         shot = self.camera.render(pose, t, frame_index=self.frames,
                                   path=self._exposure(t, pose))
-        self.last = self.measurer.measure(Frame(shot.image, t, self.frames, shot.pose))
+        last = self.last
+        self.last = self.measurer.measure(Frame(shot.image, t, self.frames, shot.pose),
+                                          predict_xy=last.xy_m if last else None,
+                                          predict_speed_mps=self._speed)
+        if last is not None and last.xy_m is not None and self.last.xy_m is not None \
+                and t > last.t:
+            self._speed = math.dist(self.last.xy_m, last.xy_m) / (t - last.t)
         self.frames += 1
         return np.array(self.last.xy_m) if self.last.xy_m is not None else None

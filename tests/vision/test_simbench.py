@@ -11,6 +11,7 @@ from click.testing import CliRunner
 
 from gpibot.cli import cli
 from gpibot.vision.geometry import plane_to_pixels
+from gpibot.vision.marker import MarkerConfig
 from gpibot.vision.simbench import (
     MARKERS,
     RenderedTracker,
@@ -79,3 +80,38 @@ def test_camera_preset_needs_the_rendered_camera():
     result = CliRunner().invoke(cli, ["sim", "boebot", "--camera-preset", "hard"])
     assert result.exit_code == 2
     assert "--camera-preset is for the rendered camera: add --vision" in result.output
+
+
+def test_bench_default_marker_is_an_apriltag_read_by_apriltag3() -> None:
+    from gpibot.bench.config import RunConfig
+    from gpibot.bench.session import sim_tracker
+    from gpibot.bench.simbench import scene_url
+    from gpibot.vision.tracker import Tracker
+
+    cfg = RunConfig()
+    assert "marker.dictionary=apriltag_36h11" in scene_url(cfg)
+    tracker = Tracker(sim_tracker(cfg, MarkerConfig(kind="aruco", dictionary="apriltag_36h11",
+                                                    size_m=0.1), 352))
+    assert tracker._apriltag is not None and tracker._refinement == "template"
+
+
+@pytest.mark.parametrize(("refinement", "decoder"), [
+    ("auto", "auto"), ("template", "auto"), ("apriltag", "auto"), ("none", "auto"),
+    ("contour", "opencv"), ("subpix", "opencv"), ("edge", "opencv")])
+def test_every_bench_refinement_works_with_an_apriltag(refinement: str, decoder: str) -> None:
+    """An old config's `sim.corner_refinement: contour` still runs with the new marker."""
+    from gpibot.vision.tracker import Tracker, TrackerConfig, fiducial_settings
+
+    settings = fiducial_settings(refinement)
+    assert settings.decoder == decoder
+    Tracker(TrackerConfig(marker=MarkerConfig(kind="aruco", dictionary="apriltag_36h11"),
+                          fiducial=settings))
+
+
+def test_a_bad_bench_marker_dictionary_names_the_key() -> None:
+    from gpibot.bench.config import RunConfig, apply_overrides, check
+    from gpibot.config import ConfigError
+
+    cfg = apply_overrides(RunConfig(), ("sim.marker_dictionary=7x7_9",))
+    with pytest.raises(ConfigError, match="sim.marker_dictionary: unknown fiducial dictionary"):
+        check(cfg, "--set")
