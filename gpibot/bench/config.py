@@ -32,6 +32,9 @@ from gpibot.vision.marker import aruco_dictionary
 
 SIM_PREFIX = "sim://"
 
+LEGACY_SIM = {"marker_dictionary": "4x4_50"}
+"""What a log's `sim` section ran with before these keys existed (replay fills them in)."""
+
 CORNER_REFINEMENTS = ("edge", "none", "subpix", "contour", "apriltag", "template", "auto")
 """The tracker's corner refinements (`gpibot.vision.tracker.FiducialSettings`)."""
 

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from gpibot.bench.config import RunConfig, apply_overrides
+from gpibot.bench.config import LEGACY_SIM, RunConfig, apply_overrides
 from gpibot.bench.metrics import error_stats_mm
 from gpibot.config import ConfigError, build, parse_yaml
 from gpibot.control.unicycle import LEGACY_CONTROLLER, UnicycleController
@@ -120,6 +120,8 @@ def session_config(session: Session) -> RunConfig:
     if isinstance(data, dict) and isinstance(data.get("controller"), dict):
         # A log from before a key existed ran with that key's old behaviour.
         data["controller"] = {**LEGACY_CONTROLLER, **data["controller"]}
+    if isinstance(data, dict) and isinstance(data.get("sim"), dict):
+        data["sim"] = {**LEGACY_SIM, **data["sim"]}
     gains = [e for e in session.topic(topics.EVENT) if e.get("kind") == "gains"]
     if gains and isinstance(data, dict) and isinstance(data.get("controller"), dict):
         # The conditions the start sequence measured, from which auto gains were chosen.

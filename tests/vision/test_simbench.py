@@ -115,3 +115,31 @@ def test_a_bad_bench_marker_dictionary_names_the_key() -> None:
     cfg = apply_overrides(RunConfig(), ("sim.marker_dictionary=7x7_9",))
     with pytest.raises(ConfigError, match="sim.marker_dictionary: unknown fiducial dictionary"):
         check(cfg, "--set")
+
+
+def test_a_log_from_before_the_apriltag_default_keeps_its_4x4_marker() -> None:
+    import yaml
+
+    from gpibot.bench.config import RunConfig
+    from gpibot.config import to_dict
+    from gpibot.replay.rerun import session_config
+
+    class OldLog:  # what replay reads of a session log
+        path = "old.mcap"
+
+        def __init__(self, config: dict) -> None:
+            self.text = yaml.safe_dump(config)
+
+        def config_text(self) -> str:
+            return self.text
+
+        def topic(self, name: str) -> list:
+            return []
+
+    old = to_dict(RunConfig())
+    del old["sim"]["marker_dictionary"]
+    old["sim"]["corner_refinement"] = "contour"
+    cfg = session_config(OldLog(old))
+    assert cfg.sim.marker_dictionary == "4x4_50" and cfg.sim.corner_refinement == "contour"
+    new = session_config(OldLog(to_dict(RunConfig())))
+    assert new.sim.marker_dictionary == "apriltag_36h11"
