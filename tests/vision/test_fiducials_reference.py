@@ -71,3 +71,22 @@ def test_apriltag_36h11_matches_upstream_corners(data_dir, settings, floor):
             found += 1
     assert expected == 47
     assert found >= floor
+
+
+def test_default_settings_find_46_of_the_47_swarmathon_tags_none_false(data_dir):
+    """The tracker's defaults (AprilTag 3, template refinement) scored as the benchmark
+    scores them: an id of upstream's within 3 px, else false. Regression: one partly
+    shadowed tag's template fit slid 3.1 px off before a fit was limited to 0.35 of a cell."""
+    tracker = Tracker(TrackerConfig(
+        marker=MarkerConfig(kind="aruco", dictionary="apriltag_36h11", marker_id=-1)))
+    found = false = 0
+    for jpg in sorted((data_dir / "apriltag_swarmathon").glob("*.jpg")):
+        reference = _apriltag_reference(jpg.with_suffix(".txt"))
+        corners, ids = tracker.detect_all(cv2.imread(str(jpg), cv2.IMREAD_GRAYSCALE))
+        for c, marker_id in zip(corners, ids, strict=True):
+            theirs = (c + 0.5)[[1, 0, 3, 2]]
+            ok = any(i == marker_id and np.abs(theirs - ref).max() <= 3.0
+                     for i, ref in reference)
+            found += ok
+            false += not ok
+    assert found >= 46 and false == 0
