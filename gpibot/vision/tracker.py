@@ -17,7 +17,9 @@ Two kinds of marker (`MarkerConfig.kind`):
   352x288 frame it costs 10 ms or more.
 
 The tracker searches a window around a predicted pixel position first, and the whole frame if
-that finds nothing. It never guesses: no candidate, or more than one, is a `Missing` result
+that finds nothing. The loop's prediction of the marker's heading and of its smear during
+the exposure (`Motion`) tells copies of the marker apart and shapes the template the
+refinement fits. It never guesses: no candidate, or more than one, is a `Missing` result
 with the reason, so an estimator downstream skips the frame instead of jumping.
 
 Frame policy: an empty frame (a camera hiccup) is `Missing`; a frame that can never be right
