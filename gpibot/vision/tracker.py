@@ -17,7 +17,9 @@ Two kinds of marker (`MarkerConfig.kind`):
   352x288 frame it costs 10 ms or more.
 
 The tracker searches a window around a predicted pixel position first, and the whole frame if
-that finds nothing. It never guesses: no candidate, or more than one, is a `Missing` result
+that finds nothing. The loop's prediction of the marker's heading and of its smear during
+the exposure (`Motion`) tells copies of the marker apart and shapes the template the
+refinement fits. It never guesses: no candidate, or more than one, is a `Missing` result
 with the reason, so an estimator downstream skips the frame instead of jumping.
 
 Frame policy: an empty frame (a camera hiccup) is `Missing`; a frame that can never be right
@@ -36,7 +38,7 @@ import numpy as np
 from gpibot.config import bounds
 from gpibot.errors import GpibotError
 from gpibot.vision.apriltag3 import FAMILIES, AprilTag3
-from gpibot.vision.geometry import CameraIntrinsics, undistort_normalized
+from gpibot.vision.geometry import CameraIntrinsics, mean_side_px, undistort_normalized
 from gpibot.vision.marker import MarkerConfig, aruco_dictionary
 from gpibot.vision.tag_template import MATCH_CORRELATION, match_score, refine_corners
 
@@ -94,6 +96,15 @@ class FiducialSettings:
                   "that proposes quads, px (odd)"))
 
 
+def fiducial_settings(corner_refinement: str) -> FiducialSettings:
+    """The settings for `corner_refinement` whatever the dictionary: OpenCV's own
+    refinements (contour, subpix, edge) with OpenCV's decoder, which alone offers them, the
+    others with the default decoder (AprilTag 3 for AprilTag families)."""
+    opencv = corner_refinement not in _APRILTAG3_REFINEMENTS
+    return FiducialSettings(corner_refinement=corner_refinement,
+                            decoder="opencv" if opencv else "auto")
+
+
 @dataclass(frozen=True)
 class DiscSettings:
     """Colour-disc thresholds, in OpenCV HSV units (H 0..179, S and V 0..255), and areas in px."""
@@ -117,6 +128,9 @@ class TrackerConfig:
                   "widens it to twice the marker's size); 0: always search the whole frame"))
     fiducial: FiducialSettings = field(default_factory=FiducialSettings)
     disc: DiscSettings = field(default_factory=DiscSettings)
+    exposure_s: float = field(default=0.0, metadata=bounds(
+        ge=0, le=1, doc="the camera's exposure time (s): with the predicted speed, how far the "
+                        "marker smears, which the template refinement models; 0: not modelled"))
 
 
 @dataclass(frozen=True)
@@ -136,6 +150,21 @@ class Detection:
     marker_id: int | None
     area_px: float
     searched: str
+
+
+@dataclass(frozen=True)
+class Motion:
+    """How the loop expects the marker to look in this frame.
+
+    `heading_px` is the predicted heading in the image (rad, as `Detection.heading_px`): of
+    several candidates only those within `heading_tol_rad` of it are kept. `smear_px` is
+    how far the marker travels along its own +x (the robot's forward) during the exposure,
+    px: the template refinement fits a pattern smeared alike.
+    """
+
+    heading_px: float | None = None
+    heading_tol_rad: float = 0.5
+    smear_px: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -179,12 +208,13 @@ class Tracker:
             self._refinement = auto if f.corner_refinement == "auto" else f.corner_refinement
 
     def track(self, image: np.ndarray | None, predicted_px: tuple[float, float] | None = None,
-              half_px: int | None = None) -> Detection | Missing:
+              half_px: int | None = None, motion: Motion | None = None) -> Detection | Missing:
         """Find the marker in `image` ((H, W, 3) uint8 BGR, or (H, W) grey for fiducials).
 
         With `predicted_px` (u, v) and a non-zero `roi_half_px`, search that window first (of
         half side `half_px` if given, else `roi_half_px`) and the whole frame only if it yields
-        nothing; an ambiguous window is not retried.
+        nothing; an ambiguous window is not retried. `motion`, if given, is the predicted
+        heading and smear (`Motion`).
         """
         image = self._check(image)
         if image is None:
@@ -196,10 +226,10 @@ class Tracker:
             x0, y0 = max(u - half, 0), max(v - half, 0)
             x1, y1 = min(u + half + 1, w), min(v + half + 1, h)
             if x1 - x0 > 8 and y1 - y0 > 8:
-                found = self._find(image[y0:y1, x0:x1], (x0, y0), "roi")
+                found = self._find(image[y0:y1, x0:x1], (x0, y0), "roi", motion)
                 if isinstance(found, Detection) or found.ambiguous:
                     return found
-        return self._find(image, (0, 0), "frame")
+        return self._find(image, (0, 0), "frame", motion)
 
     def _check(self, image: np.ndarray | None) -> np.ndarray | None:
         if image is None or image.size == 0:
@@ -217,11 +247,11 @@ class Tracker:
                              f"mode or a fiducial marker")
         return image
 
-    def _find(self, image: np.ndarray, origin: tuple[int, int],
-              searched: str) -> Detection | Missing:
+    def _find(self, image: np.ndarray, origin: tuple[int, int], searched: str,
+              motion: Motion | None) -> Detection | Missing:
         if self.config.marker.kind == "disc":
             return self._find_disc(image, origin, searched)
-        return self._find_fiducial(image, origin, searched)
+        return self._find_fiducial(image, origin, searched, motion or Motion())
 
     # -- fiducials ---------------------------------------------------------------------------
 
@@ -262,15 +292,18 @@ class Tracker:
         return det
 
     def _read_quads(self, grey: np.ndarray, quads: list[np.ndarray],
-                    found: list[tuple[np.ndarray, int]]) -> None:
+                    found: list[tuple[np.ndarray, int]], until: int | None = None) -> None:
         """AprilTag 3 on a crop around each quad (4, 2) px of `grey`, appending to `found`
-        the tags (corners in `grey`'s pixels, id) not already there."""
+        the tags (corners in `grey`'s pixels, id) not already there; with `until`, only
+        until a tag of that id (-1: any) is found."""
         h, w = grey.shape
         for q in quads:
+            if until is not None and any(until in (-1, i) for _, i in found):
+                return
             if any(cv2.pointPolygonTest(c.astype(np.float32), q.mean(axis=0), False) >= 0
                    for c, _ in found):
                 continue
-            side = float(np.linalg.norm(q - np.roll(q, 1, axis=0), axis=1).mean())
+            side = mean_side_px(q)
             # The white margin AprilTag needs is a cell; a third of the side keeps it and
             # the threshold's surroundings in the crop however OpenCV misjudged the quad.
             pad = 0.35 * side + 3
@@ -281,10 +314,12 @@ class Tracker:
                 if not any(np.abs(c - tag.corners_px).max() < 2 for c, _ in found):
                     found.append((tag.corners_px, tag.tag_id))
 
-    def _refined(self, grey: np.ndarray, corners: np.ndarray, marker_id: int) -> np.ndarray:
+    def _refined(self, grey: np.ndarray, corners: np.ndarray, marker_id: int,
+                 smear_px: float = 0.0) -> np.ndarray:
         if self._refinement != "template":
             return corners
-        return refine_corners(grey, corners, self.config.marker.dictionary, marker_id)
+        return refine_corners(grey, corners, self.config.marker.dictionary, marker_id,
+                              smear_px=smear_px)
 
     def _detect_apriltag3(self, grey: np.ndarray, whole: bool
                           ) -> tuple[list[np.ndarray], list[int]]:
@@ -295,13 +330,15 @@ class Tracker:
         for one_pass in (True, False):
             corners, _, rejected = self._detector(max(grey.shape), one_pass).detectMarkers(grey)
             self._read_quads(grey, [c.reshape(4, 2).astype(np.float64) for c in corners], found)
-            # The quads OpenCV could not read cost the most; they are read only while the
-            # followed marker is missing (so a second copy of it that OpenCV cannot read
-            # either goes unnoticed: the frame is not called ambiguous).
-            want = self.config.marker.marker_id
-            if not any(want in (-1, i) for _, i in found):
-                self._read_quads(grey, [c.reshape(4, 2).astype(np.float64) for c in rejected],
-                                 found)
+            # The quads OpenCV could not read cost the most (a frame has a few, mostly
+            # clutter); they are read only until the followed marker is found (so a second
+            # copy of it that OpenCV cannot read either goes unnoticed: the frame is not
+            # called ambiguous), in a window nearest its centre, the prediction, first.
+            quads = [c.reshape(4, 2).astype(np.float64) for c in rejected]
+            if not whole:
+                middle = np.array(grey.shape[::-1]) / 2
+                quads.sort(key=lambda q: float(np.abs(q.mean(axis=0) - middle).sum()))
+            self._read_quads(grey, quads, found, until=self.config.marker.marker_id)
             if found:
                 break
             if not whole:
@@ -310,15 +347,16 @@ class Tracker:
                 break
         return [c for c, _ in found], [i for _, i in found]
 
-    def detect_all(self, image: np.ndarray, origin: tuple[int, int] = (0, 0)
-                   ) -> tuple[list[np.ndarray], list[int]]:
+    def detect_all(self, image: np.ndarray, origin: tuple[int, int] = (0, 0),
+                   smear_px: float = 0.0) -> tuple[list[np.ndarray], list[int]]:
         """Every fiducial of the configured dictionary in `image`: corners, each (4, 2) px in
         OpenCV's order and pixel convention (centres at integers, also for the "apriltag"
         refinement and the AprilTag 3 decoder), and ids. For calibration from floor markers
         and for tests.
 
         `image` may be a crop whose top-left pixel is `origin` in the full frame; corners are
-        returned in full-frame pixels (the camera model applies to those). The AprilTag 3
+        returned in full-frame pixels (the camera model applies to those). `smear_px` is the
+        markers' travel during the exposure (`Motion`). The AprilTag 3
         decoder reads the whole image here, thoroughly (10 ms or more); the tracker's own
         search takes the quicker route through proposed quads."""
         if self.config.marker.kind != "aruco":
@@ -329,7 +367,8 @@ class Tracker:
         grey = checked if checked.ndim == 2 else cv2.cvtColor(checked, cv2.COLOR_BGR2GRAY)
         if self._apriltag is not None:
             tags = self._apriltag3(0.0).detect(grey)
-            return ([self._refined(grey, t.corners_px, t.tag_id) + origin for t in tags],
+            return ([self._refined(grey, t.corners_px, t.tag_id, smear_px) + origin
+                     for t in tags],
                     [t.tag_id for t in tags])
         shift = np.asarray(origin, dtype=np.float64)
         corners, ids, rejected = self._detector(max(grey.shape)).detectMarkers(grey)
@@ -352,19 +391,21 @@ class Tracker:
             cells = self._dictionary.markerSize + 2
             quads = [_refine_edges(grey, q, cells, self.camera, shift) for q in quads]
         elif method == "template":
-            quads = [self._refined(grey, q, i) for q, i in zip(quads, found, strict=True)]
+            quads = [self._refined(grey, q, i, smear_px)
+                     for q, i in zip(quads, found, strict=True)]
         return [q + shift for q in quads], found
 
-    def _find_fiducial(self, image: np.ndarray, origin: tuple[int, int],
-                       searched: str) -> Detection | Missing:
+    def _find_fiducial(self, image: np.ndarray, origin: tuple[int, int], searched: str,
+                       motion: Motion) -> Detection | Missing:
         if self._apriltag is None:
-            corners, ids = self.detect_all(image, origin)
+            corners, ids = self.detect_all(image, origin, motion.smear_px)
         else:
             grey = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
             corners, ids = self._detect_apriltag3(grey, searched == "frame")
             want = self.config.marker.marker_id
             # Only the followed marker is worth the refinement's time.
-            corners = [(self._refined(grey, c, i) if want in (-1, i) else c) + origin
+            corners = [(self._refined(grey, c, i, motion.smear_px) if want in (-1, i) else c)
+                       + origin
                        for c, i in zip(corners, ids, strict=True)]
         want = self.config.marker.marker_id
         hits = [(c, i) for c, i in zip(corners, ids, strict=True) if want < 0 or i == want]
@@ -372,15 +413,19 @@ class Tracker:
             seen = f" (saw ids {', '.join(map(str, sorted(ids)))})" if ids else ""
             label = "a marker" if want < 0 else f"marker id {want}"
             return Missing(f"no {label} in the {searched}{seen}", searched)
+        if len(hits) > 1 and motion.heading_px is not None:
+            # The prediction tells copies apart; it never rejects a lone marker, which a
+            # wrong prediction (a robot picked up and turned) would then lose for good.
+            hits = [h for h in hits if abs(_wrap(marker_heading(h[0]) - motion.heading_px))
+                    <= motion.heading_tol_rad] or hits
         if len(hits) > 1:
             label = "markers" if want < 0 else f"markers with id {want}"
             return Missing(f"ambiguous: {len(hits)} {label} in the {searched}", searched, True)
         c, marker_id = hits[0]
         centre = _diagonal_crossing(c)
-        forward = (c[1] + c[2] - c[0] - c[3]) / 2
         return Detection(
             centre_px=(float(centre[0]), float(centre[1])), corners_px=c,
-            heading_px=float(math.atan2(-forward[1], forward[0])), marker_id=marker_id,
+            heading_px=marker_heading(c), marker_id=marker_id,
             area_px=float(abs(cv2.contourArea(c.astype(np.float32)))), searched=searched)
 
     # -- discs -------------------------------------------------------------------------------
@@ -451,6 +496,17 @@ def _coverage_centroid(image: np.ndarray, mask: np.ndarray, contour: np.ndarray,
     return (float((weight * gx).sum() / total), float((weight * gy).sum() / total))
 
 
+def marker_heading(c: np.ndarray) -> float:
+    """The +x direction (rad, counter-clockwise as seen) of a marker with corners (4, 2) px."""
+    forward = (c[1] + c[2] - c[0] - c[3]) / 2
+    return float(math.atan2(-forward[1], forward[0]))
+
+
+def _wrap(angle: float) -> float:
+    """`angle` (rad) in [-pi, pi)."""
+    return (angle + math.pi) % math.tau - math.pi
+
+
 def _diagonal_crossing(c: np.ndarray) -> np.ndarray:
     """Where the diagonals c0-c2 and c1-c3 of a quadrilateral (4, 2) cross."""
     p, r = c[0], c[2] - c[0]
@@ -474,7 +530,7 @@ def _refine_edges(grey: np.ndarray, quad: np.ndarray, cells: int,
     the pixels of `grey`, whose top-left pixel is `origin` in the frame `camera` describes.
     """
     centre = quad.mean(axis=0)
-    side = float(np.mean(np.linalg.norm(quad - np.roll(quad, -1, axis=0), axis=1)))
+    side = mean_side_px(quad)
     reach = max(0.6 * side / cells, 1.0)
     offsets = np.arange(-reach, reach + 1e-9, 0.2)
     lines = []
