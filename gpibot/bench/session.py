@@ -48,13 +48,14 @@ from gpibot.bench.config import RunConfig
 from gpibot.bench.metrics import SessionMetrics
 from gpibot.bench.simbench import SimBench
 from gpibot.bench.status import StatusLine
-from gpibot.bench.step import FrameProcessor, Step
+from gpibot.bench.step import FrameProcessor, Step, quantise
 from gpibot.config import to_dict
 from gpibot.control.gain_rule import measure_conditions
 from gpibot.control.trajectory import Trajectory, check_feasible
 from gpibot.control.unicycle import UnicycleController
 from gpibot.errors import GpibotError
 from gpibot.link.api import RobotLink
+from gpibot.link.commands import command_delay_s
 from gpibot.link.core import LinkStats
 from gpibot.link.link import Link
 from gpibot.log import schemas as topics
@@ -323,12 +324,14 @@ class _Loop:
         them (controller.gains: auto), before go; refuse a reference the loop cannot follow
         at them. The event holds what `gpibot replay` needs to choose the same gains."""
         cfg = self.cfg.controller
-        if cfg.gains == "auto":
+        if cfg.gains == "auto" or cfg.predict_latency:
             assert self.link is not None
             rtt = self.link.stats.rtt_ms()["p50"]
+            delay = command_delay_s(rtt, self.link.loop_period_s)
             measured = measure_conditions(
                 np.array([m.t for m in still]), np.array([m.xy_m for m in still]),
-                None if rtt is None else rtt / 1e3, self.cfg.camera.latency_s, cfg.conditions)
+                None if rtt is None else rtt / 1e3, self.cfg.camera.latency_s, cfg.conditions,
+                None if delay is None else quantise(delay, self.cfg.time_quantum_s))
             self.controller = UnicycleController(replace(cfg, conditions=measured),
                                                  self.trajectory)
             processor.controller = self.controller
@@ -338,7 +341,9 @@ class _Loop:
         self.event("gains", f"gains: {report['mode']}"
                    + (f", scale {rule['scale']:.3g} from {1 / c['frame_interval_s']:.3g} fps, "
                       f"{1e3 * c['latency_s']:.0f} ms, {1e3 * c['noise_m']:.2g} mm noise"
-                      if rule else ""), **report)
+                      if rule else "")
+                   + f"; command delay {1e3 * self.controller.command_delay_s:.0f} ms predicted",
+                   **report)
 
     def _pre_go_frame(self, processor: FrameProcessor, slot: FrameSlot) -> Measurement | None:
         """Track one frame before go (logged as a measurement); None if none came."""

@@ -47,8 +47,10 @@ GAIN_MODES = ("auto", "paper", "fixed")
 class LoopConditions:
     """The camera and link the loop runs with: what `auto` gains are chosen from.
 
-    `gpibot sim boebot` takes them from the simulated camera; `gpibot run` measures them in
-    its start sequence (frame interval, capture-to-ack latency, position noise at rest)."""
+    `gpibot sim boebot` takes them from the simulated camera (no link: no command delay);
+    `gpibot run` measures them in its start sequence (frame interval, capture-to-ack
+    latency, position noise at rest, and the command's trip to the wheels from the link's
+    round trip and the Stamp's loop period)."""
 
     frame_interval_s: float = field(default=1 / 30, metadata=bounds(
         gt=0, le=2, doc="time between frames (s)"))
@@ -56,6 +58,10 @@ class LoopConditions:
         ge=0, le=2, doc="age of a pose when the controller gets it (s)"))
     noise_m: float = field(default=0.002, metadata=bounds(
         ge=0, le=0.1, doc="std of the measured position of a robot at rest (m)"))
+    command_delay_s: float = field(default=0.0, metadata=bounds(
+        ge=0, le=1, doc="mean time from a command to the robot's first pulse with it (s): "
+                        "the link's trip and the Stamp's pick-up, which the controller "
+                        "predicts over with predict_latency (docs/math/latency.md); 0: none"))
 
 
 @dataclass(frozen=True)
@@ -227,15 +233,18 @@ MIN_STILL_FRAMES = 5
 
 
 def measure_conditions(times_s: np.ndarray, positions_m: np.ndarray, round_trip_s: float | None,
-                       camera_latency_s: float, fallback: LoopConditions) -> LoopConditions:
+                       camera_latency_s: float, fallback: LoopConditions,
+                       command_delay_s: float | None = None) -> LoopConditions:
     """The conditions of a bench from its start sequence: the frames of the robot held
     still (capture times (K,) s, positions (K, 2) m) and the link's round trip (s).
 
     frame interval: the median gap between frames; latency: the camera's own latency plus
     the link's round trip (capture to acknowledged command); noise: the std of the still
     position per axis, the root of the mean of both variances (a still robot's spread is
-    the tracker's noise). What cannot be measured (fewer than `MIN_STILL_FRAMES` frames, no
-    acknowledged round trip) keeps its `fallback` value.
+    the tracker's noise); command delay: as the link estimated it
+    (`gpibot.link.commands.command_delay_s`). What cannot be measured (fewer than
+    `MIN_STILL_FRAMES` frames, no acknowledged round trip, no delay estimate) keeps its
+    `fallback` value.
     """
     t = np.asarray(times_s, dtype=float)
     xy = np.asarray(positions_m, dtype=float).reshape(-1, 2)
@@ -244,5 +253,6 @@ def measure_conditions(times_s: np.ndarray, positions_m: np.ndarray, round_trip_
     noise = float(np.sqrt(np.mean(np.var(xy, axis=0, ddof=1)))) if enough else fallback.noise_m
     latency = (camera_latency_s + round_trip_s if round_trip_s is not None
                else fallback.latency_s)
+    delay = fallback.command_delay_s if command_delay_s is None else command_delay_s
     return LoopConditions(interval if interval > 0 else fallback.frame_interval_s,
-                          min(latency, 2.0), min(noise, 0.1))
+                          min(latency, 2.0), min(noise, 0.1), min(max(delay, 0.0), 1.0))

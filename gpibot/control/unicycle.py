@@ -408,6 +408,11 @@ class UnicycleController:
         self._chain = ExactHold(self.observer.F_open[::-1, ::-1],
                                 self.observer.G_open[::-1, :1])
         self.compensator = GPICompensator(config.compensator.polynomial())
+        self.command_delay_s = config.conditions.command_delay_s if config.predict_latency \
+            else 0.0
+        """How long after a step its command reaches the wheels (s): the step works at that
+        time (`step`); 0 without latency prediction (the paper compares with the reference
+        now)."""
         self.reset()
 
     def check_bandwidth(self) -> None:
@@ -466,30 +471,19 @@ class UnicycleController:
 
         measurement: the tracked axle midpoint (m), shape (2,), or None for a lost frame.
         age: how old the measurement is (s); None uses `config.latency_s`.
-        reference: ``trajectory.derivatives(t, 2)``, shape (2, 3), for a caller that has
-        evaluated it already (a replay evaluates all of a log's times in one call, which
-        gives the same numbers); None evaluates it here.
+        reference: ``trajectory.derivatives(t + command_delay_s, 2)``, shape (2, 3), for a
+        caller that has evaluated it already (a replay evaluates all of a log's times in one
+        call, which gives the same numbers); None evaluates it here.
+
+        The command this step gives reaches the wheels `command_delay_s` later, at
+        ``tw = t + command_delay_s``; the controller works at that time (a Smith predictor,
+        docs/math/latency.md): the reference is taken at tw, the estimates are predicted to
+        tw through the commands already sent, and each command is recorded as acting from
+        its own tw.
         """
-        t = float(t)
-        if not math.isfinite(t) or (self._t is not None and t < self._t):
-            raise SignalError(f"controller: time must be finite and non-decreasing, got t={t} "
-                              f"after {self._t}")
-        age = self.config.latency_s if age is None else float(age)
-        if not (math.isfinite(age) and age >= 0):
-            raise SignalError(f"controller: measurement age must be >= 0 s, got {age}")
-        y = None
-        if measurement is not None:
-            y = np.asarray(measurement, dtype=float).reshape(-1)
-            if y.shape != (2,) or not np.isfinite(y).all():
-                raise SignalError(f"controller: measurement must be 2 finite numbers (m), "
-                                  f"got {measurement!r}; pass None for a lost frame")
-        if reference is None:
-            ref = self.trajectory.derivatives(t, 2)
-        else:
-            ref = np.array(reference, dtype=float)  # a copy: the Command keeps it
-            if ref.shape != (2, 3) or not np.isfinite(ref).all():
-                raise SignalError(f"controller: reference must be 2 x 3 finite numbers (m, "
-                                  f"m/s, m/s^2 per axis), got shape {ref.shape}")
+        t, y, age = self._checked(t, measurement, age)
+        tw = t + self.command_delay_s
+        ref = self._reference(tw, reference)
         if not self._started:
             if y is None:
                 return self._idle(t, ref, "waiting")
@@ -497,7 +491,73 @@ class UnicycleController:
         assert self._t is not None  # set by _start
         dt = t - self._t
         self._t = t
-        t_meas = t - age
+        y, pos, vel, pos_m = self._observe(t - age, tw, y)
+        if self._stopped:
+            self._record(tw, _AT_REST)
+            return self._idle(t, ref, "stopped", pos, vel)
+        if self._blend is None:
+            # Servos barely move at very low speeds (deadband, mis-trimmed stop), so the robot
+            # waits at rest, its observers settling, until the reference really moves.
+            if not self._reference_moves(ref):
+                self._record(tw, _AT_REST)
+                return self._idle(t, ref, "waiting", pos, vel)
+            self._begin(tw, pos, ref)
+            dt = 0.0  # the controller's integrators start now
+        blend = self._blend
+        assert blend is not None  # set by _begin
+        if tw < blend.t2:  # afterwards the start offset has faded out exactly
+            ref = ref + self._offset[:, None] * blend.derivatives(tw, 2)
+        if dt > 0:
+            # The heading the robot has now, if it obeyed the last turn-rate command.
+            c, s = math.cos(self._u2 * dt), math.sin(self._u2 * dt)
+            hx, hy = self._h
+            self._h = (c * hx - s * hy, s * hx + c * hy)
+        if self._parked or self._should_park(tw, vel):
+            self._parked = True
+            self._u1 = self._u2 = 0.0
+            self._record(tw, _AT_REST)
+            return self._idle(t, ref, "rest", pos, vel)
+        # Measured feedback is the measurement advanced by the predicted motion.
+        fed = pos if self.config.feedback == "estimated" or y is None else y + (pos - pos_m)
+        return self._feedback(t, tw, dt, ref, fed - ref[:, 0], pos, vel)
+
+    # -- pieces of the step ------------------------------------------------------------
+
+    def _checked(self, t: float, measurement: ArrayLike | None, age: float | None
+                 ) -> tuple[float, np.ndarray | None, float]:
+        """The step's inputs as floats, (t s, measurement (2,) m or None, age s); raises
+        `SignalError` naming what is wrong."""
+        t = float(t)
+        if not math.isfinite(t) or (self._t is not None and t < self._t):
+            raise SignalError(f"controller: time must be finite and non-decreasing, got t={t} "
+                              f"after {self._t}")
+        age = self.config.latency_s if age is None else float(age)
+        if not (math.isfinite(age) and age >= 0):
+            raise SignalError(f"controller: measurement age must be >= 0 s, got {age}")
+        if measurement is None:
+            return t, None, age
+        y = np.asarray(measurement, dtype=float).reshape(-1)
+        if y.shape != (2,) or not np.isfinite(y).all():
+            raise SignalError(f"controller: measurement must be 2 finite numbers (m), "
+                              f"got {measurement!r}; pass None for a lost frame")
+        return t, y, age
+
+    def _reference(self, tw: float, reference: np.ndarray | None) -> np.ndarray:
+        """The reference at tw (s), shape (2, 3): evaluated here, or the caller's, checked."""
+        if reference is None:
+            return self.trajectory.derivatives(tw, 2)
+        ref = np.array(reference, dtype=float)  # a copy: the Command keeps it
+        if ref.shape != (2, 3) or not np.isfinite(ref).all():
+            raise SignalError(f"controller: reference must be 2 x 3 finite numbers (m, "
+                              f"m/s, m/s^2 per axis), got shape {ref.shape}")
+        return ref
+
+    def _observe(self, t_meas: float, tw: float, y: np.ndarray | None
+                 ) -> tuple[np.ndarray | None, np.ndarray, np.ndarray, np.ndarray]:
+        """Update the observer with y taken at t_meas (s) and predict to tw (s).
+
+        Returns (y, or None if it was older than what the observer had seen; predicted
+        position, velocity; the observer's own position at its time), shapes (2,)."""
         if y is not None and t_meas <= self._obs_t:
             y = None  # older than what the observer has seen: nothing new to learn
         if t_meas > self._obs_t:
@@ -505,43 +565,19 @@ class UnicycleController:
             self._obs_t = t_meas
         self._prune_history()
         pos_m, vel_m = self._estimates(self.observer.state)
-        if self.config.predict_latency and t > self._obs_t:
-            pos, vel = self._estimates(self._predict(self._obs_t, t))
+        if self.config.predict_latency and tw > self._obs_t:
+            pos, vel = self._estimates(self._predict(self._obs_t, tw))
         else:
             pos, vel = pos_m, vel_m
-        if self._stopped:
-            self._record(t, _AT_REST)
-            return self._idle(t, ref, "stopped", pos, vel)
-        if self._blend is None:
-            # Servos barely move at very low speeds (deadband, mis-trimmed stop), so the robot
-            # waits at rest, its observers settling, until the reference really moves.
-            if not self._reference_moves(ref):
-                self._record(t, _AT_REST)
-                return self._idle(t, ref, "waiting", pos, vel)
-            self._begin(t, pos, ref)
-            dt = 0.0  # the controller's integrators start now
-        blend = self._blend
-        assert blend is not None  # set by _begin
-        if t < blend.t2:  # afterwards the start offset has faded out exactly
-            ref = ref + self._offset[:, None] * blend.derivatives(t, 2)
-        if dt > 0:
-            # The heading the robot has now, if it obeyed the last turn-rate command.
-            c, s = math.cos(self._u2 * dt), math.sin(self._u2 * dt)
-            hx, hy = self._h
-            self._h = (c * hx - s * hy, s * hx + c * hy)
-        if self._parked or self._should_park(t, vel):
-            self._parked = True
-            self._u1 = self._u2 = 0.0
-            self._record(t, _AT_REST)
-            return self._idle(t, ref, "rest", pos, vel)
+        return y, pos, vel, pos_m
 
-        # Measured feedback is the measurement advanced by the predicted motion.
-        fed = pos if self.config.feedback == "estimated" or y is None else y + (pos - pos_m)
-        e = fed - ref[:, 0]
+    def _feedback(self, t: float, tw: float, dt: float, ref: np.ndarray, e: np.ndarray,
+                  pos: np.ndarray, vel: np.ndarray) -> Command:
+        """Eq. 33 on the position error e (m, (2,)), the regularised inverse of eq. 32, the
+        wheel limit and the anti-windup; the command given at t, acting from tw (s)."""
         if dt > 0:
             self.compensator.advance(dt, self._e_held)
         nu = ref[:, 2] - self.compensator.output(e)
-
         # The rest of the step is arithmetic on a handful of numbers: plain floats.
         (hx, hy), sigma = self._decoupling(*vel.tolist())
         nx, ny = nu.tolist()
@@ -572,14 +608,12 @@ class UnicycleController:
         # Hanus conditioning: the error that would have produced the achieved output.
         self._e_held = e + (nu - nu_a) / self.compensator.D
         self._u1, self._u2, self._h = u1, u2, (hx, hy)
-        self._record(t, achieved)
+        self._record(tw, achieved)
 
         R, L = cfg.wheel_radius_m, cfg.wheelbase_m
         wheels = ((u1_a - L * u2 / 2) / R, (u1_a + L * u2 / 2) / R)
         return Command(t, wheels, self.servo.pulses(*wheels), saturated, pos, vel, ref, nu_a,
                        u1_a, u2, "run")
-
-    # -- pieces of the step ------------------------------------------------------------
 
     def _start(self, t: float, y: np.ndarray, age: float) -> None:
         self.observer.reset(y)

@@ -58,6 +58,11 @@ class RobotLink(Protocol):
         ...
 
     @property
+    def loop_period_s(self) -> float | None:
+        """The Stamp's loop period (s) learnt from its replies; None before enough replies."""
+        ...
+
+    @property
     def connected(self) -> bool:
         """Whether the link holds an open connection to the robot."""
         ...

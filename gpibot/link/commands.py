@@ -163,6 +163,21 @@ def one_way_latency_s(rtt_p50_ms: float | None, period_s: float | None) -> float
     return max(0.0, (rtt_p50_ms / 1000 - stamp) / 2)
 
 
+def command_delay_s(rtt_p50_ms: float | None, period_s: float | None) -> float | None:
+    """The mean time (s) from a command handed to a streaming link to the Stamp's first
+    pulse pair with it, given the round trip p50 (ms) and the Stamp's loop period (s).
+
+    The Stamp applies one frame per loop, so a command waits on average half a loop for the
+    first frame that carries it and is caught; from that frame's write to its pulse pair A
+    (which follows the reply naming it) is the round trip less the reply's trip back, the
+    one-way latency (`one_way_latency_s`). The servo's own lag comes after this
+    (docs/math/latency.md)."""
+    latency = one_way_latency_s(rtt_p50_ms, period_s)
+    if rtt_p50_ms is None or period_s is None or latency is None:
+        return None
+    return period_s / 2 + rtt_p50_ms / 1000 - latency
+
+
 def advice(timeouts: int, replies: int, period_s: float | None,
            latency_s: float | None, pacing: str = "stream") -> list[str]:
     """Firmware constants that do not suit the measured link, and what to set them to."""

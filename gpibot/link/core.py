@@ -205,7 +205,9 @@ class LinkCore:
     def loop_period_s(self) -> float | None:
         """The Stamp's loop period (s): the median interval between its replies, learnt from
         their arrival times (None before 8 intervals). Jitter on the way back spreads single
-        intervals; the median does not move with it."""
+        intervals; the median does not move with it. Replies read in one batch (a fake robot
+        catching up, a host that did not read for a while, a Bluetooth burst) arrive closer
+        together than a reply's own line time and say nothing of the loop: not counted."""
         if len(self._periods) < 8:
             return None
         return statistics.median(self._periods)
@@ -384,7 +386,7 @@ class LinkCore:
         self.stats.replies += 1
         interval = t - self._last_reply
         self._last_reply = t
-        if interval < 0.2:  # longer: a reply was lost or the Stamp was unlinked
+        if p.REPLY_LEN * p.BYTE_TIME_S <= interval < 0.2:  # longer: lost or unlinked
             self._periods.append(interval)
         self._answer_at = min(self._answer_at, t + self.config.turnaround_s)
 

@@ -133,6 +133,11 @@ class SimLink:
     def robot(self) -> p.Status | None:
         return self.core.robot
 
+    @property
+    def loop_period_s(self) -> float | None:
+        """The Stamp's loop period (s), learnt from its replies (`LinkCore.loop_period_s`)."""
+        return self.core.loop_period_s
+
     def next_event(self) -> float:
         """When something is next due, for callers that want to step event by event."""
         due = self.bot.next_output_time()

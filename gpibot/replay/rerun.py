@@ -151,8 +151,9 @@ def replay(session: Session, overrides: tuple[str, ...] = (),
     start = time.perf_counter()
     t = np.array([i["t_ctrl"] for i in inputs])
     # Every controller time is known in advance: one vectorised evaluation of the reference
-    # instead of one per step (the same numbers; tests/boebot/test_trajectory.py).
-    reference = trajectory.derivatives(t, 2)
+    # instead of one per step (the same numbers; tests/boebot/test_trajectory.py), at the
+    # times the commands reach the wheels, where the controller takes it.
+    reference = trajectory.derivatives(t + controller.command_delay_s, 2)
     # Commands are packed into arrays 1000 at a time: storing each field per frame costs
     # more than the step, keeping every Command costs about 1 kB a frame.
     chunks: dict[str, list[np.ndarray]] = {name: [] for name in _REPLAYED}

@@ -68,4 +68,5 @@ def test_a_logged_gains_event_sets_the_measured_conditions():
     measured = {"frame_interval_s": 0.1, "latency_s": 0.25, "noise_m": 0.003}
     cfg = session_config(_OldLog(to_dict(RunConfig()),
                                  [{"kind": "gains", "data": {"conditions": measured}}]))
-    assert to_dict(cfg.controller.conditions) == measured
+    # A log from before the command delay was measured ran without predicting over it.
+    assert to_dict(cfg.controller.conditions) == {**measured, "command_delay_s": 0.0}

@@ -172,7 +172,8 @@ def test_cli_json_has_the_documented_keys(tmp_path):
     assert (r["fps"], r["latency_s"], r["noise_px"], r["seed"]) == (15, 0.1, 0.3, 2)
     # The gains come from the flags' conditions, and say so.
     assert r["gains"]["conditions"] == pytest.approx(
-        {"frame_interval_s": 1 / 15, "latency_s": 0.1, "noise_m": 0.3 * 0.004})
+        {"frame_interval_s": 1 / 15, "latency_s": 0.1, "noise_m": 0.3 * 0.004,
+         "command_delay_s": 0.0})  # no link in the simulator
     assert set(r["gains"]["rule"]) >= {"scale", "scale_delay", "scale_noise", "delay_s"}
     assert (tmp_path / "b.png").stat().st_size > 10_000
 

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
+from gpibot.control.gain_rule import LoopConditions
 from gpibot.control.saturation import SATURATION_POLICIES, limit_wheels
 from gpibot.control.trajectory import Line, rose
 from gpibot.control.unicycle import (
@@ -133,7 +134,8 @@ def drive(ctrl, steps, seed=0, drop_every=7, vectorised=False):
     t = np.cumsum(1 / 30 + rng.normal(0, 0.003, steps))
     seen = ctrl.trajectory.derivatives(t - 0.05, 0)[..., 0] + rng.normal(0, 0.002, (steps, 2))
     age = 0.05 + rng.normal(0, 0.002, steps)
-    reference = ctrl.trajectory.derivatives(t, 2) if vectorised else [None] * steps
+    reference = (ctrl.trajectory.derivatives(t + ctrl.command_delay_s, 2) if vectorised
+                 else [None] * steps)
     return [ctrl.step(float(t[k]), None if k % drop_every == 3 else seen[k], float(age[k]),
                       reference[k]) for k in range(steps)]
 
@@ -156,12 +158,16 @@ def test_replay_is_bit_for_bit(config):
     assert any(c.mode == "run" for c in a)
 
 
+DELAYED = UnicycleConfig(conditions=LoopConditions(command_delay_s=0.125))
+
+
+@pytest.mark.parametrize("config", [UnicycleConfig(), DELAYED], ids=["now", "delayed"])
 @pytest.mark.parametrize("trajectory", [rose(), Line(t1=1.0, t2=8.0)], ids=["rose", "line"])
-def test_a_reference_evaluated_ahead_gives_the_same_commands(trajectory):
+def test_a_reference_evaluated_ahead_gives_the_same_commands(trajectory, config):
     # gpibot replay evaluates the whole log's reference in one vectorised call; the live loop
     # evaluates one time per step. The commands must not differ in the last bit.
-    live = drive(UnicycleController(UnicycleConfig(), trajectory), 400)
-    ahead = drive(UnicycleController(UnicycleConfig(), trajectory), 400, vectorised=True)
+    live = drive(UnicycleController(config, trajectory), 400)
+    ahead = drive(UnicycleController(config, trajectory), 400, vectorised=True)
     assert same_commands(live, ahead)
     assert sum(c.mode == "run" for c in live) > 100
 
@@ -255,3 +261,47 @@ def test_waits_at_rest_until_the_reference_moves():
     before = first_run - 1 / 30
     assert np.hypot(*line.derivatives(before, 1)[:, 1]) < UnicycleConfig().start_speed_m_s
     assert set(modes[:int(first_run * 30)]) == {"waiting"}
+
+
+def delayed_robot(delay_s: float, predicted_s: float, frames: int = 900, seed: int = 1
+                  ) -> float:
+    """Mean tracking error (mm, after 15 s) of a unicycle whose commands reach its wheels
+    `delay_s` after each step and then act through a 65 ms first-order servo lag, seen by a
+    30 fps camera 50 ms late with 0.5 mm noise, under the paper's gains; the controller is
+    told the command delay is `predicted_s`."""
+    rng = np.random.default_rng(seed)
+    trajectory = rose()
+    ctrl = UnicycleController(
+        UnicycleConfig(gains="paper", conditions=LoopConditions(command_delay_s=predicted_s)),
+        trajectory)
+    dt, sub, lag, age = 1 / 30, 4, 0.065, 0.05
+    x, y, th = trajectory.start_pose()
+    path, pending, errors = [(x, y)], [], []
+    wanted = (0.0, 0.0)
+    v = w = 0.0
+    for k in range(frames):
+        t = k * dt
+        seen = np.array(path[max(0, round((t - age) / dt))]) + rng.normal(0, 0.0005, 2)
+        cmd = ctrl.step(t, seen, age)
+        pending.append((t + delay_s, (cmd.u1, cmd.u2)))
+        for i in range(sub):
+            while pending and pending[0][0] <= t + i * dt / sub + 1e-12:
+                wanted = pending.pop(0)[1]
+            a = -math.expm1(-dt / sub / lag)
+            v, w = v + (wanted[0] - v) * a, w + (wanted[1] - w) * a
+            x, y, th = (x + v * math.cos(th) * dt / sub, y + v * math.sin(th) * dt / sub,
+                        th + w * dt / sub)
+        path.append((x, y))
+        if t + dt > 15:
+            errors.append(math.dist((x, y), trajectory.derivatives(t + dt, 0)[:, 0]))
+    return 1e3 * float(np.mean(errors))
+
+
+def test_a_predicted_command_delay_tracks_as_well_as_no_delay():
+    # 200 ms between a step and the wheels (a Bluetooth link's round trip, less the reply's
+    # way back): unpredicted, it eats the loop's phase margin and the robot swings; predicted
+    # (docs/math/latency.md), it tracks within 15 % of a robot without the delay.
+    undelayed = delayed_robot(0.0, 0.0)
+    unpredicted, predicted = delayed_robot(0.2, 0.0), delayed_robot(0.2, 0.2)
+    assert predicted < 1.15 * undelayed
+    assert unpredicted > 5 * predicted

@@ -211,6 +211,17 @@ def test_stream_acks_supersede_the_frames_before_and_learn_the_loop_period() -> 
     assert core.loop_period_s == pytest.approx(0.034)
 
 
+def test_replies_read_in_one_batch_do_not_count_as_loop_intervals() -> None:
+    # A fake robot catching up after the port opened, or a host that was busy, hands over
+    # many replies at once: they are no sample of the loop.
+    core = running(config=STREAM)
+    seq = frames(core.poll(0.1))[0].seq
+    core.receive(status(seq, p.OUT_TIMEOUT) * 30, 0.2)
+    for k in range(1, 12):
+        core.receive(status(seq, p.OUT_TIMEOUT), 0.2 + 0.034 * k)
+    assert core.loop_period_s == pytest.approx(0.034)
+
+
 def test_auto_pacing_answers_once_it_hears_an_echo() -> None:
     core = running(config=LinkConfig())
     assert core.pacing == "stream"

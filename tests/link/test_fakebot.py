@@ -4,12 +4,13 @@ in simulated time (no wall clock). Timing bounds follow gpibot/firmware/timing.p
 from __future__ import annotations
 
 import itertools
+import random
 import statistics
 
 import pytest
 
 from gpibot.link import protocol as p
-from gpibot.link.commands import advice, one_way_latency_s
+from gpibot.link.commands import advice, command_delay_s, one_way_latency_s
 from gpibot.link.core import LinkConfig
 from gpibot.link.fakebot import FakeBot, Faults, Firmware, StampTiming
 from gpibot.link.sim import SimLink
@@ -336,6 +337,34 @@ def test_link_check_infers_the_one_way_latency_from_round_trip_and_loop_period(
     latency = one_way_latency_s(link.stats.rtt_ms()["p50"], period)
     assert latency == pytest.approx(delay_s, abs=0.004)
     assert advice(link.stats.robot_timeouts, link.stats.replies, period, latency) == []
+
+
+@pytest.mark.parametrize(("delay_s", "jitter_s", "short_s"), [
+    (0.0, 0.0, 0.006), (0.05, 0.0, 0.006), (0.1, 0.01, 0.016)])
+def test_command_delay_is_the_mean_time_from_send_to_the_first_pulse_with_it(
+        delay_s: float, jitter_s: float, short_s: float) -> None:
+    # What the controller predicts over (docs/math/latency.md), against what the Stamp
+    # does: commands handed to the link at random instants of its loop, each held until
+    # long after it reached the servos. The estimate splits the round trip evenly; with
+    # jitter and bytes kept in order, the dense stream of frames is held up more than the
+    # sparse replies, so the estimate falls short (12 ms at 10 ms jitter).
+    link = SimLink(FakeBot(faults=Faults(delay_s=delay_s, jitter_s=jitter_s, seed=4)),
+                   latency_s=0.0)
+    link.handshake()
+    link.core.reset_stats()
+    rng = random.Random(7)
+    delays = []
+    for k in range(80):
+        left = 760 + k % 60  # a command unlike the one before
+        t_send = link.now
+        link.send(left, 740, frame_id=k)
+        link.advance(t_send + 0.3 + rng.uniform(0.0, 0.04))
+        first = next(x for x in link.bot.pulses if x.t >= t_send and x.left == left)
+        delays.append(first.t - t_send)
+    estimate = command_delay_s(link.stats.rtt_ms()["p50"], link.core.loop_period_s)
+    assert 0 <= statistics.mean(delays) - estimate < short_s
+    # A command waits up to a loop for the frame the Stamp catches: the spread is a loop.
+    assert max(delays) - min(delays) < 0.045 + 6 * jitter_s
 
 
 def test_link_check_advice_names_the_constant_and_its_new_value() -> None:
