@@ -24,6 +24,7 @@ controller:                                  # Everything the controller needs b
     frame_interval_s: 0.03333333333333333    # time between frames (s)
     latency_s: 0.05                          # age of a pose when the controller gets it (s)
     noise_m: 0.002                           # std of the measured position of a robot at rest (m)
+    command_delay_s: 0.0                     # mean time from a command to the robot's first pulse with it (s): the link's trip and the Stamp's pick-up, which the controller predicts over with predict_latency (docs/math/latency.md); 0: none
   gain_rule:                                 # The design rule's requirements (docs/math/gains.md)
     phase_margin_deg: 30.0                   # smallest phase margin with the unpredicted delay (degrees)
     actuator_delay_s: 0.077                  # delay after the command: servo lag (60-70 ms) + half a Stamp tick
@@ -156,6 +157,7 @@ sim:                                         # The simulated bench behind sim://
     connect_after_s: 0.0                     # the eb500's connection comes up this long after start (pairing); until then its status pin is low and the bytes either way are lost
     disconnect_every_s: 0.0                  # transports drop the link this often (0: never)
     disconnect_for_s: 0.5
+    disconnect_from: open                    # the drops count from the first port open, or from the first command other than stop the robot applies
 duration_s: 30.0                             # run this long after go (s); 0: the trajectory's horizon
 settle_s: 5.0                                # tracking errors in the summary count from this time after go (s)
 time_quantum_s: 0.0009765625                 # controller times and ages are rounded to this; a power of two (s), 0: off

@@ -25,6 +25,7 @@ controller:                  # what the host runs (gpibot/control/unicycle.py)
     frame_interval_s: 0.03333333333333333  # them with its camera's (fps, latency, noise)
     latency_s: 0.05
     noise_m: 0.002
+    command_delay_s: 0.0     # no link here: the Stamp's tick is in gain_rule.actuator_delay_s
   gain_rule:                 # the design rule's requirements
     phase_margin_deg: 30.0   # smallest phase margin with the unpredicted delay
     actuator_delay_s: 0.077  # servo lag (60-70 ms) + half a Stamp tick

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -42,8 +43,10 @@ def run_once(delay: float, jitter: float, duration: float) -> dict:
         return row
     out = json.loads(run.stdout)
     fps = out["link"]["frames_acked"] / out["duration_s"]
-    mean = out["tracking_error_mm"]["mean"]
-    row.update(frames_per_s=fps, mean_mm=mean, rtt_p50_ms=out["link"]["rtt_ms"]["p50"],
+    mean = out["tracking_error_mm"]["mean"]  # None: the run ended before its settle time
+    row.update(frames_per_s=fps, mean_mm=math.inf if mean is None else mean,
+               command_delay_ms=1e3 * out["gains"]["conditions"].get("command_delay_s", 0.0),
+               rtt_p50_ms=out["link"]["rtt_ms"]["p50"],
                capture_to_ack_p50_ms=out["latency_ms"]["p50"],
                robot_timeouts=out["link"]["robot_timeouts"], ended=out["ended"],
                ok=out["ended"].startswith("finished") and fps >= MIN_FPS
@@ -80,6 +83,7 @@ def main() -> None:
                 print(f"D {delay:5.3f} s  J {jitter:5.3f} s  "
                       + (f"{row['frames_per_s']:5.1f} frames/s  mean {row['mean_mm']:4.2f} mm  "
                          f"rtt p50 {row['rtt_p50_ms']:5.1f} ms  "
+                         f"command delay {row['command_delay_ms']:5.1f} ms  "
                          f"capture-to-ack p50 {row['capture_to_ack_p50_ms']:5.1f} ms  "
                          f"{row['ended']}  " if "mean_mm" in row
                          else f"exit {row['exit']}: {row.get('error')}  ")

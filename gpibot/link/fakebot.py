@@ -122,6 +122,9 @@ class Faults:
     disconnect_every_s: float = field(default=0.0, metadata=bounds(
         ge=0, doc="transports drop the link this often (0: never)"))
     disconnect_for_s: float = field(default=0.5, metadata=bounds(ge=0))
+    disconnect_from: str = field(default="open", metadata=bounds(
+        choices=("open", "drive"), doc="the drops count from the first port open, or from "
+                                       "the first command other than stop the robot applies"))
 
 
 @dataclass(frozen=True)
@@ -198,6 +201,8 @@ class FakeBot:
         self.plant = plant
         self.counters = BotCounters()
         self.applied: deque[Applied] = deque(maxlen=record)
+        self.driven_since: float | None = None
+        """When the robot first applied a command other than stop (s), or None."""
         self.pulses: deque[Pulses] = deque(maxlen=record)
         self.pulse_train: deque[tuple[float, int, int]] = deque(maxlen=2 * record)
         self.stamp = Stamp(load_program(self.firmware.path),
@@ -258,6 +263,9 @@ class FakeBot:
                     self.plant.apply_pulses(event.left, event.right)
             else:
                 self.applied.append(event)
+                if self.driven_since is None and (event.left, event.right) != (
+                        p.PULSE_STOP, p.PULSE_STOP):
+                    self.driven_since = event.t
         out = []
         while self._tx and self._tx[0][0] <= t:
             when, _, b = heapq.heappop(self._tx)

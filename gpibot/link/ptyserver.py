@@ -145,8 +145,13 @@ class PtyServer:
         """Run until `stop_event` is set, honouring the robot's disconnect faults."""
         f = self.bot.faults
         next_drop = self.clock() + f.disconnect_every_s if f.disconnect_every_s else None
+        if f.disconnect_from == "drive":
+            next_drop = None  # set once the robot is driven
         while not self.stop_event.is_set():
             now = self.clock()
+            if f.disconnect_every_s and next_drop is None and not self.disconnects \
+                    and self.bot.driven_since is not None:
+                next_drop = self.bot.driven_since + f.disconnect_every_s
             if next_drop is not None and now >= next_drop:
                 self._close()
                 self.bot.set_link(False, self.clock())

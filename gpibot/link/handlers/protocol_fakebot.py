@@ -50,18 +50,25 @@ class _Robot:
         # bench calibrates its camera, does not lose its link before the first use).
         self.epoch: float | None = None
 
-    def link_up(self, t: float) -> bool:
+    def _origin(self) -> float | None:
+        """When the disconnect schedule starts (s), or None while it has not."""
         f = self.bot.faults
-        if not f.disconnect_every_s or self.epoch is None:
+        if not f.disconnect_every_s:
+            return None
+        return self.epoch if f.disconnect_from == "open" else self.bot.driven_since
+
+    def link_up(self, t: float) -> bool:
+        f, origin = self.bot.faults, self._origin()
+        if origin is None:
             return True
-        phase = (t - self.epoch) % (f.disconnect_every_s + f.disconnect_for_s)
+        phase = (t - origin) % (f.disconnect_every_s + f.disconnect_for_s)
         return phase < f.disconnect_every_s
 
     def link_epoch(self, t: float) -> int:
-        f = self.bot.faults
-        if not f.disconnect_every_s or self.epoch is None:
+        f, origin = self.bot.faults, self._origin()
+        if origin is None:
             return 0
-        return int((t - self.epoch) // (f.disconnect_every_s + f.disconnect_for_s))
+        return int((t - origin) // (f.disconnect_every_s + f.disconnect_for_s))
 
 
 _robots: dict[str, _Robot] = {}
