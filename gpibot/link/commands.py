@@ -8,7 +8,7 @@ import signal
 import sys
 import threading
 import time
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import click
@@ -16,7 +16,7 @@ import click
 from gpibot.config import ConfigError, build
 from gpibot.errors import GpibotError
 from gpibot.link import protocol as p
-from gpibot.link.core import LinkConfig
+from gpibot.link.core import LinkConfig, LinkStats
 from gpibot.link.fakebot import FakeBot, Faults, Firmware
 from gpibot.link.link import Link
 
@@ -82,18 +82,72 @@ def run_check(port: str, *, count: int = 200, baud: int = p.BAUD,
               handshake_timeout_s: float = 2.0, max_loss: float = 0.05,
               max_p95_ms: float = 300.0, max_check_failures: float = 0.02) -> dict[str, Any]:
     """Run the link self-test against `port`; return the report (see ``gpibot link check``)."""
-    limits = {"max_loss": (max_loss, FRACTION), "max_p95_ms": (max_p95_ms, POSITIVE),
-              "max_check_failures": (max_check_failures, FRACTION)}
-    for name, (value, kind) in limits.items():
-        try:
-            kind.convert(value, None, None)
-        except click.BadParameter as exc:
-            raise GpibotError(f"link check: {name}: {exc.message}") from None
+    _check_limits(max_loss=max_loss, max_p95_ms=max_p95_ms,
+                  max_check_failures=max_check_failures)
     try:
         config = build(LinkConfig, {"url": port, "baud": baud,
                                     "handshake_timeout_s": handshake_timeout_s}, "link check")
     except ConfigError as exc:
         raise GpibotError(str(exc)) from None
+    run = _round_trips(port, config, count)
+    stats, period = run.stats, run.period_s
+    rtt = stats.rtt_ms()
+    latency = one_way_latency_s(rtt["p50"], period)
+    problems = _problems(stats, count, max_loss, max_p95_ms, max_check_failures)
+    return {
+        "ok": not problems,
+        "advice": advice(stats.robot_timeouts, stats.replies, period, latency, run.pacing),
+        "loop_period_ms": None if period is None else 1000 * period,
+        "one_way_latency_ms": None if latency is None else 1000 * latency,
+        "pacing": run.pacing,
+        "booted_at_open": run.booted,
+        "replies": stats.replies,
+        "frames_superseded": stats.frames_superseded,
+        "problems": problems,
+        "port": port,
+        "firmware_version": run.version,
+        "rtt_ms": rtt,
+        "frames_sent": stats.frames_sent,
+        "frames_acked": stats.frames_acked,
+        "frames_lost": stats.frames_lost,
+        "frames_late": stats.frames_late,
+        "check_failures": stats.check_failures,
+        "check_failures_host": stats.check_failures_host,
+        "check_failures_robot": stats.check_failures_robot,
+        "robot_timeouts": stats.robot_timeouts,
+        "robot_resets": stats.robot_resets,
+        "echoes": stats.echoes,
+        "frames_per_s": stats.frames_acked / run.elapsed_s if run.elapsed_s > 0 else None,
+        "robot_status": None if run.robot is None else run.robot.status,
+    }
+
+
+def _check_limits(**limits: float) -> None:
+    """Refuse (GpibotError naming it) a pass/fail limit out of its range."""
+    kinds = {"max_loss": FRACTION, "max_p95_ms": POSITIVE, "max_check_failures": FRACTION}
+    for name, value in limits.items():
+        try:
+            kinds[name].convert(value, None, None)
+        except click.BadParameter as exc:
+            raise GpibotError(f"link check: {name}: {exc.message}") from None
+
+
+@dataclass(frozen=True)
+class _RoundTrips:
+    """What `_round_trips` saw: the counters, the loop period (s), the pacing, whether the
+    Stamp booted at open, its protocol version and last status, and the seconds it took."""
+
+    stats: LinkStats
+    period_s: float | None
+    pacing: str
+    booted: bool | None
+    version: int
+    robot: p.Status | None
+    elapsed_s: float
+
+
+def _round_trips(port: str, config: LinkConfig, count: int) -> _RoundTrips:
+    """Handshake, then keep the robot stopped until `count` frames are acknowledged."""
     with Link.open(port, config) as link:
         version = link.handshake()
         link.reset_stats()
@@ -101,12 +155,13 @@ def run_check(port: str, *, count: int = 200, baud: int = p.BAUD,
         started = time.monotonic()
         # About one frame is applied per loop (~34 ms); allow a generous margin.
         link.wait_acks(count, timeout_s=5.0 + 0.2 * count)
-        stats = link.stats
-        robot = link.robot
-        period = link.loop_period_s
-        pacing = link.pacing
-        booted = link.booted_at_open
-        elapsed = time.monotonic() - started
+        return _RoundTrips(link.stats, link.loop_period_s, link.pacing, link.booted_at_open,
+                           version, link.robot, time.monotonic() - started)
+
+
+def _problems(stats: LinkStats, count: int, max_loss: float, max_p95_ms: float,
+              max_check_failures: float) -> list[str]:
+    """Why the link is unfit, one sentence each (empty: fit)."""
     sent = max(stats.frames_sent, 1)
     rtt = stats.rtt_ms()
     problems = []
@@ -121,33 +176,7 @@ def run_check(port: str, *, count: int = 200, baud: int = p.BAUD,
     if failures > max_check_failures:
         problems.append(f"{stats.check_failures} check failures in {sent} frames "
                         f"(limit {100 * max_check_failures:g}%)")
-    latency = one_way_latency_s(rtt["p50"], period)
-    return {
-        "ok": not problems,
-        "advice": advice(stats.robot_timeouts, stats.replies, period, latency, pacing),
-        "loop_period_ms": None if period is None else 1000 * period,
-        "one_way_latency_ms": None if latency is None else 1000 * latency,
-        "pacing": pacing,
-        "booted_at_open": booted,
-        "replies": stats.replies,
-        "frames_superseded": stats.frames_superseded,
-        "problems": problems,
-        "port": port,
-        "firmware_version": version,
-        "rtt_ms": rtt,
-        "frames_sent": stats.frames_sent,
-        "frames_acked": stats.frames_acked,
-        "frames_lost": stats.frames_lost,
-        "frames_late": stats.frames_late,
-        "check_failures": stats.check_failures,
-        "check_failures_host": stats.check_failures_host,
-        "check_failures_robot": stats.check_failures_robot,
-        "robot_timeouts": stats.robot_timeouts,
-        "robot_resets": stats.robot_resets,
-        "echoes": stats.echoes,
-        "frames_per_s": stats.frames_acked / elapsed if elapsed > 0 else None,
-        "robot_status": None if robot is None else robot.status,
-    }
+    return problems
 
 
 def one_way_latency_s(rtt_p50_ms: float | None, period_s: float | None) -> float | None:
