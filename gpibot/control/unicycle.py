@@ -61,10 +61,13 @@ Paper versus this implementation (all selectable in `UnicycleConfig`):
   controller works with the scaled sections (`resolve_gains`), and `gain_report` says what
   was chosen and why. ``paper`` is section 4.3's poles, ``fixed`` the sections as written.
 - Latency. A pose that is `age` seconds old updates the observer at its own time; with
-  `predict_latency` the estimates are then predicted to now through the observer's model
-  (and, for `model="input"`, the accelerations the controller itself commanded meanwhile),
-  and the compensator sees the measured position advanced by that prediction. The paper's
-  design (`predict_latency` off) compares an old position with the current reference.
+  `predict_latency` the estimates are then predicted through the observer's model (and,
+  for `model="input"`, the accelerations the controller itself commanded meanwhile) to the
+  time the command will reach the wheels, ``t + conditions.command_delay_s`` (the link's
+  trip, measured by `gpibot run`; 0 in the simulator), where the reference is taken too: a
+  Smith predictor (docs/math/latency.md). The compensator sees the measured position
+  advanced by that prediction. The paper's design (`predict_latency` off) compares an old
+  position with the current reference.
 - Observer model. ``"paper"`` is eq. 34: n = 1, p = 2, v = 0 (z1 = velocity, z2 =
   acceleration). ``"input"`` is n = 2, p = 1 with v = the achieved nu: the observer knows the
   acceleration it asked for and models only the mismatch, which makes prediction through a
@@ -311,9 +314,11 @@ class Command:
 
     wheel_speeds: (left, right) rad/s, forward positive, after saturation; pulses: (left,
     right) PULSOUT widths (2 us units) from the servo map; saturated: the wheel pair was
-    limited. position, velocity: the estimates (m, m/s), shape (2,), at time t (predicted
-    over the measurement age when enabled); reference: shape (2, 3), x*, x*', x*'' (m, m/s,
-    m/s^2) as tracked, the trajectory plus the fading start offset; nu: achieved auxiliary
+    limited. t: the step's time (s). position, velocity: the estimates (m, m/s), shape (2,),
+    at the time the command reaches the wheels, t + `command_delay_s` (predicted over the
+    measurement age and that delay when enabled); reference: shape (2, 3), x*, x*', x*''
+    (m, m/s, m/s^2) as tracked at that time, the trajectory plus the fading start offset;
+    nu: achieved auxiliary
     inputs (m/s^2), shape (2,); u1 (m/s) and u2 (rad/s): the unicycle inputs; mode:
     "waiting" (no measurement yet), "run", "rest" (parked at the end of a move) or
     "stopped" (by `stop`).
