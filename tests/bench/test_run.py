@@ -32,7 +32,10 @@ from gpibot.vision.render import OUT_OF_VIEW, RenderConfig, SyntheticCamera
 
 REPO = Path(__file__).resolve().parents[2]
 SHORT = ("--set", "safety.clutch_s=0.2", "--set", "safety.detect_frames=3", "--set", "settle_s=1",
-         "--set", "safety.lost_link_s=1.0", "--set", "sim.calibration=exact")
+         "--set", "safety.lost_link_s=1.0", "--set", "sim.calibration=exact",
+         # On a loaded machine the fake robot's interpreter can take over the default 2 s to
+         # answer the handshake; these tests are about what follows it.
+         "--set", "link.handshake_timeout_s=10")
 
 
 def _run(args: list[str]) -> tuple[int, dict, str]:
@@ -206,14 +209,16 @@ def _wait_for_go(proc: subprocess.Popen, timeout_s: float = 30.0) -> float:
     """Read the child's stderr until the "go:" line; return when it came (monotonic)."""
     deadline = time.monotonic() + timeout_s
     assert proc.stderr is not None
+    seen = []
     while time.monotonic() < deadline:
         line = proc.stderr.readline()
         if line.startswith("go:"):
             return time.monotonic()
+        seen.append(line)
         if not line and proc.poll() is not None:
             break
     proc.kill()
-    pytest.fail(f"gpibot run did not reach go: {proc.stderr.read()}")
+    pytest.fail(f"gpibot run did not reach go: {''.join(seen)}{proc.stderr.read()}")
 
 
 def _wait_until_driven(proc: subprocess.Popen, driven_s: float, timeout_s: float = 60.0
