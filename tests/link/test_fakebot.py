@@ -348,7 +348,9 @@ def test_command_delay_is_the_mean_time_from_send_to_the_first_pulse_with_it(
     # does: commands handed to the link at random instants of its loop, each held until
     # long after it reached the servos. The estimate splits the round trip evenly; with
     # jitter and bytes kept in order, the dense stream of frames is held up more than the
-    # sparse replies, so the estimate falls short (12 ms at 10 ms jitter).
+    # sparse replies, so the estimate falls short (12 ms at 10 ms jitter). Without jitter
+    # it may run a little over: 1.2 ms with the version 3 firmware, whose loop differs
+    # from version 2's by the trim path.
     link = SimLink(FakeBot(faults=Faults(delay_s=delay_s, jitter_s=jitter_s, seed=4)),
                    latency_s=0.0)
     link.handshake()
@@ -363,7 +365,7 @@ def test_command_delay_is_the_mean_time_from_send_to_the_first_pulse_with_it(
         first = next(x for x in link.bot.pulses if x.t >= t_send and x.left == left)
         delays.append(first.t - t_send)
     estimate = command_delay_s(link.stats.rtt_ms()["p50"], link.core.loop_period_s)
-    assert 0 <= statistics.mean(delays) - estimate < short_s
+    assert -0.002 <= statistics.mean(delays) - estimate < short_s
     # A command waits up to a loop for the frame the Stamp catches: the spread is a loop.
     assert max(delays) - min(delays) < 0.045 + 6 * jitter_s
 
