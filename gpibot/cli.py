@@ -43,34 +43,35 @@ def sim() -> None:
 
 # Each area registers its commands here, one import and one add_command per command, so that
 # the areas stay in their own modules.
-from gpibot.sims.generator_cli import generator  # noqa: E402
+from gpibot.commands.sim_generator import generator  # noqa: E402
 
 sim.add_command(generator)
-from gpibot.sims.boebot_cli import boebot  # noqa: E402
+from gpibot.commands.sim_boebot import boebot  # noqa: E402
 
 sim.add_command(boebot)
-from gpibot.sims.sweep_cli import sweep  # noqa: E402
+from gpibot.commands.sim_sweep import sweep  # noqa: E402
 
 sim.add_command(sweep)
-from gpibot.link.commands import fake_robot_command, link_group  # noqa: E402
+from gpibot.commands.link import fake_robot_command, link_group  # noqa: E402
 
 cli.add_command(link_group)
 cli.add_command(fake_robot_command)
-from gpibot.vision.commands import calibrate  # noqa: E402
+from gpibot.commands.calibrate import calibrate  # noqa: E402
 
 cli.add_command(calibrate)
-from gpibot.calibrate.cli import identify_command, servos_command  # noqa: E402
+from gpibot.commands.servos import identify_command, servos_command  # noqa: E402
 
 calibrate.add_command(servos_command)
 cli.add_command(identify_command)
-from gpibot.bench.cli import bench_command, run_command  # noqa: E402
+from gpibot.commands.bench import bench_command  # noqa: E402
+from gpibot.commands.run import run_command  # noqa: E402
 
 cli.add_command(run_command)
 cli.add_command(bench_command)
-from gpibot.replay.cli import replay_command  # noqa: E402
+from gpibot.commands.replay import replay_command  # noqa: E402
 
 cli.add_command(replay_command)
-from gpibot.view.cli import view_command  # noqa: E402
+from gpibot.commands.view import view_command  # noqa: E402
 
 cli.add_command(view_command)
 

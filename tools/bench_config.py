@@ -3,14 +3,14 @@
     python tools/bench_config.py
 
 Run it after changing a default anywhere in the run configuration (controller, link, sim
-robot, ...); tests/bench/test_configs.py fails until the file matches the defaults again.
+robot, ...); tests/loop/test_configs.py fails until the file matches the defaults again.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from gpibot.bench.config import RunConfig, documented_yaml
+from gpibot.loop.config import RunConfig, documented_yaml
 
 PATH = Path(__file__).resolve().parents[1] / "configs" / "bench_sim.yaml"
 

@@ -35,7 +35,6 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from gpibot.bench.config import RunConfig, load_run_config
 from gpibot.calibrate.benches import SimTimeBench
 from gpibot.calibrate.fit import NotIdentifiableError, PlantFit, fit_plant
 from gpibot.calibrate.fragment import fragment
@@ -46,6 +45,7 @@ from gpibot.calibrate.simrun import run_simulated
 from gpibot.config import to_dict
 from gpibot.log import schemas as topics
 from gpibot.log.reader import read_session
+from gpibot.loop.config import RunConfig, load_run_config
 from gpibot.plants.boebot import BoeBotParams, ServoParams
 
 NOMINAL_TOP = 5.03

@@ -14,8 +14,8 @@ import argparse
 import statistics
 import time
 
-from gpibot.bench.config import RunConfig
-from gpibot.bench.simbench import SimBench, scene_url
+from gpibot.loop.config import RunConfig
+from gpibot.loop.simulated_bench import SimBench, scene_url
 from gpibot.vision import render
 from gpibot.vision.camera import SimSource, circle_poses
 

@@ -21,10 +21,10 @@ from typing import Any
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from gpibot.bench.benchmark import replay_inputs
-from gpibot.bench.config import RunConfig
+from gpibot.benchmark.timing import replay_inputs
 from gpibot.control import unicycle
 from gpibot.control.servo_map import ServoMap
+from gpibot.loop.config import RunConfig
 
 PARTS = {
     "observer update": (unicycle.UnicycleController, "_advance_observer"),

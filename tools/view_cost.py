@@ -28,10 +28,10 @@ from typing import Any
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from gpibot.bench.cli import prompt_thread_switches
-from gpibot.bench.config import load_run_config
-from gpibot.view.cli import run_viewed
-from gpibot.view.snapshot import LoopFrame
+from gpibot.commands.run import prompt_thread_switches
+from gpibot.commands.view import run_viewed
+from gpibot.loop.config import load_run_config
+from gpibot.loop.publish import LoopFrame
 
 
 def _sse_reader(url: str, stop: threading.Event) -> None:

@@ -17,7 +17,7 @@ import json
 from gpibot.sims import boebot as bench
 from gpibot.sims.boebot import BoeBotScenario
 from gpibot.vision.render import CAMERA_PRESETS
-from gpibot.vision.simbench import MARKERS, RenderedTracker
+from gpibot.vision.synthetic_calibration import MARKERS, RenderedTracker
 
 
 def main() -> None:

@@ -15,13 +15,13 @@ import dataclasses
 import time
 from typing import Protocol
 
-from gpibot.bench.config import RunConfig
-from gpibot.bench.session import sim_tracker
-from gpibot.bench.simbench import SimBench
 from gpibot.config import load
 from gpibot.link.core import Ack
 from gpibot.link.link import Link
 from gpibot.link.sim import SimLink
+from gpibot.loop.config import RunConfig
+from gpibot.loop.session import sim_tracker
+from gpibot.loop.simulated_bench import SimBench
 from gpibot.vision.calibration import load_floor
 from gpibot.vision.camera import Frame, FrameSource, SimSource, open_source
 from gpibot.vision.pipeline import Measurement, VisionMeasurer

@@ -21,7 +21,7 @@ from scipy.optimize import least_squares
 
 from gpibot.calibrate.model import WHEEL_NAMES, Plant, WheelCurve, predict, track
 from gpibot.errors import GpibotError
-from gpibot.link.commands import one_way_latency_s
+from gpibot.link.check import one_way_latency_s
 
 WINDOW_S = 1.0
 """Each measured pose is predicted from the first pose of its window of this length (s)."""

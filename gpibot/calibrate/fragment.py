@@ -22,9 +22,9 @@ from typing import Any
 import numpy as np
 import yaml
 
-from gpibot.bench.config import RunConfig
 from gpibot.calibrate.fit import PlantFit, wheel
 from gpibot.calibrate.model import WHEEL_NAMES
+from gpibot.loop.config import RunConfig
 
 
 def fragment(fit: PlantFit, cfg: RunConfig) -> dict[str, Any]:

@@ -18,13 +18,13 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import least_squares
 
-from gpibot.bench.config import RunConfig, load_run_config
 from gpibot.calibrate.fit import Observations
 from gpibot.calibrate.model import WheelCurve
 from gpibot.control.servo_map import ServoMapConfig
 from gpibot.errors import GpibotError
 from gpibot.log import schemas as topics
 from gpibot.log.reader import read_session
+from gpibot.loop.config import RunConfig, load_run_config
 from gpibot.plants.boebot import BoeBotParams, ServoParams
 from gpibot.replay.rerun import session_config
 

@@ -18,10 +18,10 @@ from typing import Any
 
 import numpy as np
 
-from gpibot.bench.config import apply_overrides, check
 from gpibot.calibrate.identify import plant_from_fragment
 from gpibot.log import schemas as topics
 from gpibot.log.reader import Session
+from gpibot.loop.config import apply_overrides, check
 from gpibot.plants.boebot import CameraParams
 from gpibot.replay.rerun import session_config
 from gpibot.sims.boebot import BoeBotScenario, simulate

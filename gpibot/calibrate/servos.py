@@ -14,12 +14,12 @@ import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from gpibot.bench.config import RunConfig
-from gpibot.bench.session import SafetyStopError
 from gpibot.calibrate.benches import Bench
 from gpibot.calibrate.fit import Observations, PlantFit, fit_plant
 from gpibot.calibrate.programme import STOP, Homing, Step, duration, programme
 from gpibot.errors import GpibotError
+from gpibot.loop.config import RunConfig
+from gpibot.loop.session import SafetyStopError
 from gpibot.vision.pipeline import Measurement
 
 MAX_ROBOT_S = 90.0

@@ -1,7 +1,7 @@
 """The loop of `gpibot run` on the simulated bench in *simulated* time, for benchmarks.
 
 `gpibot run` is real time: on a loaded machine its frames stall and its link times out. The
-same per-frame path (`gpibot.bench.step.FrameProcessor`: the tracker on each rendered frame,
+same per-frame path (`gpibot.loop.step.FrameProcessor`: the tracker on each rendered frame,
 the controller, the link to the fake robot) runs here on the simulated clock of
 `SimTimeBench`: each frame is exposed, reaches the host `sim.frame_delay_s` later, and its
 command goes out at once (zero host time). The robot is first held at stop for
@@ -19,14 +19,14 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from gpibot.bench.config import RunConfig
-from gpibot.bench.step import FrameProcessor
 from gpibot.calibrate.benches import SimTimeBench
 from gpibot.config import to_dict
 from gpibot.control.unicycle import UnicycleController
 from gpibot.log import schemas as topics
-from gpibot.log.records import ack_payload, frame_records, measurement_payload
+from gpibot.log.records import ack_payload, measurement_payload
 from gpibot.log.writer import SessionWriter
+from gpibot.loop.config import RunConfig
+from gpibot.loop.step import FrameProcessor, frame_records
 
 LOST_M = 0.25
 """A robot this far from the reference is lost (`gpibot.sims.boebot.BOUNDED_ERROR_M`)."""

@@ -20,13 +20,13 @@ from typing import Any
 
 import numpy as np
 
-from gpibot.bench.config import RunConfig, apply_overrides
-from gpibot.bench.metrics import error_stats_mm
 from gpibot.config import ConfigError, build, parse_yaml
 from gpibot.control.unicycle import LEGACY_CONTROLLER, UnicycleController
 from gpibot.log import schemas as topics
 from gpibot.log.reader import Session
 from gpibot.log.writer import LogError
+from gpibot.loop.config import RunConfig, apply_overrides
+from gpibot.loop.metrics import error_stats_mm
 
 
 @dataclass

@@ -25,7 +25,8 @@ from typing import Any
 import cv2
 import numpy as np
 
-from gpibot.view.snapshot import LoopFrame, ViewFrame, to_view
+from gpibot.loop.publish import LoopFrame
+from gpibot.view.snapshot import ViewFrame, to_view
 from gpibot.vision.calibration import FloorCalibration
 from gpibot.vision.geometry import plane_to_pixels
 

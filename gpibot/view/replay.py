@@ -13,9 +13,9 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from gpibot.bench.metrics import error_stats_mm
 from gpibot.log import schemas as topics
 from gpibot.log.reader import Session
+from gpibot.loop.metrics import error_stats_mm
 from gpibot.replay.rerun import session_config
 from gpibot.view.snapshot import ViewFrame
 from gpibot.vision.calibration import FloorCalibration, load_floor

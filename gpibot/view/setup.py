@@ -16,7 +16,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from gpibot.bench.capture import Capture, FrameSlot
+from gpibot.loop.capture import Capture, FrameSlot
 from gpibot.view.hub import ViewHub
 from gpibot.view.snapshot import ViewFrame, marker_overlay
 from gpibot.vision.calibration import FloorCalibration, load_camera, load_floor

@@ -1,27 +1,25 @@
 """What the view is handed, and what it makes of it.
 
-`LoopFrame` is built on the control thread, once per frame: references to objects the loop
-has finished with (the frame, the measurement, the step) and a handful of integers, no copy
-and no conversion, so publishing costs the loop a few microseconds. `to_view` runs on the
-view thread and turns it into a `ViewFrame`: plain numbers in floor metres and image pixels,
-ready for JSON. `gpibot replay --view` and `gpibot view` build `ViewFrame`s directly.
+The loop hands over a `LoopFrame` (`gpibot.loop.publish`) on the control thread, once per
+frame: references to objects the loop has finished with (the frame, the measurement, the
+step) and a handful of integers, no copy and no conversion, so publishing costs the loop a
+few microseconds. `to_view` runs on the view thread and turns it into a `ViewFrame`: plain
+numbers in floor metres and image pixels, ready for JSON. `gpibot replay --view` and
+`gpibot view` build `ViewFrame`s directly.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from gpibot.bench.step import Step
-from gpibot.link.core import LinkStats
+from gpibot.loop.publish import LINK_KEYS, LoopFrame
 from gpibot.vision.calibration import FloorCalibration
-from gpibot.vision.camera import Frame
 from gpibot.vision.geometry import plane_to_pixels
-from gpibot.vision.pipeline import Measurement, VisionMeasurer
+from gpibot.vision.pipeline import Measurement
 from gpibot.vision.tracker import TrackerConfig
 
 HEADING_ARROW_M = 0.08
@@ -31,35 +29,6 @@ XY = tuple[float, float]
 
 PATHS = ("reference", "estimate", "measured", "truth")
 """The floor points each frame may carry, drawn as paths."""
-
-
-@dataclass(frozen=True)
-class LoopFrame:
-    """One frame as the loop saw it (see the module docstring). `step` is None before go;
-    `link` holds (sent, acked, lost, late, check failures, reconnects); `latency_s` is the
-    newest capture-to-applied latency known (s), or None."""
-
-    frame: Frame
-    measurement: Measurement
-    step: Step | None
-    measurer: VisionMeasurer
-    link: tuple[int, int, int, int, int, int]
-    connected: bool
-    latency_s: float | None
-
-
-Publish = Callable[[LoopFrame], None]
-"""Takes a `LoopFrame` on the control thread; must return at once."""
-
-
-def link_counters(stats: LinkStats) -> tuple[int, int, int, int, int, int]:
-    """The counters a `LoopFrame` carries, read from the link's live statistics."""
-    return (stats.frames_sent, stats.frames_acked, stats.frames_lost, stats.frames_late,
-            stats.check_failures, stats.reconnects)
-
-
-LINK_KEYS = ("frames_sent", "frames_acked", "frames_lost", "frames_late", "check_failures",
-             "reconnects")
 
 
 @dataclass

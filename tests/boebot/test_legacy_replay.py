@@ -5,11 +5,11 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from gpibot.bench.config import RunConfig
 from gpibot.config import to_dict
 from gpibot.control.trajectory import rose
 from gpibot.control.unicycle import LEGACY_CONTROLLER, UnicycleConfig, UnicycleController
 from gpibot.log import schemas as topics
+from gpibot.loop.config import RunConfig
 from gpibot.replay.rerun import session_config
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "controller_41f2a56.npz"

@@ -6,9 +6,9 @@ import json
 import pytest
 from click.testing import CliRunner
 
-from gpibot.bench.config import load_run_config
 from gpibot.calibrate.simrun import run_simulated
 from gpibot.cli import cli
+from gpibot.loop.config import load_run_config
 
 SESSION = ("sim.calibration=exact", "camera.fps=15", "sim.robot.left.stop_pulse=755",
            "sim.robot.right.top_speed_rad_s=4.6")

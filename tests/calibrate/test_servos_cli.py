@@ -7,9 +7,9 @@ import pytest
 import yaml
 from click.testing import CliRunner
 
-from gpibot.bench.config import load_run_config
 from gpibot.cli import cli
 from gpibot.config import ConfigError
+from gpibot.loop.config import load_run_config
 
 FAST = ("--set", "sim.calibration=exact", "--set", "camera.fps=15", "--step-s", "0.5", "-q")
 

@@ -9,7 +9,6 @@ from pathlib import Path
 
 import pytest
 
-from gpibot.bench.config import RunConfig, apply_overrides
 from gpibot.errors import GpibotError
 from gpibot.firmware import SHIPPED
 from gpibot.link import protocol as p
@@ -18,6 +17,7 @@ from gpibot.link.handlers import protocol_fakebot
 from gpibot.link.link import Link
 from gpibot.link.sim import SimLink
 from gpibot.link.transport import open_port
+from gpibot.loop.config import RunConfig, apply_overrides
 
 ROOT = Path(__file__).resolve().parents[2]
 

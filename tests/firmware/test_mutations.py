@@ -12,7 +12,7 @@ import pytest
 from gpibot.errors import GpibotError
 from gpibot.firmware import SHIPPED
 from gpibot.link import protocol as p
-from gpibot.link.commands import run_check
+from gpibot.link.check import run_check
 from gpibot.link.fakebot import FakeBot, Firmware
 from gpibot.link.sim import SimLink
 

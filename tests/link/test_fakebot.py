@@ -9,7 +9,7 @@ import statistics
 import pytest
 
 from gpibot.link import protocol as p
-from gpibot.link.commands import advice, one_way_latency_s
+from gpibot.link.check import advice, one_way_latency_s
 from gpibot.link.core import LinkConfig
 from gpibot.link.fakebot import FakeBot, Faults, Firmware, StampTiming
 from gpibot.link.sim import SimLink

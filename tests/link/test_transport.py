@@ -14,7 +14,7 @@ from click.testing import CliRunner
 from gpibot.cli import cli
 from gpibot.errors import GpibotError
 from gpibot.link import protocol as p
-from gpibot.link.commands import run_check
+from gpibot.link.check import run_check
 from gpibot.link.core import LinkConfig
 from gpibot.link.handlers import protocol_fakebot
 from gpibot.link.link import Link

@@ -21,11 +21,11 @@ from typing import Any
 
 import pytest
 
-from gpibot.bench.config import load_run_config
-from gpibot.bench.session import RunResult
+from gpibot.commands.view import run_viewed, serve_view
 from gpibot.link.handlers import protocol_fakebot
 from gpibot.log import read_session
-from gpibot.view.cli import run_viewed, serve_view
+from gpibot.loop.config import load_run_config
+from gpibot.loop.session import RunResult
 from gpibot.view.replay import SessionReplay
 from gpibot.view.setup import CameraSetup
 

@@ -17,7 +17,7 @@ import pytest
 from click.testing import CliRunner
 
 from gpibot.cli import cli
-from gpibot.view.cli import serve_view
+from gpibot.commands.view import serve_view
 from gpibot.view.hub import ViewHub
 from gpibot.view.server import ViewError, ViewServer, parse_address
 from gpibot.view.snapshot import ViewFrame

@@ -11,7 +11,7 @@ from click.testing import CliRunner
 
 from gpibot.cli import cli
 from gpibot.vision.geometry import plane_to_pixels
-from gpibot.vision.simbench import (
+from gpibot.vision.synthetic_calibration import (
     MARKERS,
     RenderedTracker,
     arena_scene,

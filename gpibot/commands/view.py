@@ -11,11 +11,11 @@ from typing import Any
 
 import click
 
-from gpibot.bench.config import RunConfig
-from gpibot.bench.session import RunResult, run_session
+from gpibot.loop.config import RunConfig
+from gpibot.loop.publish import LoopFrame, Publish
+from gpibot.loop.session import RunResult, run_session
 from gpibot.view.hub import ViewHub
 from gpibot.view.server import Replay, ViewError, ViewServer, is_loopback, parse_address
-from gpibot.view.snapshot import LoopFrame, Publish
 from gpibot.vision.calibration import FloorCalibration
 
 VIEW_HELP = ("Serve a live view in the browser at [HOST:]PORT (host 127.0.0.1 unless given; "
@@ -147,7 +147,7 @@ def view_command(camera: str | None, camera_cal: Path | None, floor: Path | None
     """Set the camera up: its live image and the tracker's detections in the browser, with
     the reprojected floor grid once calibrated, a sharpness figure for focusing, the
     brightness and exposure, and the frame interval. Drives no robot; Ctrl-C ends it."""
-    from gpibot.bench.cli import stop_on_signals
+    from gpibot.commands.run import stop_on_signals
     from gpibot.view.setup import CameraSetup
 
     setup = CameraSetup.open(camera, camera_cal=camera_cal, floor=floor, tracker=tracker,
@@ -166,7 +166,7 @@ def view_command(camera: str | None, camera_cal: Path | None, floor: Path | None
 
 def replay_view(session: Any, address: str, public: bool) -> None:
     """`gpibot replay LOG --view`: serve the session with a time slider until Ctrl-C."""
-    from gpibot.bench.cli import stop_on_signals
+    from gpibot.commands.run import stop_on_signals
     from gpibot.view.replay import SessionReplay
 
     replay = SessionReplay(session)

@@ -6,12 +6,13 @@ from pathlib import Path
 
 import click
 
+from gpibot.control.trajectory_config import TRAJECTORIES
 from gpibot.jsonout import dumps
 from gpibot.outputs import check_figure
 from gpibot.sims import boebot as bench
-from gpibot.sims.boebot import TRAJECTORIES, BoeBotRun, BoeBotScenario
+from gpibot.sims.boebot import BoeBotRun, BoeBotScenario
 from gpibot.vision.render import CAMERA_PRESETS
-from gpibot.vision.simbench import RenderedTracker
+from gpibot.vision.synthetic_calibration import RenderedTracker
 
 
 @click.command("boebot")

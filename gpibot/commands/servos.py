@@ -9,13 +9,13 @@ from typing import Any
 
 import click
 
-from gpibot.bench.cli import _yaml, stop_on_signals
-from gpibot.bench.config import RunConfig, load_run_config
-from gpibot.bench.session import SafetyStopError
 from gpibot.calibrate.fit import Observations, PlantFit, steady_points
 from gpibot.calibrate.fragment import describe, report, write_fragment
 from gpibot.calibrate.servos import CameraLostError, fit_recording, record
+from gpibot.commands.run import _yaml, stop_on_signals
 from gpibot.jsonout import dumps
+from gpibot.loop.config import RunConfig, load_run_config
+from gpibot.loop.session import SafetyStopError
 
 _config = click.option("--config", "config_path", multiple=True,
                        type=click.Path(dir_okay=False, path_type=Path),

@@ -16,16 +16,16 @@ import os
 import threading
 from collections.abc import Callable
 
-from gpibot.bench.config import RunConfig
-from gpibot.bench.remote_render import RemoteCamera
 from gpibot.control.trajectory import Trajectory
 from gpibot.link.fakebot import FakeBot
 from gpibot.link.handlers.protocol_fakebot import attach, detach
+from gpibot.loop.config import RunConfig
+from gpibot.loop.remote_render import RemoteCamera
 from gpibot.plants.boebot import BoeBot
 from gpibot.vision.calibration import FloorCalibration
 from gpibot.vision.camera import SimSource
 from gpibot.vision.render import CAMERA_PRESETS, Pose
-from gpibot.vision.simbench import calibrate_scene_camera, calibrate_scene_floor
+from gpibot.vision.synthetic_calibration import calibrate_scene_camera, calibrate_scene_floor
 
 _names = itertools.count()
 SERVO_HOLD_S = 0.025  # the servos relax after a gap this long between pulses (s)

@@ -18,6 +18,13 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from gpibot.control.unicycle import Command, UnicycleController
+from gpibot.log import schemas as topics
+from gpibot.log.records import (
+    Record,
+    command_payload,
+    control_input_payload,
+    measurement_payload,
+)
 from gpibot.vision.camera import Frame
 from gpibot.vision.pipeline import Measurement, VisionMeasurer
 
@@ -93,3 +100,32 @@ class FrameProcessor:
         self._last_position = (float(cmd.position[0]), float(cmd.position[1]))
         return Step(frame, t_available, t_start, t_tracked, t_controlled, t_sent, m, t_ctrl,
                     xy, age, late, cmd)
+
+
+def frame_records(step: Step, skipped: int) -> list[Record]:
+    """The records of one frame through the loop (`skipped`: frames the loop passed over to
+    take this one); the /truth record only on a simulated bench, whose frames carry the
+    true pose. Video frames are written apart (`SessionWriter.write_image`)."""
+    f, cmd, k = step.frame, step.command, step.frame.index
+    pos, vel, ref = cmd.position, cmd.velocity, cmd.reference
+    records: list[Record] = [
+        (topics.FRAME, f.t, {"frame": k, "t_capture": f.t, "t_available": step.t_available,
+                             "t_start": step.t_start, "t_tracked": step.t_tracked,
+                             "t_controlled": step.t_controlled, "t_sent": step.t_sent,
+                             "host_ms": 1e3 * step.host_s, "skipped": skipped}),
+        (topics.MEASUREMENT, f.t, measurement_payload(k, step.measurement)),
+        (topics.CONTROL_INPUT, step.t_controlled,
+         control_input_payload(k, step.t_ctrl, step.xy, step.age_s, step.late)),
+        (topics.COMMAND, step.t_sent, command_payload(k, cmd)),
+        (topics.ESTIMATE, step.t_controlled,
+         {"frame": k, "t_ctrl": step.t_ctrl, "x": float(pos[0]), "y": float(pos[1]),
+          "vx": float(vel[0]), "vy": float(vel[1])}),
+        (topics.REFERENCE, step.t_controlled,
+         {"frame": k, "t_ctrl": step.t_ctrl, "x": float(ref[0, 0]), "y": float(ref[1, 0]),
+          "vx": float(ref[0, 1]), "vy": float(ref[1, 1]), "ax": float(ref[0, 2]),
+          "ay": float(ref[1, 2])}),
+    ]
+    if f.truth is not None:
+        records.append((topics.TRUTH, f.t, {"frame": k, "t_capture": f.t, "x": f.truth[0],
+                                            "y": f.truth[1], "theta": f.truth[2]}))
+    return records

@@ -8,9 +8,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from gpibot.bench.config import RunConfig, apply_overrides, documented_yaml, load_run_config
-from gpibot.bench.session import log_path_for
 from gpibot.config import ConfigError, build, load_yaml
+from gpibot.loop.config import RunConfig, apply_overrides, documented_yaml, load_run_config
+from gpibot.loop.session import log_path_for
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 

@@ -95,7 +95,7 @@ def replay_command(log: Path, overrides: tuple[str, ...], plot_path: Path | None
         report["export"] = str(target)
     click.echo(dumps(report) if as_json else describe(report))
     if view_address is not None:
-        from gpibot.view.cli import replay_view
+        from gpibot.commands.view import replay_view
 
         replay_view(read_session(log), view_address, view_public)
 

@@ -6,9 +6,9 @@ import urllib.parse
 
 import pytest
 
-from gpibot.bench.config import SimBenchConfig, load_run_config
-from gpibot.bench.simbench import scene_url
 from gpibot.config import ConfigError
+from gpibot.loop.config import SimBenchConfig, load_run_config
+from gpibot.loop.simulated_bench import scene_url
 from gpibot.vision.camera import SimSource
 from gpibot.vision.render import CAMERA_PRESETS
 

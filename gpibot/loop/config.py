@@ -22,12 +22,12 @@ import yaml
 
 from gpibot.config import ConfigError, bounds, build, load_yaml, replace_path, to_dict
 from gpibot.control.servo_map import ServoMap, ServoMapConfig, WheelMap
+from gpibot.control.trajectory_config import TrajectoryConfig
 from gpibot.control.unicycle import UnicycleConfig
 from gpibot.errors import DesignError
 from gpibot.link.core import LinkConfig
 from gpibot.link.fakebot import Faults, Firmware
 from gpibot.plants.boebot import BoeBotParams
-from gpibot.sims.boebot import TrajectoryConfig
 
 SIM_PREFIX = "sim://"
 

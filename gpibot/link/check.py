@@ -1,14 +1,10 @@
-"""Command-line tools of the link: ``gpibot link check`` and ``gpibot fake-robot``."""
+"""`run_check`, the link self-test behind ``gpibot link check``, and the option types it
+validates its limits with."""
 
 from __future__ import annotations
 
-import json
 import math
-import signal
-import sys
-import threading
 import time
-from dataclasses import asdict
 from typing import Any
 
 import click
@@ -17,7 +13,6 @@ from gpibot.config import ConfigError, build
 from gpibot.errors import GpibotError
 from gpibot.link import protocol as p
 from gpibot.link.core import LinkConfig
-from gpibot.link.fakebot import FakeBot, Faults, Firmware
 from gpibot.link.link import Link
 
 
@@ -38,44 +33,6 @@ class FiniteRange(click.FloatRange):
 POSITIVE = FiniteRange(0, min_open=True)
 NON_NEGATIVE = FiniteRange(0)
 FRACTION = FiniteRange(0, 1)
-
-
-@click.group(name="link")
-def link_group() -> None:
-    """The serial / Bluetooth link to the robot."""
-
-
-@link_group.command(name="check")
-@click.argument("port")
-@click.option("--count", "-n", default=200, show_default=True, type=click.IntRange(1, 100_000),
-              help="command/reply round trips to run (the robot is commanded to stay stopped)")
-@click.option("--baud", default=p.BAUD, show_default=True, type=click.IntRange(1))
-@click.option("--handshake-timeout", default=2.0, show_default=True, type=POSITIVE,
-              help="seconds to wait for the firmware's version reply")
-@click.option("--max-loss", default=0.05, show_default=True, type=FRACTION,
-              help="largest acceptable fraction of frames never acknowledged")
-@click.option("--max-p95-ms", default=300.0, show_default=True, type=POSITIVE,
-              help="largest acceptable 95th-percentile round trip, ms (100 ms of Bluetooth "
-                   "latency each way, a loop and jitter)")
-@click.option("--max-check-failures", default=0.02, show_default=True, type=FRACTION,
-              help="largest acceptable check failures (both ends) per frame sent")
-@click.option("--json", "as_json", is_flag=True, help="print one JSON object")
-def check_command(port: str, count: int, baud: int, handshake_timeout: float, max_loss: float,
-                  max_p95_ms: float, max_check_failures: float, as_json: bool) -> None:
-    """Handshake with the robot on PORT, run round trips, report; exit 1 if the link is unfit.
-
-    PORT is a device (/dev/ttyUSB0, /dev/rfcomm0, COM5) or a URL (socket://host:port,
-    fakebot://). The robot is commanded to stop throughout.
-    """
-    report = run_check(port, count=count, baud=baud, handshake_timeout_s=handshake_timeout,
-                       max_loss=max_loss, max_p95_ms=max_p95_ms,
-                       max_check_failures=max_check_failures)
-    if as_json:
-        click.echo(json.dumps(report, sort_keys=True))
-    else:
-        click.echo(_describe(report))
-    if not report["ok"]:
-        sys.exit(1)
 
 
 def run_check(port: str, *, count: int = 200, baud: int = p.BAUD,
@@ -191,7 +148,7 @@ def advice(timeouts: int, replies: int, period_s: float | None,
     return out
 
 
-def _describe(r: dict[str, Any]) -> str:
+def describe(r: dict[str, Any]) -> str:
     rtt = r["rtt_ms"]
     lines = [f"port {r['port']}: firmware protocol version {r['firmware_version']}",
              f"round trips: {r['frames_acked']} acknowledged of {r['frames_sent']} sent, "
@@ -215,101 +172,3 @@ def _describe(r: dict[str, Any]) -> str:
     lines.append("link OK" if r["ok"] else "link UNFIT: " + "; ".join(r["problems"]))
     return "\n".join(lines)
 
-
-@click.command(name="fake-robot")
-@click.option("--pty", "use_pty", is_flag=True,
-              help="serve on a pseudo-terminal; its path is the first line printed")
-@click.option("--tcp", "tcp", default=None, metavar="[HOST:]PORT",
-              help="serve on TCP instead (socket://HOST:PORT, printed as the first line); "
-                   "port 0 picks a free one")
-@click.option("--link", "link_path", type=click.Path(dir_okay=False), default=None,
-              help="also make this symlink to the pty, kept across simulated disconnects "
-                   "(--pty only; refuses to replace anything but a symlink to a pty)")
-@click.option("--seed", default=0, show_default=True, type=int, help="fault injection seed")
-@click.option("--corrupt", default=0.0, type=FRACTION,
-              help="probability per byte of a flipped bit, each direction")
-@click.option("--drop", default=0.0, type=FRACTION,
-              help="probability per byte of losing it, each direction")
-@click.option("--delay-ms", default=0.0, type=FiniteRange(0, 10_000),
-              help="extra one-way latency")
-@click.option("--jitter-ms", default=0.0, type=FiniteRange(0, 1000),
-              help="standard deviation of the extra one-way latency (per write and per reply)")
-@click.option("--burst-ms", default=0.0, type=FiniteRange(0, 1000),
-              help="deliver bytes in bursts on this grid, as a Bluetooth stack coalesces them")
-@click.option("--connect-after", default=0.0, type=NON_NEGATIVE,
-              help="seconds before the simulated eb500 connects (pairing); until then the "
-                   "robot is quiet and the host's bytes are lost")
-@click.option("--disconnect-every", default=0.0, type=NON_NEGATIVE,
-              help="drop the link every this many seconds (--pty with --link only)")
-@click.option("--disconnect-for", default=0.5, show_default=True, type=NON_NEGATIVE,
-              help="seconds a simulated disconnect lasts")
-@click.option("--firmware", "firmware_path", type=click.Path(dir_okay=False), default=None,
-              help="PBASIC 2.5 program the robot runs [default: the shipped "
-                   "firmware/gpibot.bs2]")
-@click.option("--con", "constants", multiple=True, metavar="NAME=VALUE",
-              help="replace the program's CON NAME (repeatable), e.g. --con TrimL=3")
-@click.option("--echo", is_flag=True, help="echo the host's bytes, like the programming port")
-def fake_robot_command(use_pty: bool, tcp: str | None, link_path: str | None, seed: int,
-                       corrupt: float, drop: float, delay_ms: float, jitter_ms: float,
-                       burst_ms: float, connect_after: float, disconnect_every: float,
-                       disconnect_for: float, firmware_path: str | None,
-                       constants: tuple[str, ...], echo: bool) -> None:
-    """Run the fake robot in real time until killed (SIGINT, SIGTERM): a BASIC Stamp 2
-    interpreter running the firmware file.
-
-    The first line printed is what to give the host: a device path (--pty) or a
-    socket:// URL (--tcp).
-    """
-    from gpibot.link.ptyserver import PtyServer
-    from gpibot.link.tcpserver import TcpServer
-
-    if use_pty == (tcp is not None):
-        raise GpibotError("fake-robot: give exactly one of --pty or --tcp [HOST:]PORT")
-    if tcp is not None and (link_path or disconnect_every):
-        raise GpibotError("fake-robot --tcp: --link and --disconnect-every work with --pty "
-                          "only (a TCP client reconnects to the same address by itself)")
-    if disconnect_every and not link_path:
-        raise GpibotError("--disconnect-every needs --pty and --link PATH: each reconnect "
-                          "makes a new pty, and the host must find it under a stable name")
-    faults = Faults(seed=seed, corrupt=corrupt, drop=drop, delay_s=delay_ms / 1000,
-                    jitter_s=jitter_ms / 1000, burst_s=burst_ms / 1000,
-                    connect_after_s=connect_after, disconnect_every_s=disconnect_every,
-                    disconnect_for_s=disconnect_for)
-    firmware = Firmware(source=firmware_path or "", overrides=constants, echo=echo)
-    bot = FakeBot(firmware=firmware, faults=faults, start=time.monotonic(), record=10_000)
-    server: PtyServer | TcpServer
-    if tcp is None:
-        server = PtyServer(bot, link=link_path)
-        where = server.path
-    else:
-        host, _, port = tcp.rpartition(":")
-        if not port.isdigit() or int(port) > 65535:
-            raise GpibotError(f"fake-robot --tcp {tcp}: expected [HOST:]PORT with PORT 0..65535")
-        try:
-            server = TcpServer(bot, host or "127.0.0.1", int(port))
-        except OSError as exc:
-            raise GpibotError(f"fake-robot --tcp {tcp}: cannot listen: {exc}") from None
-        where = server.url
-    previous = signal.signal(signal.SIGTERM, lambda *_: server.stop_event.set())
-    thread = threading.Thread(target=server.serve, name="fake-robot", daemon=True)
-    try:
-        click.echo(where)
-        sys.stdout.flush()
-        thread.start()
-        while thread.is_alive():
-            thread.join(timeout=0.2)
-    except KeyboardInterrupt:
-        server.stop_event.set()
-        thread.join(timeout=2.0)
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-        server.close()
-    counts = asdict(bot.counters)
-    if isinstance(server, PtyServer):
-        counts["disconnects"] = server.disconnects
-    else:
-        counts["clients"] = server.clients
-        counts["client_errors"] = server.client_errors
-    click.echo("fake robot: " + ", ".join(f"{k} {v}" for k, v in counts.items()), err=True)
-    if isinstance(server, PtyServer) and server.error:
-        raise GpibotError(server.error)

@@ -37,17 +37,17 @@ import numpy as np
 import serial
 import yaml
 
-from gpibot.bench.config import RunConfig
-from gpibot.bench.session import sim_tracker
-from gpibot.bench.simbench import scene_url
-from gpibot.bench.step import FrameProcessor, quantise
 from gpibot.config import to_dict
 from gpibot.control.unicycle import UnicycleController
 from gpibot.link import protocol as p
 from gpibot.log import schemas as topics
 from gpibot.log.reader import read_session
-from gpibot.log.records import command_payload, control_input_payload, frame_records
+from gpibot.log.records import command_payload, control_input_payload
 from gpibot.log.writer import SessionWriter
+from gpibot.loop.config import RunConfig
+from gpibot.loop.session import sim_tracker
+from gpibot.loop.simulated_bench import scene_url
+from gpibot.loop.step import FrameProcessor, frame_records, quantise
 from gpibot.replay.rerun import replay
 from gpibot.vision.calibration import FloorCalibration
 from gpibot.vision.camera import Frame, SimSource

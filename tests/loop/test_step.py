@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from gpibot.bench.config import RunConfig
-from gpibot.bench.session import sim_tracker
-from gpibot.bench.step import FrameProcessor
 from gpibot.control.unicycle import UnicycleController
+from gpibot.loop.config import RunConfig
+from gpibot.loop.session import sim_tracker
+from gpibot.loop.step import FrameProcessor
 from gpibot.vision.calibration import FloorCalibration
 from gpibot.vision.camera import Frame
 from gpibot.vision.pipeline import VisionMeasurer

@@ -9,8 +9,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from gpibot.bench.capture import Capture, FrameSlot
-from gpibot.bench.step import quantise
+from gpibot.loop.capture import Capture, FrameSlot
+from gpibot.loop.step import quantise
 from gpibot.vision.camera import Frame, open_source
 
 

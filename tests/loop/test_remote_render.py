@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from gpibot.bench.remote_render import RemoteCamera
+from gpibot.loop.remote_render import RemoteCamera
 from gpibot.vision.render import RenderConfig, SyntheticCamera
 
 

@@ -43,12 +43,6 @@ import numpy as np
 import yaml
 
 from gpibot import __version__
-from gpibot.bench.capture import Capture, FrameSlot
-from gpibot.bench.config import RunConfig
-from gpibot.bench.metrics import SessionMetrics
-from gpibot.bench.simbench import SimBench
-from gpibot.bench.status import StatusLine
-from gpibot.bench.step import FrameProcessor, Step
 from gpibot.config import to_dict
 from gpibot.control.gain_rule import measure_conditions
 from gpibot.control.trajectory import Trajectory, check_feasible
@@ -58,9 +52,15 @@ from gpibot.link.api import RobotLink
 from gpibot.link.core import LinkStats
 from gpibot.link.link import Link
 from gpibot.log import schemas as topics
-from gpibot.log.records import ack_payload, frame_records, measurement_payload
+from gpibot.log.records import ack_payload, measurement_payload
 from gpibot.log.writer import SessionWriter
-from gpibot.view.snapshot import LoopFrame, Publish, link_counters
+from gpibot.loop.capture import Capture, FrameSlot
+from gpibot.loop.config import RunConfig
+from gpibot.loop.metrics import SessionMetrics
+from gpibot.loop.publish import LoopFrame, Publish, link_counters
+from gpibot.loop.simulated_bench import SimBench
+from gpibot.loop.status import StatusLine
+from gpibot.loop.step import FrameProcessor, Step, frame_records
 from gpibot.vision.calibration import load_floor, save_floor
 from gpibot.vision.camera import DeviceSource, FrameSource, open_source
 from gpibot.vision.marker import MarkerConfig

@@ -1,0 +1,1 @@
+"""`gpibot bench`: the loop's host time per stage, and replay throughput."""
