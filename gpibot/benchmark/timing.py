@@ -45,8 +45,7 @@ from gpibot.log.reader import read_session
 from gpibot.log.records import command_payload, control_input_payload
 from gpibot.log.writer import SessionWriter
 from gpibot.loop.config import RunConfig
-from gpibot.loop.session import sim_tracker
-from gpibot.loop.simulated_bench import scene_url
+from gpibot.loop.simulated_bench import scene_url, sim_tracker
 from gpibot.loop.step import FrameProcessor, frame_records, quantise
 from gpibot.replay.rerun import replay
 from gpibot.vision.calibration import FloorCalibration

@@ -20,8 +20,7 @@ from gpibot.link.core import Ack
 from gpibot.link.link import Link
 from gpibot.link.sim import SimLink
 from gpibot.loop.config import RunConfig
-from gpibot.loop.session import sim_tracker
-from gpibot.loop.simulated_bench import SimBench
+from gpibot.loop.simulated_bench import SimBench, sim_tracker
 from gpibot.vision.calibration import load_floor
 from gpibot.vision.camera import Frame, FrameSource, SimSource, open_source
 from gpibot.vision.pipeline import Measurement, VisionMeasurer

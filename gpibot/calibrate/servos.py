@@ -19,7 +19,7 @@ from gpibot.calibrate.fit import Observations, PlantFit, fit_plant
 from gpibot.calibrate.programme import STOP, Homing, Step, duration, programme
 from gpibot.errors import GpibotError
 from gpibot.loop.config import RunConfig
-from gpibot.loop.session import SafetyStopError
+from gpibot.loop.safety import SafetyStopError
 from gpibot.vision.pipeline import Measurement
 
 MAX_ROBOT_S = 90.0

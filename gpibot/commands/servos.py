@@ -15,7 +15,7 @@ from gpibot.calibrate.servos import CameraLostError, fit_recording, record
 from gpibot.commands.run import _yaml, stop_on_signals
 from gpibot.jsonout import dumps
 from gpibot.loop.config import RunConfig, load_run_config
-from gpibot.loop.session import SafetyStopError
+from gpibot.loop.safety import SafetyStopError
 
 _config = click.option("--config", "config_path", multiple=True,
                        type=click.Path(dir_okay=False, path_type=Path),

@@ -2,6 +2,7 @@
 times writing them, so the benchmark's "log" stage costs what the loop's does. Each record is
 (topic, log time on the session clock in s, payload); `gpibot.log.schemas` gives every
 topic's JSON schema, and `tests/test_log_records.py` checks a real session against them.
+One frame's records are assembled from these by `gpibot.loop.step.frame_records`.
 """
 
 from __future__ import annotations
@@ -11,10 +12,24 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from gpibot.control.unicycle import Command
-    from gpibot.link.core import Ack
+    from gpibot.link.core import Ack, LinkStats
     from gpibot.vision.pipeline import Measurement
 
 Record = tuple[str, float, dict[str, Any]]
+
+
+def event_payload(t: float, kind: str, message: str, data: dict[str, Any]) -> dict[str, Any]:
+    """The /event message: one step of the session (`kind`), in words and as JSON-ready
+    `data`, at session time `t` (s)."""
+    return {"t": t, "kind": kind, "message": message, "data": data}
+
+
+def link_stats_payload(t: float, stats: LinkStats, connected: bool) -> dict[str, Any]:
+    """The /link/stats message: the link's counters at session time `t` (s)."""
+    return {"t": t, "frames_sent": stats.frames_sent, "frames_acked": stats.frames_acked,
+            "frames_lost": stats.frames_lost, "frames_late": stats.frames_late,
+            "check_failures": stats.check_failures, "robot_timeouts": stats.robot_timeouts,
+            "reconnects": stats.reconnects, "connected": connected}
 
 
 def measurement_payload(frame: int, m: Measurement) -> dict[str, Any]:

@@ -49,33 +49,35 @@ from gpibot.control.trajectory import Trajectory, check_feasible
 from gpibot.control.unicycle import UnicycleController
 from gpibot.errors import GpibotError
 from gpibot.link.api import RobotLink
-from gpibot.link.core import LinkStats
+from gpibot.link.core import Ack, LinkStats
 from gpibot.link.link import Link
 from gpibot.log import schemas as topics
-from gpibot.log.records import ack_payload, measurement_payload
+from gpibot.log.records import (
+    ack_payload,
+    event_payload,
+    link_stats_payload,
+    measurement_payload,
+)
 from gpibot.log.writer import SessionWriter
+from gpibot.loop.bench import Bench, BenchCamera, RealBench
 from gpibot.loop.capture import Capture, FrameSlot
 from gpibot.loop.config import RunConfig
 from gpibot.loop.metrics import SessionMetrics
 from gpibot.loop.publish import LoopFrame, Publish, link_counters
+from gpibot.loop.safety import SafetyStopError, SafetyWatch
 from gpibot.loop.simulated_bench import SimBench
 from gpibot.loop.status import StatusLine
 from gpibot.loop.step import FrameProcessor, Step, frame_records
-from gpibot.vision.calibration import load_floor, save_floor
-from gpibot.vision.camera import DeviceSource, FrameSource, open_source
-from gpibot.vision.marker import MarkerConfig
-from gpibot.vision.pipeline import Measurement, VisionMeasurer, load_tracker
-from gpibot.vision.tracker import FiducialSettings, TrackerConfig
+from gpibot.vision.calibration import save_floor
+from gpibot.vision.camera import Frame, FrameSource
+from gpibot.vision.pipeline import Measurement, VisionMeasurer
 
 Clock = Callable[[], float]
+BenchKind = type[RealBench] | type[SimBench]
 
 
 class _StopRequestedError(Exception):
     """Ctrl-C or SIGTERM: the caller set the `stop` event."""
-
-
-class SafetyStopError(GpibotError):
-    """The loop stopped the robot because something went wrong (lost tracking, link...)."""
 
 
 @dataclass
@@ -133,10 +135,11 @@ def run_session(cfg: RunConfig, *, clock: Clock = time.monotonic,
             log.metadata("gpibot", {"version": __version__, "python": sys.version.split()[0],
                                     "command": command_line, "started_utc": started.isoformat(),
                                     "simulated": str(cfg.simulated)})
-        loop = _Loop(cfg, controller, trajectory, log, clock, stop, status, say, duration)
+        kind = bench_for(cfg)
+        loop = _Loop(cfg, kind, controller, trajectory, log, clock, stop, status, say, duration)
         loop.publish = publish
-        bench = "simulated bench" if cfg.simulated else "robot"
-        loop.event("start", f"gpibot {__version__}: {bench}, {trajectory.name} for {duration:g} s",
+        loop.event("start", f"gpibot {__version__}: {kind.label}, {trajectory.name} for "
+                   f"{duration:g} s",
                    peak_reference_wheel_speed_rad_s=feasibility.peak_wheel_speed_rad_s)
         reason, safety = loop.run()
         summary = loop.summary()
@@ -147,26 +150,33 @@ def run_session(cfg: RunConfig, *, clock: Clock = time.monotonic,
     return RunResult(summary, reason, safety, path)
 
 
+def bench_for(cfg: RunConfig) -> BenchKind:
+    """The kind of bench `cfg` describes (a `gpibot.loop.bench.Bench`): the simulated bench
+    for the sim:// camera, else the robot and camera the config names."""
+    return SimBench if cfg.simulated else RealBench
+
+
 class _Loop:
-    """The state of one session; see `run_session`."""
+    """The state of one session; see `run_session`. Nothing here knows whether the bench is
+    simulated: what differs is behind `Bench`."""
 
     publish: Publish | None = None
 
-    def __init__(self, cfg: RunConfig, controller: UnicycleController, trajectory: Trajectory,
-                 log: SessionWriter | None, clock: Clock, stop: threading.Event,
-                 status: StatusLine, say: Callable[[str], None], duration: float) -> None:
-        self.cfg, self.controller, self.trajectory, self.log = cfg, controller, trajectory, log
-        self.clock, self.stop, self.status, self.say = clock, stop, status, say
+    def __init__(self, cfg: RunConfig, kind: BenchKind, controller: UnicycleController,
+                 trajectory: Trajectory, log: SessionWriter | None, clock: Clock,
+                 stop: threading.Event, status: StatusLine, say: Callable[[str], None],
+                 duration: float) -> None:
+        self.cfg, self.kind, self.controller, self.trajectory = cfg, kind, controller, trajectory
+        self.log, self.clock, self.stop, self.status, self.say = log, clock, stop, status, say
         self.duration = duration
-        self.metrics = SessionMetrics(cfg.settle_s, "truth" if cfg.simulated else "measurement")
+        self.metrics = SessionMetrics(cfg.settle_s, kind.error_basis)
+        self.watch = SafetyWatch(cfg.safety.lost_link_s)
+        self.bench: Bench | None = None
         self.link: RobotLink | None = None
         self.source: FrameSource | None = None
-        self.bench: SimBench | None = None
         self.capture: Capture | None = None
         self.t_go: float | None = None
         self._last_stats = -math.inf
-        self._last_ack = -math.inf
-        self._link_down_since: float | None = None
         self._final_stats = LinkStats()
 
     # ---- log helpers -------------------------------------------------------------------
@@ -175,8 +185,7 @@ class _Loop:
         """Log an event (`kind`, `message`, JSON-ready `data`) and tell the user."""
         if self.log is not None:
             now = self.clock()
-            self.log.write(topics.EVENT, now, {"t": now, "kind": kind, "message": message,
-                                               "data": data})
+            self.log.write(topics.EVENT, now, event_payload(now, kind, message, data))
         self.say(message)
 
     def _write(self, topic: str, t: float, payload: dict[str, Any]) -> None:
@@ -188,30 +197,25 @@ class _Loop:
     def run(self) -> tuple[str, bool]:
         """Start, loop, stop. Returns (reason, safety_stop); re-raises other errors after
         stopping the robot."""
-        cfg = self.cfg
-        capture: Capture | None = None
         reason, safety = "error", True
         try:
-            if cfg.simulated:
-                self.bench = SimBench(cfg, self.trajectory, self.clock)
+            self.bench = self.kind(self.cfg, self.trajectory, self.clock)
             # The camera first: a calibration may take seconds, and the link check should
             # be fresh when the robot is looked for.
-            self.source, measurer = self._open_camera()
-            self._start_link()
+            camera, measurer = self._open_camera(self.bench)
+            link = self._start_link(self.bench.url)
             slot = FrameSlot()
-            capture = Capture(self.source, slot, self.clock,
-                              paced=not isinstance(self.source, DeviceSource),
-                              delay_s=cfg.sim.frame_delay_s if cfg.simulated else 0.0)
-            capture.start()
-            self.capture = capture
-            assert self.link is not None
-            link = self.link
+            self.capture = Capture(camera.source, slot, self.clock, paced=camera.paced,
+                                   delay_s=camera.delay_s)
+            self.capture.start()
             processor = FrameProcessor(measurer, self.controller,
                                        lambda left, right, k: link.send(left, right, k),
-                                       self.clock, quantum=cfg.time_quantum_s,
-                                       camera_latency_s=cfg.camera.latency_s,
-                                       max_age_s=cfg.camera.max_age_s)
-            self._detect_and_clutch(processor, slot)
+                                       self.clock, quantum=self.cfg.time_quantum_s,
+                                       camera_latency_s=self.cfg.camera.latency_s,
+                                       max_age_s=self.cfg.camera.max_age_s)
+            first = self._detect(processor, slot)
+            still = self._clutch(processor, slot, first)
+            self._choose_gains(processor, still)
             reason = self._drive(processor, slot)
             safety = False
         except SafetyStopError as exc:
@@ -220,63 +224,56 @@ class _Loop:
             reason, safety = "interrupted (Ctrl-C or SIGTERM)", False
         except BaseException as exc:
             reason = f"{type(exc).__name__}: {exc}"
-            self._shutdown(capture, reason)
+            self._shutdown(reason)
             raise
-        self._shutdown(capture, reason)
+        self._shutdown(reason)
         return reason, safety
 
-    def _start_link(self) -> None:
-        cfg = self.cfg
-        url = self.bench.url if self.bench is not None else cfg.link.url
-        self.link = Link.open(url, cfg.link, clock=self.clock)
-        version = self.link.handshake()
-        self.link.stop()
-        n = cfg.safety.link_check_round_trips
-        sent_before = self.link.stats.frames_acked
-        if not self.link.wait_acks(sent_before + n, timeout_s=cfg.link.handshake_timeout_s):
-            stats = self.link.stats
-            raise GpibotError(f"{url}: link check failed: {stats.frames_acked - sent_before} of "
-                              f"{n} stop commands acknowledged within "
-                              f"{cfg.link.handshake_timeout_s:g} s; try `gpibot link check "
-                              f"{url}`")
-        for ack in self.link.acks():
-            self._ack(ack)
-        self._last_ack = self.clock()
-        rtt = self.link.stats.rtt_ms()
-        self.event("link", f"link: {url}, firmware protocol v{version}, round trip "
-                   f"{rtt['p50']:.1f} ms (p50 of {self.link.stats.frames_acked})",
-                   url=url, version=version, rtt_ms=rtt)
+    # ---- the start sequence -------------------------------------------------------------
 
-    def _open_camera(self) -> tuple[FrameSource, VisionMeasurer]:
-        cfg, cam = self.cfg, self.cfg.camera
-        if self.bench is not None:
-            source: FrameSource = self.bench.open_camera(cfg)
-            if cfg.sim.calibration == "rendered":
-                self.say("calibrating the synthetic camera from rendered board views ...")
-            floor = SimBench.floor(source, cfg.sim.calibration)  # type: ignore[arg-type]
-            marker = source.camera.config.marker  # type: ignore[attr-defined]
-            tracker: TrackerConfig | None
-            tracker = (load_tracker(cam.tracker) if cam.tracker
-                       else sim_tracker(cfg, marker, source.size[0]))
-        else:
-            source = open_source(cam.source, width=cam.width, height=cam.height, fps=cam.fps,
-                                 clock=self.clock)
-            floor = load_floor(cam.floor)
-            tracker = load_tracker(cam.tracker) if cam.tracker else None
+    def _open_camera(self, bench: Bench) -> tuple[BenchCamera, VisionMeasurer]:
+        camera = bench.camera(self.say)
+        self.source = source = camera.source
+        floor = camera.floor
         self.event("camera", f"camera: {source!r}, floor calibration residual "
                    f"{floor.residual_rms_mm:.2f} mm rms", source=source.url,
                    floor_residual_rms_mm=floor.residual_rms_mm)
         if self.log is not None:
             with tempfile.TemporaryDirectory() as tmp:
-                save_floor(Path(tmp) / "floor.yaml", floor, source=cam.floor or source.url)
+                save_floor(Path(tmp) / "floor.yaml", floor, source=camera.floor_origin)
                 self.log.attach("floor.yaml", (Path(tmp) / "floor.yaml").read_bytes(),
                                 "application/yaml")
-        return source, VisionMeasurer(floor, tracker)
+        return camera, VisionMeasurer(floor, camera.tracker)
 
-    def _detect_and_clutch(self, processor: FrameProcessor, slot: FrameSlot) -> None:
+    def _start_link(self, url: str) -> RobotLink:
+        """Open the port, handshake, and have a few stop commands acknowledged."""
+        cfg = self.cfg
+        self.link = link = Link.open(url, cfg.link, clock=self.clock)
+        version = link.handshake()
+        link.stop()
+        n = cfg.safety.link_check_round_trips
+        sent_before = link.stats.frames_acked
+        if not link.wait_acks(sent_before + n, timeout_s=cfg.link.handshake_timeout_s):
+            stats = link.stats
+            raise GpibotError(f"{url}: link check failed: {stats.frames_acked - sent_before} of "
+                              f"{n} stop commands acknowledged within "
+                              f"{cfg.link.handshake_timeout_s:g} s; try `gpibot link check "
+                              f"{url}`")
+        for ack in link.acks():
+            self._ack(ack)
+        self.watch.heard(self.clock())
+        rtt = link.stats.rtt_ms()
+        self.event("link", f"link: {url}, firmware protocol v{version}, round trip "
+                   f"{rtt['p50']:.1f} ms (p50 of {link.stats.frames_acked})",
+                   url=url, version=version, rtt_ms=rtt)
+        return link
+
+    def _detect(self, processor: FrameProcessor, slot: FrameSlot) -> Measurement:
+        """Wait for `detect_frames` consecutive frames that find the robot; the last one."""
         s = self.cfg.safety
         start = self.clock()
         run, last_reason = 0, "no frame yet"
+        m: Measurement | None = None
         while run < s.detect_frames:
             self._check_stop()
             if self.clock() - start > s.detect_timeout_s:
@@ -289,9 +286,16 @@ class _Loop:
             run = run + 1 if m.found else 0
             last_reason = m.reason or "found"
         assert m is not None and m.xy_m is not None
-        first = m.xy_m
-        self.event("detect", f"robot found at ({first[0]:.3f}, {first[1]:.3f}) m",
-                   x=first[0], y=first[1], theta=m.theta_rad)
+        x, y = m.xy_m
+        self.event("detect", f"robot found at ({x:.3f}, {y:.3f}) m", x=x, y=y,
+                   theta=m.theta_rad)
+        return m
+
+    def _clutch(self, processor: FrameProcessor, slot: FrameSlot,
+                first: Measurement) -> list[Measurement]:
+        """Hold the robot still for `clutch_s`, tracked and not moving; the measurements."""
+        s = self.cfg.safety
+        assert first.xy_m is not None
         until = self.clock() + s.clutch_s
         moved, missed, last_found = 0.0, 0, self.clock()
         still: list[Measurement] = []
@@ -307,7 +311,7 @@ class _Loop:
                 continue
             last_found = self.clock()
             still.append(m)
-            moved = max(moved, math.dist(first, m.xy_m))
+            moved = max(moved, math.dist(first.xy_m, m.xy_m))
             if moved > s.max_still_motion_m:
                 raise SafetyStopError(
                     f"the robot moved {1e3 * moved:.0f} mm while held still (limit "
@@ -316,7 +320,7 @@ class _Loop:
         self.event("clutch", f"held still {s.clutch_s:g} s (moved {1e3 * moved:.1f} mm"
                    + (f", {missed} frames unreadable)" if missed else ")"),
                    moved_m=moved, missed=missed)
-        self._choose_gains(processor, still)
+        return still
 
     def _choose_gains(self, processor: FrameProcessor, still: list[Measurement]) -> None:
         """Measure the conditions while the robot is held still and choose the gains from
@@ -350,6 +354,8 @@ class _Loop:
         self._write(topics.MEASUREMENT, d.frame.t, measurement_payload(d.frame.index, m))
         self._publish(processor, d.frame, m, None)
         return m
+
+    # ---- driving ------------------------------------------------------------------------
 
     def _drive(self, processor: FrameProcessor, slot: FrameSlot) -> str:
         assert self.link is not None
@@ -400,7 +406,7 @@ class _Loop:
         if self.cfg.log.video:
             self.log.write_image(f.t, k, f.image)
 
-    def _publish(self, processor: FrameProcessor, frame: Any, m: Measurement,
+    def _publish(self, processor: FrameProcessor, frame: Frame, m: Measurement,
                  step: Step | None) -> None:
         """Hand the frame to the view, if any: references and counters only, no waiting."""
         if self.publish is not None and self.link is not None:
@@ -409,10 +415,10 @@ class _Loop:
                                    link_counters(self.link.stats), self.link.connected,
                                    latency[-1] if latency else None))
 
-    def _ack(self, ack: Any) -> None:
+    def _ack(self, ack: Ack) -> None:
         frame = ack.frame_id if isinstance(ack.frame_id, int) else None
         self.metrics.ack(frame, ack.t_ack)
-        self._last_ack = max(self._last_ack, ack.t_ack)
+        self.watch.heard(ack.t_ack)
         self._write(topics.LINK_ACK, ack.t_ack, ack_payload(ack))
 
     # ---- safety -------------------------------------------------------------------------
@@ -422,43 +428,26 @@ class _Loop:
             raise _StopRequestedError
 
     def _check_health(self, slot: FrameSlot) -> None:
-        """Collect acknowledgements; raise `SafetyStopError` if link, camera or log failed."""
+        """Collect acknowledgements; raise `SafetyStopError` if link, camera or log failed
+        (`SafetyWatch.check`); log the link's counters once a second."""
         assert self.link is not None
         for ack in self.link.acks():
             self._ack(ack)
         now = self.clock()
-        limit = self.cfg.safety.lost_link_s
-        if self.link.connected:
-            self._link_down_since = None
-        elif self._link_down_since is None:
-            self._link_down_since = now
-        if self._link_down_since is not None and now - self._link_down_since > limit:
-            raise SafetyStopError(f"lost link: the port has been gone for "
-                                  f"{now - self._link_down_since:.2f} s (limit {limit:g} s; "
-                                  f"{self.link.error or 'no error reported'})")
-        if now - self._last_ack > limit:
-            raise SafetyStopError(f"lost link: nothing acknowledged for "
-                                  f"{now - self._last_ack:.2f} s (limit {limit:g} s)")
-        if slot.error is not None:
-            raise SafetyStopError(f"camera failed: {slot.error}")
-        if self.log is not None and self.log.error:
-            raise SafetyStopError(f"cannot keep the log: {self.log.error}")
+        self.watch.check(now, self.link, slot.error,
+                         self.log.error if self.log is not None else None)
         if now - self._last_stats >= 1.0:
             self._last_stats = now
             self._log_stats(now)
 
     def _log_stats(self, now: float) -> None:
         assert self.link is not None
-        s = self.link.stats
-        self._write(topics.LINK_STATS, now, {
-            "t": now, "frames_sent": s.frames_sent, "frames_acked": s.frames_acked,
-            "frames_lost": s.frames_lost, "frames_late": s.frames_late,
-            "check_failures": s.check_failures, "robot_timeouts": s.robot_timeouts,
-            "reconnects": s.reconnects, "connected": self.link.connected})
+        self._write(topics.LINK_STATS, now,
+                    link_stats_payload(now, self.link.stats, self.link.connected))
 
     # ---- the end ------------------------------------------------------------------------
 
-    def _shutdown(self, capture: Capture | None, reason: str) -> None:
+    def _shutdown(self, reason: str) -> None:
         self.status.clear()
         self.controller.stop()
         if self.link is not None:
@@ -470,28 +459,28 @@ class _Loop:
                 self.link.close()
             for ack in self.link.acks():
                 self._ack(ack)
-        if capture is not None:
-            capture.stop()
+        if self.capture is not None:
+            self.capture.stop()
         if self.source is not None:
             self.source.close()
         if self.bench is not None:
             self.bench.close()
         self.event("stop", f"stopped: {reason}", reason=reason)
 
+    def _dropped(self) -> int:
+        """Frames lost before the loop saw them: by the camera, or paced slots missed."""
+        dropped = self.source.stats.dropped if self.source is not None else 0
+        return dropped + (self.capture.missed if self.capture is not None else 0)
+
     def summary(self) -> dict[str, Any]:
         """The session's figures (see `SessionMetrics.summary`)."""
-        dropped = self.source.stats.dropped if self.source is not None else 0
-        if self.capture is not None:
-            dropped += self.capture.missed
-        return self.metrics.summary(dropped, self._final_stats)
+        return self.metrics.summary(self._dropped(), self._final_stats)
 
     def _status(self, now: float) -> None:
         if not self.status.due(now):
             return
-        assert self.link is not None and self.t_go is not None and self.source is not None
+        assert self.link is not None and self.t_go is not None
         m, s = self.metrics, self.link.stats
-        dropped = self.source.stats.dropped + m.skipped + (self.capture.missed if self.capture
-                                                           else 0)
         recent = m.recent_m
         err = f"{1e3 * float(np.mean(recent)):.1f} mm" if recent else "--"
         rtt = s.rtt_ms()["p50"]
@@ -499,12 +488,4 @@ class _Loop:
         self.status.show(f"t {now - self.t_go:5.1f}/{self.duration:g} s  {fps:4.1f} fps  "
                          f"error {err} ({m.error_source})  rtt "
                          f"{'--' if rtt is None else f'{rtt:.0f} ms'}  lost "
-                         f"{s.frames_lost}  dropped {dropped}")
-
-
-def sim_tracker(cfg: RunConfig, marker: MarkerConfig, width_px: int) -> TrackerConfig:
-    """The tracker for the synthetic camera: its own marker, the bench's refinement and
-    search window (scaled to an image `width_px` wide)."""
-    roi = round(cfg.sim.roi_half_px * width_px / 352)
-    return TrackerConfig(marker=marker, roi_half_px=roi,
-                         fiducial=FiducialSettings(corner_refinement=cfg.sim.corner_refinement))
+                         f"{s.frames_lost}  dropped {self._dropped() + m.skipped}")

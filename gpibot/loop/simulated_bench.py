@@ -15,17 +15,22 @@ import itertools
 import os
 import threading
 from collections.abc import Callable
+from typing import ClassVar
 
 from gpibot.control.trajectory import Trajectory
 from gpibot.link.fakebot import FakeBot
 from gpibot.link.handlers.protocol_fakebot import attach, detach
+from gpibot.loop.bench import BenchCamera
 from gpibot.loop.config import RunConfig
 from gpibot.loop.remote_render import RemoteCamera
 from gpibot.plants.boebot import BoeBot
 from gpibot.vision.calibration import FloorCalibration
 from gpibot.vision.camera import SimSource
+from gpibot.vision.marker import MarkerConfig
+from gpibot.vision.pipeline import load_tracker
 from gpibot.vision.render import CAMERA_PRESETS, Pose
 from gpibot.vision.synthetic_calibration import calibrate_scene_camera, calibrate_scene_floor
+from gpibot.vision.tracker import FiducialSettings, TrackerConfig
 
 _names = itertools.count()
 SERVO_HOLD_S = 0.025  # the servos relax after a gap this long between pulses (s)
@@ -44,15 +49,18 @@ def scene_url(cfg: RunConfig) -> str:
 
 
 class SimBench:
-    """The simulated robot and what it is reached through. `url` is the port to open,
-    `camera_url` the sim:// source (the config's, with the bench's scene put first so the
-    config's own query keys override it)."""
+    """The simulated robot and what it is reached through (a `gpibot.loop.bench.Bench`).
+    `url` is the port to open, `camera_url` the sim:// source (the config's, with the bench's
+    scene put first so the config's own query keys override it)."""
+
+    label: ClassVar[str] = "simulated bench"
+    error_basis: ClassVar[str] = "truth"
 
     def __init__(self, cfg: RunConfig, trajectory: Trajectory, clock: Callable[[], float], *,
                  start: Pose | None = None) -> None:
         """`start`: where the robot is meant to be put down (m, m, rad; default the
         trajectory's start pose); `cfg.sim.placement_error` is added to it."""
-        self._clock = clock
+        self._cfg, self._clock = cfg, clock
         self._lock = threading.Lock()
         x0, y0, th0 = start or trajectory.start_pose()
         dx, dy, dth = cfg.sim.placement_error
@@ -77,6 +85,21 @@ class SimBench:
             self._remote = RemoteCamera(source.camera)
             source.camera = self._remote  # type: ignore[assignment]
         return source
+
+    def camera(self, say: Callable[[str], None]) -> BenchCamera:
+        """The synthetic camera (`open_camera`) with its floor calibration (`floor`, as
+        `sim.calibration` says) and the tracker for its marker (`camera.tracker` if set,
+        else `sim_tracker`); paced by the capture thread, each frame held back by
+        `sim.frame_delay_s`."""
+        cfg = self._cfg
+        source = self.open_camera(cfg)
+        if cfg.sim.calibration == "rendered":
+            say("calibrating the synthetic camera from rendered board views ...")
+        floor = SimBench.floor(source, cfg.sim.calibration)
+        tracker = (load_tracker(cfg.camera.tracker) if cfg.camera.tracker
+                   else sim_tracker(cfg, source.camera.config.marker, source.size[0]))
+        return BenchCamera(source, floor, source.url, tracker, paced=True,
+                           delay_s=cfg.sim.frame_delay_s)
 
     @staticmethod
     def floor(source: SimSource, how: str) -> FloorCalibration:
@@ -113,3 +136,11 @@ class SimBench:
         if self._remote is not None:
             self._remote.close()
             self._remote = None
+
+
+def sim_tracker(cfg: RunConfig, marker: MarkerConfig, width_px: int) -> TrackerConfig:
+    """The tracker for the synthetic camera: its own marker, the bench's refinement and
+    search window (scaled to an image `width_px` wide)."""
+    roi = round(cfg.sim.roi_half_px * width_px / 352)
+    return TrackerConfig(marker=marker, roi_half_px=roi,
+                         fiducial=FiducialSettings(corner_refinement=cfg.sim.corner_refinement))

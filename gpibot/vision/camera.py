@@ -88,7 +88,13 @@ class FrameStats:
 
 
 class FrameSource(ABC):
-    """A stream of `Frame`s. Subclasses implement `_next`; `read` adds the bookkeeping."""
+    """A stream of `Frame`s. Subclasses implement `_next`; `read` adds the bookkeeping.
+
+    `live`: the source delivers frames in real time by itself (a camera); the others (files,
+    folders, the synthetic camera) give the next frame at once and are paced by the reader.
+    """
+
+    live = False
 
     def __init__(self, url: str, fps: float, stall_s: float | None) -> None:
         if not _positive(fps):
@@ -228,6 +234,8 @@ class _CaptureSource(FrameSource):
 class DeviceSource(_CaptureSource):
     """A live camera through `cv2.VideoCapture`. Opening checks that the camera gives the
     requested size and, where the driver reports it, the frame rate."""
+
+    live = True
 
     def __init__(self, url: str, *, width: int, height: int, fps: float,
                  clock: Clock | None = None, stall_s: float | None = None,

@@ -6,7 +6,7 @@ import numpy as np
 
 from gpibot.control.unicycle import UnicycleController
 from gpibot.loop.config import RunConfig
-from gpibot.loop.session import sim_tracker
+from gpibot.loop.simulated_bench import sim_tracker
 from gpibot.loop.step import FrameProcessor
 from gpibot.vision.calibration import FloorCalibration
 from gpibot.vision.camera import Frame
