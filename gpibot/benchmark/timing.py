@@ -28,7 +28,7 @@ import os
 import tempfile
 import time
 from collections.abc import Callable
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -46,11 +46,12 @@ from gpibot.log.records import command_payload, control_input_payload
 from gpibot.log.writer import SessionWriter
 from gpibot.loop.config import RunConfig
 from gpibot.loop.simulated_bench import scene_url, sim_tracker
-from gpibot.loop.step import FrameProcessor, frame_records, quantise
+from gpibot.loop.step import FrameProcessor, Step, frame_records, quantise
 from gpibot.replay.rerun import replay
 from gpibot.vision.calibration import FloorCalibration
 from gpibot.vision.camera import Frame, SimSource
 from gpibot.vision.pipeline import VisionMeasurer
+from gpibot.vision.render import SyntheticCamera
 
 STAGES = ("decode", "track", "control", "send", "log", "host")
 
@@ -124,17 +125,24 @@ def _stats(values_s: list[float]) -> dict[str, float]:
             "mean_ms": float(np.mean(v)), "max_ms": float(np.max(v))}
 
 
-def bench_size(cfg: RunConfig, width: int, height: int, frames: int, seed: int = 0,
-               progress: Callable[[str], None] = lambda msg: None) -> dict[str, Any]:
-    """Per-stage host times (ms: median, p99, mean, max) for `frames` frames at width x height."""
+@dataclass(frozen=True)
+class _Recording:
+    """Frames filmed ahead of the timing: the camera, exposure times (K,) s, true poses (K, 3)
+    (x m, y m, heading rad) and the frames JPEG-encoded (as a USB camera's MJPG stream)."""
+
+    camera: SyntheticCamera
+    exposure: np.ndarray
+    poses: np.ndarray
+    jpegs: list[np.ndarray]
+
+
+def _record(cfg: RunConfig, width: int, height: int, frames: int, seed: int) -> _Recording:
+    """`frames` frames of a robot on the reference, in the simulated bench's own scene."""
     fps = cfg.camera.fps
-    progress(f"rendering {frames} frames at {width}x{height} ...")
-    # The simulated bench's own scene; the static floor with less antialiasing, since its
-    # one-off rendering at 1280x720 would otherwise take most of the benchmark's time
-    # (tools/render_cost.py; docs/run.md).
+    # The static floor with less antialiasing, since its one-off rendering at 1280x720 would
+    # otherwise take most of the benchmark's time (tools/render_cost.py; docs/run.md).
     camera = SimSource.from_url(f"{scene_url(cfg)}&supersample=1&seed={seed}", width=width,
                                 height=height, fps=fps).camera
-    render = camera.config
     rng = np.random.default_rng(seed)
     exposure = np.arange(frames) / fps + rng.normal(0.0, 0.002, frames)
     exposure = np.maximum.accumulate(np.maximum(exposure, 0.0))
@@ -142,10 +150,12 @@ def bench_size(cfg: RunConfig, width: int, height: int, frames: int, seed: int =
     images = [camera.render(tuple(poses[k]), exposure[k], frame_index=k).image
               for k in range(frames)]
     jpegs = [cv2.imencode(".jpg", im, [cv2.IMWRITE_JPEG_QUALITY, 90])[1] for im in images]
+    return _Recording(camera, exposure, poses, jpegs)
 
-    progress(f"timing {frames} frames at {width}x{height} ...")
-    clock = _ArrivalClock()
-    wire = _Wire()
+
+def _processor(cfg: RunConfig, camera: SyntheticCamera, wire: _Wire,
+               clock: _ArrivalClock) -> FrameProcessor:
+    """The loop's per-frame path over `camera` (its exact calibration), sending to `wire`."""
     seq = [0]
 
     def send(left: int, right: int, frame: int) -> None:
@@ -153,11 +163,23 @@ def bench_size(cfg: RunConfig, width: int, height: int, frames: int, seed: int =
         wire.write(p.encode_command(p.Command(seq[0], left, right, 0)))
 
     measurer = VisionMeasurer(FloorCalibration(camera.intrinsics, camera.pose),
-                              sim_tracker(cfg, render.marker, width))
+                              sim_tracker(cfg, camera.config.marker, camera.config.width))
     controller = UnicycleController(cfg.controller, cfg.trajectory.build())
     proc = FrameProcessor(measurer, controller, send, clock, quantum=cfg.time_quantum_s,
                           camera_latency_s=0.0, max_age_s=cfg.camera.max_age_s)
     proc.go(0.0)
+    return proc
+
+
+def bench_size(cfg: RunConfig, width: int, height: int, frames: int, seed: int = 0,
+               progress: Callable[[str], None] = lambda msg: None) -> dict[str, Any]:
+    """Per-stage host times (ms: median, p99, mean, max) for `frames` frames at width x height."""
+    progress(f"rendering {frames} frames at {width}x{height} ...")
+    rec = _record(cfg, width, height, frames, seed)
+    progress(f"timing {frames} frames at {width}x{height} ...")
+    clock = _ArrivalClock()
+    wire = _Wire()
+    proc = _processor(cfg, rec.camera, wire, clock)
     times: dict[str, list[float]] = {s: [] for s in STAGES}
     found = 0
     with tempfile.TemporaryDirectory() as tmp:
@@ -165,20 +187,17 @@ def bench_size(cfg: RunConfig, width: int, height: int, frames: int, seed: int =
         try:
             for k in range(frames):
                 t0 = time.perf_counter()
-                image = cv2.imdecode(jpegs[k], cv2.IMREAD_COLOR)
+                image = cv2.imdecode(rec.jpegs[k], cv2.IMREAD_COLOR)
                 assert image is not None  # encoded above
                 times["decode"].append(time.perf_counter() - t0)
-                frame = Frame(image, float(exposure[k]), k, tuple(poses[k]))
-                clock.arrive(float(exposure[k]) + cfg.sim.frame_delay_s)
+                frame = Frame(image, float(rec.exposure[k]), k, tuple(rec.poses[k]))
+                clock.arrive(float(rec.exposure[k]) + cfg.sim.frame_delay_s)
                 step = proc.process(frame, clock())
                 t_log = time.perf_counter()
                 for topic, t, payload in frame_records(step, 0):
                     log.write(topic, t, payload)
                 times["log"].append(time.perf_counter() - t_log)
-                times["track"].append(step.t_tracked - step.t_start)
-                times["control"].append(step.t_controlled - step.t_tracked)
-                times["send"].append(step.t_sent - step.t_controlled)
-                times["host"].append(step.host_s)
+                _time_stages(times, step)
                 found += step.measurement.found
                 wire.drain()
         finally:
@@ -186,6 +205,14 @@ def bench_size(cfg: RunConfig, width: int, height: int, frames: int, seed: int =
             wire.close()
     return {"width": width, "height": height, "frames": frames, "tracked": found,
             **{s: _stats(v) for s, v in times.items()}}
+
+
+def _time_stages(times: dict[str, list[float]], step: Step) -> None:
+    """Append the stage times (s) the loop's own timestamps give for `step`."""
+    times["track"].append(step.t_tracked - step.t_start)
+    times["control"].append(step.t_controlled - step.t_tracked)
+    times["send"].append(step.t_sent - step.t_controlled)
+    times["host"].append(step.host_s)
 
 
 def replay_inputs(cfg: RunConfig, frames: int, seed: int = 0

@@ -85,52 +85,14 @@ def read_session(path: str | Path, topics: set[str] | None = None,
     for a file that is missing, not MCAP, or not a gpibot session.
     """
     path = Path(path)
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise LogError(f"{path}: no such file") from None
-    except OSError as exc:
-        raise LogError(f"{path}: cannot read: {exc}") from None
+    data = _read_mcap(path)
     session = Session(path=path, file_size=len(data))
-    if not data.startswith(MAGIC):
-        head = data[:8]
-        what = "an empty file" if not data else f"a file starting with {head!r}"
-        raise LogError(f"{path}: not an MCAP session log ({what}); `gpibot replay` reads the "
-                       ".mcap files that `gpibot run --log` writes")
     channels: dict[int, str] = {}
     last_report = 0
     for pos, opcode, body in _records(session, data):
-        stream = ReadDataStream(BytesIO(body))
         try:
-            if opcode == Opcode.HEADER:
-                header = Header.read(stream)
-                session.profile, session.library = header.profile, header.library
-                if header.profile != PROFILE:
-                    raise LogError(f"{path}: an MCAP file, but not a gpibot session log "
-                                   f"(profile {header.profile!r}, written by "
-                                   f"{header.library!r})")
-            elif opcode == Opcode.CHUNK:
-                try:
-                    inner = breakup_chunk(Chunk.read(stream), validate_crc=True)
-                except (McapError, ValueError, struct.error, zstandard.ZstdError) as exc:
-                    session.damaged_chunks += 1
-                    session.problem = session.problem or (
-                        f"damaged: the chunk at byte {pos} was skipped ({exc})")
-                    continue
-                for r in inner:
-                    _take(session, r, channels, topics)
-            elif opcode == Opcode.CHANNEL:
-                _take(session, Channel.read(stream), channels, topics)
-            elif opcode == Opcode.MESSAGE:
-                _take(session, Message.read(stream, len(body)), channels, topics)
-            elif opcode == Opcode.ATTACHMENT:
-                a = Attachment.read(stream)
-                session.attachments[a.name] = bytes(a.data)
-            elif opcode == Opcode.METADATA:
-                m = Metadata.read(stream)
-                session.metadata[m.name] = dict(m.metadata)
-            elif opcode == Opcode.FOOTER:
-                session.complete = True
+            _read_record(session, pos, opcode, ReadDataStream(BytesIO(body)), len(body),
+                         channels, topics)
         except (McapError, ValueError, struct.error, UnicodeDecodeError) as exc:
             session.problem = session.problem or (
                 f"damaged: the record at byte {pos} could not be decoded ({exc})")
@@ -146,6 +108,56 @@ def read_session(path: str | Path, topics: set[str] | None = None,
     if progress is not None:
         progress(len(data), len(data))
     return session
+
+
+def _read_mcap(path: Path) -> bytes:
+    """The bytes of the file at `path`, which must start as an MCAP file does."""
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        raise LogError(f"{path}: no such file") from None
+    except OSError as exc:
+        raise LogError(f"{path}: cannot read: {exc}") from None
+    if not data.startswith(MAGIC):
+        head = data[:8]
+        what = "an empty file" if not data else f"a file starting with {head!r}"
+        raise LogError(f"{path}: not an MCAP session log ({what}); `gpibot replay` reads the "
+                       ".mcap files that `gpibot run --log` writes")
+    return data
+
+
+def _read_record(session: Session, pos: int, opcode: int, stream: ReadDataStream, size: int,
+                 channels: dict[int, str], topics: set[str] | None) -> None:
+    """Take one top-level record (at byte `pos`, `size` bytes) into `session`. A damaged
+    chunk is counted and skipped; other damage raises for the caller to note."""
+    if opcode == Opcode.HEADER:
+        header = Header.read(stream)
+        session.profile, session.library = header.profile, header.library
+        if header.profile != PROFILE:
+            raise LogError(f"{session.path}: an MCAP file, but not a gpibot session log "
+                           f"(profile {header.profile!r}, written by {header.library!r})")
+    elif opcode == Opcode.CHUNK:
+        try:
+            inner = breakup_chunk(Chunk.read(stream), validate_crc=True)
+        except (McapError, ValueError, struct.error, zstandard.ZstdError) as exc:
+            session.damaged_chunks += 1
+            session.problem = session.problem or (
+                f"damaged: the chunk at byte {pos} was skipped ({exc})")
+            return
+        for r in inner:
+            _take(session, r, channels, topics)
+    elif opcode == Opcode.CHANNEL:
+        _take(session, Channel.read(stream), channels, topics)
+    elif opcode == Opcode.MESSAGE:
+        _take(session, Message.read(stream, size), channels, topics)
+    elif opcode == Opcode.ATTACHMENT:
+        a = Attachment.read(stream)
+        session.attachments[a.name] = bytes(a.data)
+    elif opcode == Opcode.METADATA:
+        m = Metadata.read(stream)
+        session.metadata[m.name] = dict(m.metadata)
+    elif opcode == Opcode.FOOTER:
+        session.complete = True
 
 
 def _take(session: Session, record: Any, channels: dict[int, str],

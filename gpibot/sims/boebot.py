@@ -144,31 +144,20 @@ def simulate(scenario: BoeBotScenario, seed: int = 0,
     """
     trajectory, feasibility = prepare(scenario)
     duration = scenario.horizon(trajectory)
-    x0, y0, th0 = trajectory.start_pose()
-    dx, dy, dth = scenario.placement_error
-    robot_seed, camera_seed = np.random.SeedSequence(seed).spawn(2)
-    robot = BoeBot(scenario.robot, int(robot_seed.generate_state(1)[0]),
-                   (x0 + dx, y0 + dy, th0 + dth))
-    camera = OverheadCamera(scenario.camera, int(camera_seed.generate_state(1)[0]))
+    robot, camera = _place(scenario, trajectory, seed)
     ctrl = UnicycleController(controller_config(scenario), trajectory)
     frames = camera.timeline(duration)
     ticks = np.arange(scenario.stamp_period_s / 2, duration, scenario.stamp_period_s)
-
-    # Events in time order; at equal times a frame is exposed before it is delivered, and
-    # a command delivered at a tick makes that tick.
-    events = sorted([(t, 0, k) for k, t in enumerate(frames.exposed)]
-                    + [(t, 1, k) for k, t in enumerate(frames.delivered)]
-                    + [(t, 2, k) for k, t in enumerate(ticks)])
     shots: dict[int, np.ndarray | None] = {}
     pulses = robot.pulses
     log: dict[str, list] = {k: [] for k in ("t", "pose", "reference", "estimate", "velocity",
                                             "wheels", "pulses", "saturated", "measured")}
     diverged = False
-    for t, kind, k in events:
+    for t, kind, k in _events(frames.exposed, frames.delivered, ticks):
         robot.advance(max(t - robot.t, 0.0))  # events may tie to within rounding
-        if kind == 0:
+        if kind == _EXPOSED:
             shots[k] = camera.measure(robot.pose) if vision is None else vision(t, robot.pose)
-        elif kind == 2:
+        elif kind == _TICK:
             robot.apply_pulses(*pulses)
         else:
             shot = shots.pop(k)
@@ -192,6 +181,31 @@ def simulate(scenario: BoeBotScenario, seed: int = 0,
     return BoeBotRun(**arrays, settle_s=scenario.settle_s, frames=len(arrays["t"]),
                      dropped=int(np.sum(~arrays["measured"])), diverged=diverged,
                      feasibility=feasibility, gains=ctrl.gain_report())
+
+
+_EXPOSED, _DELIVERED, _TICK = 0, 1, 2
+
+
+def _events(exposed: np.ndarray, delivered: np.ndarray, ticks: np.ndarray
+            ) -> list[tuple[float, int, int]]:
+    """(time s, kind, index) of every frame exposure, frame delivery and Stamp tick, in
+    time order; at equal times a frame is exposed before it is delivered, and a command
+    delivered at a tick makes that tick."""
+    return sorted([(t, _EXPOSED, k) for k, t in enumerate(exposed)]
+                  + [(t, _DELIVERED, k) for k, t in enumerate(delivered)]
+                  + [(t, _TICK, k) for k, t in enumerate(ticks)])
+
+
+def _place(scenario: BoeBotScenario, trajectory: Trajectory, seed: int
+           ) -> tuple[BoeBot, OverheadCamera]:
+    """The robot, put down at the trajectory's start plus `placement_error`, and its camera,
+    each with its own random stream drawn from `seed`."""
+    x0, y0, th0 = trajectory.start_pose()
+    dx, dy, dth = scenario.placement_error
+    robot_seed, camera_seed = np.random.SeedSequence(seed).spawn(2)
+    robot = BoeBot(scenario.robot, int(robot_seed.generate_state(1)[0]),
+                   (x0 + dx, y0 + dy, th0 + dth))
+    return robot, OverheadCamera(scenario.camera, int(camera_seed.generate_state(1)[0]))
 
 
 def conditions_of(camera: CameraParams) -> LoopConditions:
