@@ -132,9 +132,9 @@ sim:                                         # The simulated bench behind sim://
   placement_error: [0.005, -0.004, 0.03]     # robot's start pose minus the trajectory's start pose (m, m, rad)
   seed: 0                                    # seeds the robot's slip noise
   frame_delay_s: 0.03                        # a rendered frame reaches the host this long after its exposure (camera latency, s)
-  field_of_view_m: 2.05                      # floor width the image spans (m): the 1.5 m arena plus a margin (at 1.9 m the rose's top petal passed 10 px from the edge, 1.3 % of frames lost)
+  field_of_view_m: 2.05                      # floor width the image spans (m): the 1.5 m arena plus a margin (docs/run.md, tools/scene_margins.py)
   camera_xy_m: [0.75, 0.75]                  # floor point under the lens (m)
-  marker_size_m: 0.1                         # side of the ArUco marker on the robot (m): 17 px at 352 px over 2.05 m; an 8 cm one was lost in ~3 % of frames
+  marker_size_m: 0.1                         # side of the ArUco marker on the robot (m) (docs/run.md, tools/scene_margins.py)
   marker_supersample: 2                      # antialiasing inside the robot's footprint; 8 renders a frame about 3x slower than 2 (docs/run.md, tools/render_cost.py)
   render_process: true                       # render the synthetic camera in a child process, off the loop's interpreter lock (same frames; false: in the capture thread)
   calibration: rendered                      # rendered: calibrate camera and floor from rendered board views, as a user would (seconds at start, real calibration error); exact: the renderer's model

@@ -18,8 +18,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from gpibot.loop.config import CORNER_REFINEMENTS, RunConfig
-from gpibot.loop.session import sim_tracker
-from gpibot.loop.simulated_bench import scene_url
+from gpibot.loop.simulated_bench import scene_url, sim_tracker
 from gpibot.vision.calibration import FloorCalibration
 from gpibot.vision.camera import Frame, SimSource
 from gpibot.vision.pipeline import VisionMeasurer

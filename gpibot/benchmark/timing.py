@@ -109,7 +109,7 @@ class _Wire:
             self._port.close()
 
 
-def _poses(cfg: RunConfig, times: np.ndarray) -> np.ndarray:
+def reference_poses(cfg: RunConfig, times: np.ndarray) -> np.ndarray:
     """A robot on the reference: (K, 3) x, y (m) and heading (rad) along the velocity."""
     traj = cfg.trajectory.build()
     d = traj.derivatives(times, 1)
@@ -146,7 +146,7 @@ def _record(cfg: RunConfig, width: int, height: int, frames: int, seed: int) -> 
     rng = np.random.default_rng(seed)
     exposure = np.arange(frames) / fps + rng.normal(0.0, 0.002, frames)
     exposure = np.maximum.accumulate(np.maximum(exposure, 0.0))
-    poses = _poses(cfg, exposure)
+    poses = reference_poses(cfg, exposure)
     images = [camera.render(tuple(poses[k]), exposure[k], frame_index=k).image
               for k in range(frames)]
     jpegs = [cv2.imencode(".jpg", im, [cv2.IMWRITE_JPEG_QUALITY, 90])[1] for im in images]
@@ -226,7 +226,7 @@ def replay_inputs(cfg: RunConfig, frames: int, seed: int = 0
     t = np.maximum.accumulate(np.arange(frames) / fps + rng.normal(0.0, 0.002, frames))
     t = np.maximum(t, 0.0)
     age = 0.04 + np.abs(rng.normal(0.0, 0.005, frames))
-    pos = _poses(cfg, t - age)[:, :2] + rng.normal(0.0, 0.001, (frames, 2))
+    pos = reference_poses(cfg, t - age)[:, :2] + rng.normal(0.0, 0.001, (frames, 2))
     lost = rng.random(frames) < 0.01
     lost[0] = False
     return [(quantise(float(t[k]), q), None if lost[k] else pos[k].tolist(),

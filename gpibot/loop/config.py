@@ -104,13 +104,13 @@ class SimBenchConfig:
         ge=0, le=1, doc="a rendered frame reaches the host this long after its exposure "
                         "(camera latency, s)"))
     field_of_view_m: float = field(default=2.05, metadata=bounds(
-        gt=0, doc="floor width the image spans (m): the 1.5 m arena plus a margin (at 1.9 m "
-                  "the rose's top petal passed 10 px from the edge, 1.3 % of frames lost)"))
+        gt=0, doc="floor width the image spans (m): the 1.5 m arena plus a margin "
+                  "(docs/run.md, tools/scene_margins.py)"))
     camera_xy_m: tuple[float, float] = field(default=(0.75, 0.75), metadata=bounds(
         doc="floor point under the lens (m)"))
     marker_size_m: float = field(default=0.1, metadata=bounds(
-        gt=0, doc="side of the ArUco marker on the robot (m): 17 px at 352 px over 2.05 m; "
-                  "an 8 cm one was lost in ~3 % of frames"))
+        gt=0, doc="side of the ArUco marker on the robot (m) (docs/run.md, "
+                  "tools/scene_margins.py)"))
     marker_supersample: int = field(default=2, metadata=bounds(
         ge=1, le=32, doc="antialiasing inside the robot's footprint; 8 renders a frame about "
                          "3x slower than 2 (docs/run.md, tools/render_cost.py)"))
