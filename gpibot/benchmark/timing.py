@@ -51,7 +51,7 @@ from gpibot.replay.rerun import replay
 from gpibot.vision.calibration import FloorCalibration
 from gpibot.vision.camera import Frame, SimSource
 from gpibot.vision.pipeline import VisionMeasurer
-from gpibot.vision.render import SyntheticCamera
+from gpibot.vision.render import Renderer
 
 STAGES = ("decode", "track", "control", "send", "log", "host")
 
@@ -130,7 +130,7 @@ class _Recording:
     """Frames filmed ahead of the timing: the camera, exposure times (K,) s, true poses (K, 3)
     (x m, y m, heading rad) and the frames JPEG-encoded (as a USB camera's MJPG stream)."""
 
-    camera: SyntheticCamera
+    camera: Renderer
     exposure: np.ndarray
     poses: np.ndarray
     jpegs: list[np.ndarray]
@@ -153,7 +153,7 @@ def _record(cfg: RunConfig, width: int, height: int, frames: int, seed: int) -> 
     return _Recording(camera, exposure, poses, jpegs)
 
 
-def _processor(cfg: RunConfig, camera: SyntheticCamera, wire: _Wire,
+def _processor(cfg: RunConfig, camera: Renderer, wire: _Wire,
                clock: _ArrivalClock) -> FrameProcessor:
     """The loop's per-frame path over `camera` (its exact calibration), sending to `wire`."""
     seq = [0]

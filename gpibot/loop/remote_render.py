@@ -17,7 +17,7 @@ import multiprocessing as mp
 from collections.abc import Sequence
 from multiprocessing.connection import Connection
 
-from gpibot.vision.render import Pose, RenderConfig, Rendered, SyntheticCamera
+from gpibot.vision.render import Pose, RenderConfig, Rendered, Renderer, SyntheticCamera
 
 
 def _serve(conn: Connection, config: RenderConfig) -> None:
@@ -37,7 +37,7 @@ def _serve(conn: Connection, config: RenderConfig) -> None:
 class RemoteCamera:
     """A `SyntheticCamera` whose `render` runs in a child process. Call `close` when done."""
 
-    def __init__(self, camera: SyntheticCamera, timeout_s: float = 60.0) -> None:
+    def __init__(self, camera: Renderer, timeout_s: float = 60.0) -> None:
         self.config = camera.config
         self.intrinsics = camera.intrinsics
         self.pose = camera.pose

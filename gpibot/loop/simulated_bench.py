@@ -83,7 +83,7 @@ class SimBench:
                                     clock=self._clock, poses=self.pose)
         if cfg.sim.render_process:
             self._remote = RemoteCamera(source.camera)
-            source.camera = self._remote  # type: ignore[assignment]
+            source.camera = self._remote
         return source
 
     def camera(self, say: Callable[[str], None]) -> BenchCamera:

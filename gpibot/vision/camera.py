@@ -40,7 +40,7 @@ import numpy as np
 
 from gpibot.config import ConfigError, replace_path
 from gpibot.errors import GpibotError
-from gpibot.vision.render import OUT_OF_VIEW, Pose, RenderConfig, SyntheticCamera
+from gpibot.vision.render import OUT_OF_VIEW, Pose, RenderConfig, Renderer, SyntheticCamera
 
 _log = logging.getLogger(__name__)
 
@@ -453,7 +453,7 @@ class SimSource(FrameSource):
     def __init__(self, config: RenderConfig | None = None, *, poses: PoseProvider | None = None,
                  clock: Clock | None = None, drop: float = 0.0, url: str = "sim://",
                  stall_s: float | None = None) -> None:
-        self.camera = SyntheticCamera(config)
+        self.camera: Renderer = SyntheticCamera(config)
         super().__init__(url, self.camera.config.fps, stall_s)
         if not 0.0 <= drop < 1.0:
             raise CameraError(f"{url}: drop must be in [0, 1), got {drop}")

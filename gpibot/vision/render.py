@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
+from typing import Protocol
 
 import cv2
 import numpy as np
@@ -202,6 +203,20 @@ class _Clutter:
     half: tuple[float, float]
     angle: float
     bgr: tuple[float, float, float]
+
+
+class Renderer(Protocol):
+    """What a synthetic camera source renders with: a `SyntheticCamera`, or one rendering in
+    another process (`gpibot.loop.remote_render.RemoteCamera`)."""
+
+    config: RenderConfig
+    intrinsics: CameraIntrinsics
+    pose: Pose3D
+
+    def render(self, pose: Pose, t: float = 0.0, *, frame_index: int = 0,
+               others: Sequence[Pose] = (), path: Sequence[Pose] = ()) -> Rendered:
+        """As `SyntheticCamera.render`."""
+        ...
 
 
 class SyntheticCamera:
