@@ -51,8 +51,8 @@ def test_no_import_cycle_between_packages() -> None:
 
 
 def test_only_the_command_line_imports_commands() -> None:
-    outside = [path for path in ROOT.rglob("*.py")
-               if path.parent.name != "commands" and path.name != "cli.py"
+    allowed = {ROOT / "cli.py", *(ROOT / "commands").glob("*.py")}
+    outside = [path for path in ROOT.rglob("*.py") if path not in allowed
                and any(m.startswith("gpibot.commands") for m in _imports(path))]
     assert outside == []
 
