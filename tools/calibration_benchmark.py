@@ -37,7 +37,6 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from gpibot.bench.config import RunConfig, load_run_config
 from gpibot.calibrate.benches import SimTimeBench
 from gpibot.calibrate.fit import NotIdentifiableError, Observations, PlantFit, fit_plant
 from gpibot.calibrate.fragment import fragment
@@ -50,6 +49,7 @@ from gpibot.control.servo_map import ServoMap
 from gpibot.control.unicycle import UnicycleConfig
 from gpibot.log import schemas as topics
 from gpibot.log.reader import read_session
+from gpibot.loop.config import RunConfig, load_run_config
 from gpibot.plants.boebot import BoeBotParams, ServoParams
 from gpibot.replay.rerun import session_config
 

@@ -11,7 +11,7 @@ firmware, with `sim.faults.delay_s` D and `sim.faults.jitter_s` J) runs in simul
 (`gpibot.calibrate.simrun`), so the figures do not depend on the machine. The start
 sequence's measurement is repeated the same way: round trips of stop commands over the same
 faults give the round trip p50 and the Stamp's loop period, hence the command delay
-(`gpibot.link.commands.command_delay_s`) and the latency (camera latency + round trip); the
+(`gpibot.link.check.command_delay_s`) and the latency (camera latency + round trip); the
 position noise is `--noise-mm` (what `gpibot run`'s clutch measures on this bench: 0.14 to
 0.36 mm). Each (D, J) is driven twice on the same seed: the command delay predicted, and 0
 (the controller before the prediction). Prints the mean tracking error (mm, truth against
@@ -24,13 +24,13 @@ import argparse
 import dataclasses
 import json
 
-from gpibot.bench.config import RunConfig
-from gpibot.bench.step import quantise
 from gpibot.calibrate.simrun import run_simulated
 from gpibot.control.gain_rule import LoopConditions
-from gpibot.link.commands import command_delay_s
+from gpibot.link.check import command_delay_s
 from gpibot.link.fakebot import FakeBot
 from gpibot.link.sim import SimLink
+from gpibot.loop.config import RunConfig
+from gpibot.loop.step import quantise
 
 
 def numbers(text: str) -> list[float]:

@@ -29,7 +29,7 @@ from gpibot.calibrate.model import (
     track,
 )
 from gpibot.errors import GpibotError
-from gpibot.link.commands import one_way_latency_s
+from gpibot.link.check import one_way_latency_s
 
 WINDOW_S = 1.0
 """Each measured pose is predicted from the first pose of its window of this length (s)."""

@@ -242,7 +242,7 @@ def measure_conditions(times_s: np.ndarray, positions_m: np.ndarray, round_trip_
     the link's round trip (capture to acknowledged command); noise: the std of the still
     position per axis, the root of the mean of both variances (a still robot's spread is
     the tracker's noise); command delay: as the link estimated it
-    (`gpibot.link.commands.command_delay_s`). What cannot be measured (fewer than
+    (`gpibot.link.check.command_delay_s`). What cannot be measured (fewer than
     `MIN_STILL_FRAMES` frames, no acknowledged round trip, no delay estimate) keeps its
     `fallback` value.
     """

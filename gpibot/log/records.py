@@ -2,6 +2,7 @@
 times writing them, so the benchmark's "log" stage costs what the loop's does. Each record is
 (topic, log time on the session clock in s, payload); `gpibot.log.schemas` gives every
 topic's JSON schema, and `tests/test_log_records.py` checks a real session against them.
+One frame's records are assembled from these by `gpibot.loop.step.frame_records`.
 """
 
 from __future__ import annotations
@@ -9,44 +10,26 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
-from gpibot.log import schemas as topics
-
 if TYPE_CHECKING:
-    from gpibot.bench.step import Step
     from gpibot.control.unicycle import Command
-    from gpibot.link.core import Ack
+    from gpibot.link.core import Ack, LinkStats
     from gpibot.vision.pipeline import Measurement
 
 Record = tuple[str, float, dict[str, Any]]
 
 
-def frame_records(step: Step, skipped: int) -> list[Record]:
-    """The records of one frame through the loop (`skipped`: frames the loop passed over to
-    take this one); the /truth record only on a simulated bench, whose frames carry the
-    true pose. Video frames are written apart (`SessionWriter.write_image`)."""
-    f, cmd, k = step.frame, step.command, step.frame.index
-    pos, vel, ref = cmd.position, cmd.velocity, cmd.reference
-    records: list[Record] = [
-        (topics.FRAME, f.t, {"frame": k, "t_capture": f.t, "t_available": step.t_available,
-                             "t_start": step.t_start, "t_tracked": step.t_tracked,
-                             "t_controlled": step.t_controlled, "t_sent": step.t_sent,
-                             "host_ms": 1e3 * step.host_s, "skipped": skipped}),
-        (topics.MEASUREMENT, f.t, measurement_payload(k, step.measurement)),
-        (topics.CONTROL_INPUT, step.t_controlled,
-         control_input_payload(k, step.t_ctrl, step.xy, step.age_s, step.late)),
-        (topics.COMMAND, step.t_sent, command_payload(k, cmd)),
-        (topics.ESTIMATE, step.t_controlled,
-         {"frame": k, "t_ctrl": step.t_ctrl, "x": float(pos[0]), "y": float(pos[1]),
-          "vx": float(vel[0]), "vy": float(vel[1])}),
-        (topics.REFERENCE, step.t_controlled,
-         {"frame": k, "t_ctrl": step.t_ctrl, "x": float(ref[0, 0]), "y": float(ref[1, 0]),
-          "vx": float(ref[0, 1]), "vy": float(ref[1, 1]), "ax": float(ref[0, 2]),
-          "ay": float(ref[1, 2])}),
-    ]
-    if f.truth is not None:
-        records.append((topics.TRUTH, f.t, {"frame": k, "t_capture": f.t, "x": f.truth[0],
-                                            "y": f.truth[1], "theta": f.truth[2]}))
-    return records
+def event_payload(t: float, kind: str, message: str, data: dict[str, Any]) -> dict[str, Any]:
+    """The /event message: one step of the session (`kind`), in words and as JSON-ready
+    `data`, at session time `t` (s)."""
+    return {"t": t, "kind": kind, "message": message, "data": data}
+
+
+def link_stats_payload(t: float, stats: LinkStats, connected: bool) -> dict[str, Any]:
+    """The /link/stats message: the link's counters at session time `t` (s)."""
+    return {"t": t, "frames_sent": stats.frames_sent, "frames_acked": stats.frames_acked,
+            "frames_lost": stats.frames_lost, "frames_late": stats.frames_late,
+            "check_failures": stats.check_failures, "robot_timeouts": stats.robot_timeouts,
+            "reconnects": stats.reconnects, "connected": connected}
 
 
 def measurement_payload(frame: int, m: Measurement) -> dict[str, Any]:

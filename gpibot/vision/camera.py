@@ -40,7 +40,7 @@ import numpy as np
 
 from gpibot.config import ConfigError, replace_path
 from gpibot.errors import GpibotError
-from gpibot.vision.render import OUT_OF_VIEW, Pose, RenderConfig, SyntheticCamera
+from gpibot.vision.render import OUT_OF_VIEW, Pose, RenderConfig, Renderer, SyntheticCamera
 
 _log = logging.getLogger(__name__)
 
@@ -88,7 +88,13 @@ class FrameStats:
 
 
 class FrameSource(ABC):
-    """A stream of `Frame`s. Subclasses implement `_next`; `read` adds the bookkeeping."""
+    """A stream of `Frame`s. Subclasses implement `_next`; `read` adds the bookkeeping.
+
+    `live`: the source delivers frames in real time by itself (a camera); the others (files,
+    folders, the synthetic camera) give the next frame at once and are paced by the reader.
+    """
+
+    live = False
 
     def __init__(self, url: str, fps: float, stall_s: float | None) -> None:
         if not _positive(fps):
@@ -228,6 +234,8 @@ class _CaptureSource(FrameSource):
 class DeviceSource(_CaptureSource):
     """A live camera through `cv2.VideoCapture`. Opening checks that the camera gives the
     requested size and, where the driver reports it, the frame rate."""
+
+    live = True
 
     def __init__(self, url: str, *, width: int, height: int, fps: float,
                  clock: Clock | None = None, stall_s: float | None = None,
@@ -445,7 +453,7 @@ class SimSource(FrameSource):
     def __init__(self, config: RenderConfig | None = None, *, poses: PoseProvider | None = None,
                  clock: Clock | None = None, drop: float = 0.0, url: str = "sim://",
                  stall_s: float | None = None) -> None:
-        self.camera = SyntheticCamera(config)
+        self.camera: Renderer = SyntheticCamera(config)
         super().__init__(url, self.camera.config.fps, stall_s)
         if not 0.0 <= drop < 1.0:
             raise CameraError(f"{url}: drop must be in [0, 1), got {drop}")

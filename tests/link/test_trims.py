@@ -201,8 +201,8 @@ def test_link_trim_names_a_firmware_without_the_frame() -> None:
 
 
 def test_the_config_names_bad_trims() -> None:
-    from gpibot.bench.config import load_run_config
     from gpibot.config import ConfigError
+    from gpibot.loop.config import load_run_config
 
     assert load_run_config(None, ("link.trims=[2, -3]",)).link.trims == (2, -3)
     with pytest.raises(ConfigError, match=r"link.trims\[0\]: expected a number <= 50, got 70"):

@@ -12,7 +12,7 @@ from click.testing import CliRunner
 from gpibot.cli import cli
 from gpibot.vision.geometry import plane_to_pixels
 from gpibot.vision.marker import MarkerConfig
-from gpibot.vision.simbench import (
+from gpibot.vision.synthetic_calibration import (
     MARKERS,
     RenderedTracker,
     arena_scene,
@@ -83,9 +83,8 @@ def test_camera_preset_needs_the_rendered_camera():
 
 
 def test_bench_default_marker_is_an_apriltag_read_by_apriltag3() -> None:
-    from gpibot.bench.config import RunConfig
-    from gpibot.bench.session import sim_tracker
-    from gpibot.bench.simbench import scene_url
+    from gpibot.loop.config import RunConfig
+    from gpibot.loop.simulated_bench import scene_url, sim_tracker
     from gpibot.vision.tracker import Tracker
 
     cfg = RunConfig()
@@ -109,8 +108,8 @@ def test_every_bench_refinement_works_with_an_apriltag(refinement: str, decoder:
 
 
 def test_a_bad_bench_marker_dictionary_names_the_key() -> None:
-    from gpibot.bench.config import RunConfig, apply_overrides, check
     from gpibot.config import ConfigError
+    from gpibot.loop.config import RunConfig, apply_overrides, check
 
     cfg = apply_overrides(RunConfig(), ("sim.marker_dictionary=7x7_9",))
     with pytest.raises(ConfigError, match="sim.marker_dictionary: unknown fiducial dictionary"):
@@ -120,8 +119,8 @@ def test_a_bad_bench_marker_dictionary_names_the_key() -> None:
 def test_a_log_from_before_the_apriltag_default_keeps_its_4x4_marker() -> None:
     import yaml
 
-    from gpibot.bench.config import RunConfig
     from gpibot.config import to_dict
+    from gpibot.loop.config import RunConfig
     from gpibot.replay.rerun import session_config
 
     class OldLog:  # what replay reads of a session log

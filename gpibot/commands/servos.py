@@ -10,14 +10,14 @@ from typing import TYPE_CHECKING, Any
 
 import click
 
-from gpibot.bench.cli import _yaml, stop_on_signals
-from gpibot.bench.config import RunConfig, load_run_config
-from gpibot.bench.session import SafetyStopError
 from gpibot.calibrate.fit import Observations, PlantFit, steady_points
 from gpibot.calibrate.fragment import describe, report, trims, write_fragment
 from gpibot.calibrate.servos import CameraLostError, fit_recording, record
+from gpibot.commands.run import _yaml, stop_on_signals
 from gpibot.errors import GpibotError
 from gpibot.jsonout import dumps
+from gpibot.loop.config import RunConfig, load_run_config
+from gpibot.loop.safety import SafetyStopError
 
 if TYPE_CHECKING:
     from gpibot.calibrate.benches import Bench

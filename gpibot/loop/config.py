@@ -22,12 +22,12 @@ import yaml
 
 from gpibot.config import ConfigError, bounds, build, load_yaml, replace_path, to_dict
 from gpibot.control.servo_map import ServoMap, ServoMapConfig, WheelMap
+from gpibot.control.trajectory_config import TrajectoryConfig
 from gpibot.control.unicycle import UnicycleConfig
 from gpibot.errors import DesignError, GpibotError
 from gpibot.link.core import LinkConfig
 from gpibot.link.fakebot import Faults, Firmware
 from gpibot.plants.boebot import BoeBotParams
-from gpibot.sims.boebot import TrajectoryConfig
 from gpibot.vision.marker import aruco_dictionary
 
 SIM_PREFIX = "sim://"
@@ -108,13 +108,12 @@ class SimBenchConfig:
         ge=0, le=1, doc="a rendered frame reaches the host this long after its exposure "
                         "(camera latency, s)"))
     field_of_view_m: float = field(default=2.05, metadata=bounds(
-        gt=0, doc="floor width the image spans (m): the 1.5 m arena plus a margin (at 1.9 m "
-                  "the rose's top petal passed 10 px from the edge, 1.3 % of frames lost)"))
+        gt=0, doc="floor width the image spans (m): the 1.5 m arena plus a margin "
+                  "(docs/run.md, tools/scene_margins.py)"))
     camera_xy_m: tuple[float, float] = field(default=(0.75, 0.75), metadata=bounds(
         doc="floor point under the lens (m)"))
     marker_size_m: float = field(default=0.1, metadata=bounds(
-        gt=0, doc="side of the marker on the robot (m): 17 px at 352 px over 2.05 m; "
-                  "an 8 cm one was lost in ~3 % of frames"))
+        gt=0, doc="side of the marker on the robot (m) (docs/run.md, tools/scene_margins.py)"))
     marker_dictionary: str = field(default="apriltag_36h11", metadata=bounds(
         doc="fiducial family of the marker on the robot; an AprilTag, which AprilTag 3 reads "
             "in the hard preset where OpenCV loses a 4x4_50 in 1 frame of 10 (docs/vision.md)"))
