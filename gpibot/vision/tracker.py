@@ -530,53 +530,71 @@ def _refine_edges(grey: np.ndarray, quad: np.ndarray, cells: int,
     the pixels of `grey`, whose top-left pixel is `origin` in the frame `camera` describes.
     """
     centre = quad.mean(axis=0)
-    side = mean_side_px(quad)
-    reach = max(0.6 * side / cells, 1.0)
+    reach = max(0.6 * mean_side_px(quad) / cells, 1.0)
     offsets = np.arange(-reach, reach + 1e-9, 0.2)
     lines = []
     for i in range(4):
-        p, q = quad[i], quad[(i + 1) % 4]
-        length = float(np.linalg.norm(q - p))
-        if length < 4:
+        edge = _side_edge_px(grey, quad[i], quad[(i + 1) % 4], centre, offsets)
+        if edge is None:
             return quad
-        d = (q - p) / length
-        n = np.array([d[1], -d[0]])
-        if np.dot(n, (p + q) / 2 - centre) < 0:
-            n = -n
-        ts = np.linspace(0.2, 0.8, max(4, int(length / 1.5)))
-        base = p[None] + ts[:, None] * (q - p)[None]
-        pts = base[:, None, :] + offsets[None, :, None] * n[None, None, :]
-        prof = cv2.remap(grey, pts[..., 0].astype(np.float32), pts[..., 1].astype(np.float32),
-                         cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(np.float64)
-        dark = prof[:, :2].mean(axis=1, keepdims=True)
-        light = prof[:, -2:].mean(axis=1, keepdims=True)
-        level = prof - (dark + light) / 2
-        # A usable profile has contrast and crosses the half-way level exactly once.
-        up = (level[:, :-1] < 0) & (level[:, 1:] >= 0)
-        ok = ((light - dark).ravel() > 10) & (up.sum(axis=1) == 1)
-        if ok.sum() < 3:
-            return quad
-        rows = np.flatnonzero(ok)
-        k = up[rows].argmax(axis=1)
-        lo, hi = level[rows, k], level[rows, k + 1]
-        e = base[rows] + (offsets[k] + 0.2 * (-lo / (hi - lo)))[:, None] * n
         if camera is not None:
-            e = _undistort_px(e + origin, camera)
-        mean = e.mean(axis=0)
-        _, _, vt = np.linalg.svd(e - mean)
+            edge = _undistort_px(edge + origin, camera)
+        mean = edge.mean(axis=0)
+        _, _, vt = np.linalg.svd(edge - mean)
         lines.append((mean, vt[0]))
+    out = _corners_of_lines(lines)
+    if out is None:
+        return quad
+    if camera is not None:
+        out = _distort_px(out, camera) - origin
+    if np.abs(out - quad).max() > reach * 2:
+        return quad
+    return out
+
+
+def _side_edge_px(grey: np.ndarray, p: np.ndarray, q: np.ndarray, centre: np.ndarray,
+                  offsets: np.ndarray) -> np.ndarray | None:
+    """Sub-pixel edge points (N, 2), px, along the side p -> q of a quad centred at `centre`,
+    probed at `offsets` (px) along the outward normal; None where fewer than 3 profiles have
+    contrast and cross the half-way level once (or the side is under 4 px)."""
+    length = float(np.linalg.norm(q - p))
+    if length < 4:
+        return None
+    d = (q - p) / length
+    n = np.array([d[1], -d[0]])
+    if np.dot(n, (p + q) / 2 - centre) < 0:
+        n = -n
+    ts = np.linspace(0.2, 0.8, max(4, int(length / 1.5)))
+    base = p[None] + ts[:, None] * (q - p)[None]
+    pts = base[:, None, :] + offsets[None, :, None] * n[None, None, :]
+    prof = cv2.remap(grey, pts[..., 0].astype(np.float32), pts[..., 1].astype(np.float32),
+                     cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(np.float64)
+    dark = prof[:, :2].mean(axis=1, keepdims=True)
+    light = prof[:, -2:].mean(axis=1, keepdims=True)
+    level = prof - (dark + light) / 2
+    # A usable profile has contrast and crosses the half-way level exactly once.
+    up = (level[:, :-1] < 0) & (level[:, 1:] >= 0)
+    ok = ((light - dark).ravel() > 10) & (up.sum(axis=1) == 1)
+    if ok.sum() < 3:
+        return None
+    rows = np.flatnonzero(ok)
+    k = up[rows].argmax(axis=1)
+    lo, hi = level[rows, k], level[rows, k + 1]
+    edge: np.ndarray = base[rows] + (offsets[k] + 0.2 * (-lo / (hi - lo)))[:, None] * n
+    return edge
+
+
+def _corners_of_lines(lines: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray | None:
+    """Corners (4, 2): corner i where side i - 1 meets side i, each side a (point,
+    direction) line; None where two neighbouring sides are parallel."""
     out = np.empty((4, 2))
     for i in range(4):
         (a, da), (b, db) = lines[i - 1], lines[i]
         m = np.column_stack([da, -db])
         if abs(np.linalg.det(m)) < 1e-9:
-            return quad
+            return None
         s_, _ = np.linalg.solve(m, b - a)
         out[i] = a + s_ * da
-    if camera is not None:
-        out = _distort_px(out, camera) - origin
-    if np.abs(out - quad).max() > reach * 2:
-        return quad
     return out
 
 
