@@ -5,12 +5,12 @@ from __future__ import annotations
 import glob as globmod
 import math
 from pathlib import Path
-from typing import Any
 
 import click
 import cv2
 import numpy as np
 
+from gpibot.cli_types import FRACTION, POSITIVE
 from gpibot.errors import GpibotError
 from gpibot.jsonout import dumps
 from gpibot.outputs import check_writable
@@ -38,18 +38,6 @@ def _say(message: str) -> None:
     click.echo(message, err=True)
 
 
-class _FiniteRange(click.FloatRange):
-    """A `click.FloatRange` that also refuses nan and inf."""
-
-    def convert(self, value: Any, param: click.Parameter | None,
-                ctx: click.Context | None) -> float:
-        number = super().convert(value, param, ctx)
-        if not math.isfinite(number):
-            self.fail(f"{value!r} is not a finite number.", param, ctx)
-        return number
-
-
-_POSITIVE = _FiniteRange(min=0, min_open=True)
 _COUNT = click.IntRange(min=1)
 
 
@@ -94,7 +82,7 @@ def calibrate() -> None:
               help="Live mode: collect views from this source (device, video, folder, sim://).")
 @click.option("--board", required=True, metavar="COLSxROWS", callback=_board,
               help="Inner corners, e.g. 9x6.")
-@click.option("--square", required=True, type=_POSITIVE, metavar="M", help="Square side, m.")
+@click.option("--square", required=True, type=POSITIVE, metavar="M", help="Square side, m.")
 @click.option("--out", required=True, type=click.Path(dir_okay=False), help="YAML to write.")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as one JSON object.")
 @click.option("--aspect", type=click.Choice(["fixed", "free"]), default="fixed",
@@ -107,11 +95,11 @@ def calibrate() -> None:
               show_default=True, help=f"Live mode: views to collect (at least {MIN_VIEWS}).")
 @click.option("--max-frames", type=_COUNT, default=3000, show_default=True,
               help="Live mode: give up after this many frames.")
-@click.option("--min-motion", type=_FiniteRange(min=0, max=1), default=0.05, show_default=True,
+@click.option("--min-motion", type=FRACTION, default=0.05, show_default=True,
               help="Live mode: board motion between views, fraction of the image diagonal.")
 @click.option("--width", type=_COUNT, default=352, show_default=True, help="Live mode: px.")
 @click.option("--height", type=_COUNT, default=288, show_default=True, help="Live mode: px.")
-@click.option("--fps", type=_POSITIVE, default=30.0, show_default=True, help="Live mode: Hz.")
+@click.option("--fps", type=POSITIVE, default=30.0, show_default=True, help="Live mode: Hz.")
 def calibrate_camera_cmd(images: str | None, camera_url: str | None, board: str, square: float,
                          out: str, as_json: bool, aspect: str, subpix_window: int | None,
                          drop_outliers: bool, want_views: int, max_frames: int,
@@ -189,7 +177,7 @@ def _origin(ctx: click.Context, param: click.Parameter,
               help="With --camera: average this many frames (less noise).")
 @click.option("--board", metavar="COLSxROWS", callback=_board,
               help="A chessboard on the floor, e.g. 9x6.")
-@click.option("--square", type=_POSITIVE, metavar="M", help="Its square side, m.")
+@click.option("--square", type=POSITIVE, metavar="M", help="Its square side, m.")
 @click.option("--origin", default="0,0,0", show_default=True, metavar="X,Y[,YAW]",
               callback=_origin,
               help="Where the board's origin corner lies on the floor (m, m, deg).")

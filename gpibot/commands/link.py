@@ -13,9 +13,10 @@ from typing import TYPE_CHECKING
 
 import click
 
+from gpibot.cli_types import FRACTION, NON_NEGATIVE, POSITIVE, FiniteRange
 from gpibot.errors import GpibotError
 from gpibot.link import protocol as p
-from gpibot.link.check import FRACTION, NON_NEGATIVE, POSITIVE, FiniteRange, describe, run_check
+from gpibot.link.check import describe, run_check
 from gpibot.link.fakebot import FakeBot, Faults, Firmware
 from gpibot.link.trims import store_trims, trims_from_file
 

@@ -3,37 +3,18 @@ validates its limits with."""
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass
 from typing import Any
 
 import click
 
+from gpibot.cli_types import FRACTION, POSITIVE
 from gpibot.config import ConfigError, build
 from gpibot.errors import GpibotError
 from gpibot.link import protocol as p
 from gpibot.link.core import LinkConfig, LinkStats
 from gpibot.link.link import Link
-
-
-class FiniteRange(click.FloatRange):
-    """A `click.FloatRange` that also refuses nan and infinities (which compare false with
-    every bound, so a plain range lets them through)."""
-
-    name = "finite float range"
-
-    def convert(self, value: Any, param: click.Parameter | None,
-                ctx: click.Context | None) -> Any:
-        rv = super().convert(value, param, ctx)
-        if not math.isfinite(rv):
-            self.fail(f"{rv} is not a finite number", param, ctx)
-        return rv
-
-
-POSITIVE = FiniteRange(0, min_open=True)
-NON_NEGATIVE = FiniteRange(0)
-FRACTION = FiniteRange(0, 1)
 
 
 def run_check(port: str, *, count: int = 200, baud: int = p.BAUD,
