@@ -172,6 +172,74 @@ class BotCounters:
     bytes_corrupted: int = 0
 
 
+class LineCounters(Protocol):
+    """Where a `FaultyLine` counts what it did to the bytes."""
+
+    bytes_dropped: int
+    bytes_corrupted: int
+
+
+class FaultyLine:
+    """The serial line between the host and the Stamp with `Faults`, in caller-supplied time
+    (s): latency (delay, jitter, the burst grid), bytes dropped or with a bit flipped
+    (counted in `counters`), and the robot's bytes queued for the host in their order. One
+    seeded random stream serves both directions, drawn in the order the bytes come."""
+
+    def __init__(self, faults: Faults, counters: LineCounters, start: float) -> None:
+        self.faults = faults
+        self.counters = counters
+        self._rng = random.Random(faults.seed)
+        self._tx: list[tuple[float, int, int]] = []  # heap of (time complete, order, byte)
+        self._tx_order = 0
+        self._tx_free = start  # robot -> host bytes keep their order through the delay
+
+    def latency(self, t: float) -> float:
+        """When something sent at `t` (s) arrives: delay, jitter, then the burst grid."""
+        f = self.faults
+        arrival = t + f.delay_s
+        if f.jitter_s:
+            arrival = max(t, arrival + self._rng.gauss(0.0, f.jitter_s))
+        if f.burst_s:
+            arrival = math.ceil(arrival / f.burst_s) * f.burst_s
+        return arrival
+
+    def damage(self, b: int) -> int | None:
+        """What the faulty line makes of byte `b`: None if dropped, maybe one bit flipped."""
+        f = self.faults
+        if f.drop and self._rng.random() < f.drop:
+            self.counters.bytes_dropped += 1
+            return None
+        if f.corrupt and self._rng.random() < f.corrupt:
+            b ^= 1 << self._rng.randrange(8)
+            self.counters.bytes_corrupted += 1
+        return b
+
+    def emit(self, when: float, b: int, *, faulty: bool = True, arrival: float = 0.0) -> None:
+        """Queue byte `b` for the host, complete at `when` (s). Faulty: through `damage`, and
+        no earlier than `arrival` (s) or the byte before it. Not faulty: an echo, as sent."""
+        if faulty:
+            damaged = self.damage(b)
+            if damaged is None:
+                return
+            b = damaged
+            when = max(when, arrival, self._tx_free)
+            self._tx_free = when
+        heapq.heappush(self._tx, (when, self._tx_order, b))
+        self._tx_order += 1
+
+    def delivered(self, t: float) -> list[tuple[float, int]]:
+        """The bytes complete at the host by `t` (s), (time, byte), taken off the line."""
+        out = []
+        while self._tx and self._tx[0][0] <= t:
+            when, _, b = heapq.heappop(self._tx)
+            out.append((when, b))
+        return out
+
+    def next_time(self) -> float | None:
+        """When the next byte queued for the host will be complete (s), if one is queued."""
+        return self._tx[0][0] if self._tx else None
+
+
 _COUNTER = {p.OUT_APPLIED: "applied", p.OUT_TIMEOUT: "timeouts", p.OUT_BAD_CHECK: "bad_checks",
             p.OUT_BAD_FLAGS: "bad_flags", p.OUT_STALE: "stale"}
 
@@ -214,12 +282,9 @@ class FakeBot:
         self._linked_at = start + self.faults.connect_after_s
         self.set_link(True)
         self._byte_s = byte_time_s(self.stamp.line_baud)
-        self._rng = random.Random(self.faults.seed)
+        self.line = FaultyLine(self.faults, self.counters, start)
         self._rx_free = start
         self._horizon = start
-        self._tx: list[tuple[float, int, int]] = []  # heap of (time complete, order, byte)
-        self._tx_order = 0
-        self._tx_free = start  # robot -> host bytes keep their order through the delay
         self._events: deque[tuple[float, Applied | Pulses]] = deque()
         self._left: tuple[float, int] | None = None
         self._decoder = p.Decoder()  # what the program says
@@ -233,16 +298,16 @@ class FakeBot:
 
     def receive(self, data: bytes, t: float) -> None:
         """Bytes the host sent at time `t` (s). They reach the Stamp one per byte time."""
-        arrival = self._latency(t)
+        arrival = self.line.latency(t)
         for b in data:
             start = max(arrival, self._rx_free, self._horizon)
             self._rx_free = start + self._byte_s
             if self.firmware.echo:
-                self._emit(start + self._byte_s, b, faulty=False)
+                self.line.emit(start + self._byte_s, b, faulty=False)
             if start < self._linked_at:
                 self.counters.bytes_lost_unlinked += 1
                 continue
-            damaged = self._damage(b)
+            damaged = self.line.damage(b)
             if damaged is not None:
                 self.stamp.receive(start, damaged)
                 for frame in self._heard.feed(bytes([damaged])):
@@ -268,15 +333,11 @@ class FakeBot:
                 if self.driven_since is None and (event.left, event.right) != (
                         p.PULSE_STOP, p.PULSE_STOP):
                     self.driven_since = event.t
-        out = []
-        while self._tx and self._tx[0][0] <= t:
-            when, _, b = heapq.heappop(self._tx)
-            out.append((when, b))
-        return out
+        return self.line.delivered(t)
 
     def next_output_time(self) -> float | None:
         """When the next byte the robot sends will be complete (s), if one is scheduled."""
-        return self._tx[0][0] if self._tx else None
+        return self.line.next_time()
 
     def set_link(self, up: bool, t: float | None = None) -> None:
         """The host's link opened (True) or closed at time `t` (s; None: the Stamp's now):
@@ -307,16 +368,6 @@ class FakeBot:
 
     # ---- the line and what the robot says ------------------------------------------------
 
-    def _latency(self, t: float) -> float:
-        """When something sent at `t` (s) arrives: delay, jitter, then the burst grid."""
-        f = self.faults
-        arrival = t + f.delay_s
-        if f.jitter_s:
-            arrival = max(t, arrival + self._rng.gauss(0.0, f.jitter_s))
-        if f.burst_s:
-            arrival = math.ceil(arrival / f.burst_s) * f.burst_s
-        return arrival
-
     def _send(self, out: list[tuple[float, int]]) -> None:
         """Put the Stamp's bytes on the line. Bytes back to back are one write (a reply):
         one latency draw for all, taken at its last byte; a burst hands them over at once."""
@@ -327,36 +378,14 @@ class FakeBot:
             while j < len(out) and out[j][0] - out[j - 1][0] <= gap:
                 j += 1
             write = out[k:j]
-            arrival = self._latency(write[-1][0])
+            arrival = self.line.latency(write[-1][0])
             spread = 0.0 if self.faults.burst_s else self._byte_s
             for i, (when, b) in enumerate(write):
                 if when < self._linked_at:
                     self.counters.bytes_lost_unlinked += 1
                     continue
-                self._emit(when, b, arrival=arrival - (len(write) - 1 - i) * spread)
+                self.line.emit(when, b, arrival=arrival - (len(write) - 1 - i) * spread)
             k = j
-
-    def _damage(self, b: int) -> int | None:
-        """What the faulty line makes of byte `b`: None if dropped, maybe one bit flipped."""
-        f = self.faults
-        if f.drop and self._rng.random() < f.drop:
-            self.counters.bytes_dropped += 1
-            return None
-        if f.corrupt and self._rng.random() < f.corrupt:
-            b ^= 1 << self._rng.randrange(8)
-            self.counters.bytes_corrupted += 1
-        return b
-
-    def _emit(self, when: float, b: int, *, faulty: bool = True, arrival: float = 0.0) -> None:
-        if faulty:
-            damaged = self._damage(b)
-            if damaged is None:
-                return
-            b = damaged
-            when = max(when, arrival, self._tx_free)
-            self._tx_free = when
-        heapq.heappush(self._tx, (when, self._tx_order, b))
-        self._tx_order += 1
 
     def _pulse(self, t: float, pin: int, units: int) -> None:
         self.pulse_train.append((t, pin, units))

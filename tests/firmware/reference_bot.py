@@ -46,9 +46,6 @@ real time (the ``fakebot://`` port, ``gpibot fake-robot --pty``).
 
 from __future__ import annotations
 
-import heapq
-import math
-import random
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -58,7 +55,7 @@ from gpibot.link import protocol as p
 
 # The line, its faults and the records are the fake robot's own; only the firmware's
 # logic and timing are read independently here.
-from gpibot.link.fakebot import Applied, Faults, Pulses, PulseSink
+from gpibot.link.fakebot import Applied, Faults, FaultyLine, Pulses, PulseSink
 
 
 @dataclass(frozen=True)
@@ -215,13 +212,10 @@ class FakeBot:
         self.counters = BotCounters()
         self.applied: deque[Applied] = deque(maxlen=record)
         self.pulses: deque[Pulses] = deque(maxlen=record)
-        self._rng = random.Random(self.faults.seed)
+        self.line = FaultyLine(self.faults, self.counters, start)
         self._rx: deque[tuple[float, int]] = deque()  # (start-bit time, byte)
         self._rx_free = start
         self._horizon = start
-        self._tx: list[tuple[float, int, int]] = []  # heap of (time complete, order, byte)
-        self._tx_order = 0
-        self._tx_free = start  # robot -> host bytes keep their order through the delay
         self._events: deque[tuple[float, Applied | Pulses]] = deque()
         self._linked_at = start + self.faults.connect_after_s
         # Whether the transport's connection is up at a time (s): a transport that drops
@@ -254,16 +248,16 @@ class FakeBot:
 
     def receive(self, data: bytes, t: float) -> None:
         """Bytes the host sent at time `t` (s). They reach the Stamp one per byte time."""
-        arrival = self._latency(t)
+        arrival = self.line.latency(t)
         for b in data:
             start = max(arrival, self._rx_free, self._horizon)
             self._rx_free = start + self.timing.byte_s
             if self.firmware.echo:
-                self._emit(start + self.timing.byte_s, b, faulty=False)
+                self.line.emit(start + self.timing.byte_s, b, faulty=False)
             if not self._connected(start):
                 self.counters.bytes_lost_unlinked += 1
                 continue
-            damaged = self._damage(b)
+            damaged = self.line.damage(b)
             if damaged is not None:
                 self._rx.append((start, damaged))
 
@@ -280,15 +274,11 @@ class FakeBot:
                     self.plant.apply_pulses(event.left, event.right)
             else:
                 self.applied.append(event)
-        out = []
-        while self._tx and self._tx[0][0] <= t:
-            when, _, b = heapq.heappop(self._tx)
-            out.append((when, b))
-        return out
+        return self.line.delivered(t)
 
     def next_output_time(self) -> float | None:
         """When the next byte the robot sends will be complete (s), if one is scheduled."""
-        return self._tx[0][0] if self._tx else None
+        return self.line.next_time()
 
     @property
     def stopped(self) -> bool:
@@ -300,38 +290,6 @@ class FakeBot:
     def _connected(self, t: float) -> bool:
         """The eb500 reports a connection at `t` (s): paired, and the transport is up."""
         return t >= self._linked_at and (self.link_up is None or self.link_up(t))
-
-    def _latency(self, t: float) -> float:
-        """When something sent at `t` (s) arrives: delay, jitter, then the burst grid."""
-        f = self.faults
-        arrival = t + f.delay_s
-        if f.jitter_s:
-            arrival = max(t, arrival + self._rng.gauss(0.0, f.jitter_s))
-        if f.burst_s:
-            arrival = math.ceil(arrival / f.burst_s) * f.burst_s
-        return arrival
-
-    def _damage(self, b: int) -> int | None:
-        """What the faulty line makes of byte `b`: None if dropped, maybe one bit flipped."""
-        f = self.faults
-        if f.drop and self._rng.random() < f.drop:
-            self.counters.bytes_dropped += 1
-            return None
-        if f.corrupt and self._rng.random() < f.corrupt:
-            b ^= 1 << self._rng.randrange(8)
-            self.counters.bytes_corrupted += 1
-        return b
-
-    def _emit(self, when: float, b: int, *, faulty: bool = True, arrival: float = 0.0) -> None:
-        if faulty:
-            damaged = self._damage(b)
-            if damaged is None:
-                return
-            b = damaged
-            when = max(when, arrival, self._tx_free)
-            self._tx_free = when
-        heapq.heappush(self._tx, (when, self._tx_order, b))
-        self._tx_order += 1
 
     # ---- the firmware -------------------------------------------------------------------
 
@@ -417,10 +375,10 @@ class FakeBot:
                       "SEROUT TxPin, Baud, [SyncByte, ReplyType, lastSeq, status, sumA, sumB]",
                       jumps=1)
         byte_s = self.timing.byte_s
-        arrival = self._latency(self._t + len(frame) * byte_s)
+        arrival = self.line.latency(self._t + len(frame) * byte_s)
         spread = 0.0 if self.faults.burst_s else byte_s  # a burst hands over all at once
         for k, b in enumerate(frame):
-            self._emit(self._t + (k + 1) * byte_s, b,
+            self.line.emit(self._t + (k + 1) * byte_s, b,
                        arrival=arrival - (len(frame) - 1 - k) * spread)
         self._t += len(frame) * self.timing.byte_s
         if self._hello and self._trimmed:
