@@ -96,6 +96,7 @@ link:                                        # How the host talks to the robot
   handshake_timeout_s: 2.0
   reconnect_s: 0.5                           # between reopen attempts
   close_timeout_s: 0.3                       # on close, keep sending stop until acknowledged, at most this long
+  trims: []                                  # (left, right) servo trims, PULSOUT units -50..50, that the controller's servo tables assume are stored in the robot (a calibration fragment names them; `gpibot run` stores them at connect, `gpibot link trim PORT --from FILE` too); empty: not stated
   dtr: false                                 # assert DTR and RTS; false because DTR resets a Stamp on its programming port
 safety:                                      # When the loop stops the robot, and how it starts
   lost_tracking_s: 1.0                       # stop if no frame has given a position for this long (s)
@@ -162,3 +163,4 @@ sim:                                         # The simulated bench behind sim://
 duration_s: 30.0                             # run this long after go (s); 0: the trajectory's horizon
 settle_s: 5.0                                # tracking errors in the summary count from this time after go (s)
 time_quantum_s: 0.0009765625                 # controller times and ages are rounded to this; a power of two (s), 0: off
+realtime_priority: 10                        # the control thread's SCHED_FIFO priority while it processes frames, where permitted (root, CAP_SYS_NICE or an rtprio limit; else normal, with a message); 0: normal scheduling

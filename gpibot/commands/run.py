@@ -147,7 +147,8 @@ def describe(s: dict[str, Any]) -> str:
         f"latency          capture -> applied by the robot: p50 {_ms(lat, 'p50')} ms, "
         f"p95 {_ms(lat, 'p95')} ms",
         f"host time        frame available -> command to the link: p50 "
-        f"{_ms(host, 'p50')} ms, p99 {_ms(host, 'p99')} ms",
+        f"{_ms(host, 'p50')} ms, p99 {_ms(host, 'p99')} ms; scheduling "
+        f"{s['scheduling']}",
         f"link             {link['frames_sent']} sent, {link['frames_acked']} acknowledged, "
         f"{link['frames_lost']} lost, {link['check_failures']} check failures, "
         f"rtt p50 {_ms(link['rtt_ms'], 'p50')} ms",

@@ -65,6 +65,7 @@ from gpibot.loop.bench import Bench, BenchCamera, RealBench
 from gpibot.loop.capture import Capture, FrameSlot
 from gpibot.loop.config import RunConfig
 from gpibot.loop.metrics import SessionMetrics
+from gpibot.loop.priority import realtime
 from gpibot.loop.publish import LoopFrame, Publish, link_counters
 from gpibot.loop.safety import SafetyStopError, SafetyWatch
 from gpibot.loop.simulated_bench import SimBench
@@ -146,6 +147,7 @@ def run_session(cfg: RunConfig, *, clock: Clock = time.monotonic,
         reason, safety = loop.run()
         summary = loop.summary()
         summary["gains"] = loop.controller.gain_report()
+        summary["scheduling"] = loop.scheduling
         summary.update({"ended": reason, "safety_stop": safety, "duration_s": duration,
                         "trajectory": trajectory.name, "simulated": cfg.simulated,
                         "log": str(path) if path else None})
@@ -179,6 +181,7 @@ class _Loop:
         self.capture: Capture | None = None
         self.t_go: float | None = None
         self._last_stats = -math.inf
+        self.scheduling = "normal (the loop did not start)"
         self._final_stats = LinkStats()
 
     # ---- log helpers -------------------------------------------------------------------
@@ -205,20 +208,27 @@ class _Loop:
             # The camera first: a calibration may take seconds, and the link check should
             # be fresh when the robot is looked for.
             camera, measurer = self._open_camera(self.bench)
-            link = self._start_link(self.bench.url)
-            slot = FrameSlot()
-            self.capture = Capture(camera.source, slot, self.clock, paced=camera.paced,
-                                   delay_s=camera.delay_s)
-            self.capture.start()
-            processor = FrameProcessor(measurer, self.controller,
-                                       lambda left, right, k: link.send(left, right, k),
-                                       self.clock, quantum=self.cfg.time_quantum_s,
-                                       camera_latency_s=self.cfg.camera.latency_s,
-                                       max_age_s=self.cfg.camera.max_age_s)
-            first = self._detect(processor, slot)
-            still = self._clutch(processor, slot, first)
-            self._choose_gains(processor, still)
-            reason = self._drive(processor, slot)
+            # The threads started in here inherit the priority (Linux): the link's and the
+            # capture's, which the control thread waits on. At normal priority a browser
+            # preempts them while they hold the interpreter lock that it needs
+            # (docs/view.md).
+            with realtime(self.cfg.realtime_priority) as scheduling:
+                self.scheduling = scheduling
+                self.event("scheduling", f"control, link and capture threads: {scheduling}")
+                link = self._start_link(self.bench.url)
+                slot = FrameSlot()
+                self.capture = Capture(camera.source, slot, self.clock, paced=camera.paced,
+                                       delay_s=camera.delay_s)
+                self.capture.start()
+                processor = FrameProcessor(measurer, self.controller,
+                                           lambda left, right, k: link.send(left, right, k),
+                                           self.clock, quantum=self.cfg.time_quantum_s,
+                                           camera_latency_s=self.cfg.camera.latency_s,
+                                           max_age_s=self.cfg.camera.max_age_s)
+                first = self._detect(processor, slot)
+                still = self._clutch(processor, slot, first)
+                self._choose_gains(processor, still)
+                reason = self._drive(processor, slot)
             safety = False
         except SafetyStopError as exc:
             reason = str(exc)

@@ -27,6 +27,8 @@ from click.testing import CliRunner
 from gpibot.cli import cli
 from gpibot.log import read_session
 from gpibot.log import schemas as topics
+from gpibot.loop.config import RunConfig
+from gpibot.loop.priority import realtime
 from gpibot.vision.calibration import FloorCalibration, save_floor
 from gpibot.vision.render import OUT_OF_VIEW, RenderConfig, SyntheticCamera
 
@@ -70,6 +72,9 @@ def test_run_summary_has_the_documented_fields(session_log: tuple[Path, dict]) -
     assert link["frames_sent"] >= link["frames_acked"] > 50
     assert link["check_failures"] == 0
     assert "dropped_frames" in s and s["log"] == str(path)
+    with realtime(RunConfig().realtime_priority) as expected:  # what this machine permits
+        pass
+    assert s["scheduling"] == expected
 
 
 def test_log_holds_every_channel_config_and_version(session_log: tuple[Path, dict]) -> None:
@@ -82,7 +87,8 @@ def test_log_holds_every_channel_config_and_version(session_log: tuple[Path, dic
         assert log.topic(topic), topic
     assert len(log.topic(topics.COMMAND)) == s["frames"]
     kinds = [e["kind"] for e in log.topic(topics.EVENT)]
-    assert kinds[:7] == ["start", "camera", "link", "detect", "clutch", "gains", "go"]
+    assert kinds[:8] == ["start", "camera", "scheduling", "link", "detect", "clutch", "gains",
+                         "go"]
     assert kinds[-1] == "stop"
     assert "trajectory:" in log.config_text() and log.metadata["gpibot"]["version"]
     assert b"floor:" in log.attachments["floor.yaml"]
