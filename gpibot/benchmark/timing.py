@@ -172,8 +172,12 @@ def _processor(cfg: RunConfig, camera: Renderer, wire: _Wire,
 
 
 def bench_size(cfg: RunConfig, width: int, height: int, frames: int, seed: int = 0,
-               progress: Callable[[str], None] = lambda msg: None) -> dict[str, Any]:
-    """Per-stage host times (ms: median, p99, mean, max) for `frames` frames at width x height."""
+               progress: Callable[[str], None] = lambda msg: None,
+               gap_s: float = 0.0) -> dict[str, Any]:
+    """Per-stage host times (ms: median, p99, mean, max) for `frames` frames at width x height,
+    `gap_s` (s) of idle between frames: 0 times the loop's work back to back, with the caches
+    and the CPU warm; a frame period leaves the CPU idle between frames, as a camera does
+    (the live loop's case; docs/bench.md)."""
     progress(f"rendering {frames} frames at {width}x{height} ...")
     rec = _record(cfg, width, height, frames, seed)
     progress(f"timing {frames} frames at {width}x{height} ...")
@@ -200,10 +204,13 @@ def bench_size(cfg: RunConfig, width: int, height: int, frames: int, seed: int =
                 _time_stages(times, step)
                 found += step.measurement.found
                 wire.drain()
+                if gap_s > 0:
+                    time.sleep(gap_s)
         finally:
             log.close()
             wire.close()
-    return {"width": width, "height": height, "frames": frames, "tracked": found,
+    return {"width": width, "height": height, "frames": frames, "gap_ms": 1e3 * gap_s,
+            "tracked": found,
             **{s: _stats(v) for s, v in times.items()}}
 
 
@@ -256,11 +263,13 @@ def bench_replay(cfg: RunConfig, frames: int, seed: int = 0) -> dict[str, Any]:
 
 def benchmark(cfg: RunConfig | None = None, sizes: tuple[tuple[int, int], ...] = ((352, 288),
               (1280, 720)), frames: int = 300, replay_frames: int = 20_000, seed: int = 0,
-              progress: Callable[[str], None] = lambda msg: None) -> dict[str, Any]:
-    """The whole benchmark: one entry per size, and the replay throughput."""
+              progress: Callable[[str], None] = lambda msg: None, gap_s: float = 0.0
+              ) -> dict[str, Any]:
+    """The whole benchmark: one entry per size (`gap_s` as in `bench_size`), and the replay
+    throughput."""
     cfg = cfg or RunConfig()
     cfg = replace(cfg, log=replace(cfg.log, path=""))
-    out: dict[str, Any] = {"sizes": [bench_size(cfg, w, h, frames, seed, progress)
+    out: dict[str, Any] = {"sizes": [bench_size(cfg, w, h, frames, seed, progress, gap_s)
                                      for w, h in sizes]}
     progress(f"replaying {replay_frames} frames ...")
     out["replay"] = bench_replay(cfg, replay_frames, seed)
@@ -290,7 +299,9 @@ def table(result: dict[str, Any]) -> str:
     """The benchmark as a text table (ms: median / p99)."""
     labels = [f"{s['width']}x{s['height']}" for s in result["sizes"]]
     head = f"{'stage':<9}" + "".join(f"{label:>22}" for label in labels)
-    lines = [f"host time per frame, ms (median / p99), {result['cpu']}", head]
+    gap = result["sizes"][0]["gap_ms"]
+    idle = f", {gap:g} ms idle between frames" if gap else ", frames back to back"
+    lines = [f"host time per frame, ms (median / p99){idle}, {result['cpu']}", head]
     for stage in STAGES:
         row = f"{stage:<9}"
         for s in result["sizes"]:
