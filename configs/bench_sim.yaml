@@ -163,4 +163,4 @@ sim:                                         # The simulated bench behind sim://
 duration_s: 30.0                             # run this long after go (s); 0: the trajectory's horizon
 settle_s: 5.0                                # tracking errors in the summary count from this time after go (s)
 time_quantum_s: 0.0009765625                 # controller times and ages are rounded to this; a power of two (s), 0: off
-realtime_priority: 10                        # the control thread's SCHED_FIFO priority while it processes frames, where permitted (root, CAP_SYS_NICE or an rtprio limit; else normal, with a message); 0: normal scheduling
+realtime_priority: 10                        # SCHED_FIFO priority of the control, link and capture threads from the link check on, where permitted (root, CAP_SYS_NICE or an rtprio limit; else normal, with a message); below the IRQ threads' 50; 0: normal scheduling

@@ -164,9 +164,10 @@ class RunConfig:
     time_quantum_s: float = field(default=2.0**-10, metadata=bounds(
         ge=0, doc="controller times and ages are rounded to this; a power of two (s), 0: off"))
     realtime_priority: int = field(default=10, metadata=bounds(
-        ge=0, le=49, doc="the control thread's SCHED_FIFO priority while it processes frames, "
-                         "where permitted (root, CAP_SYS_NICE or an rtprio limit; else normal, "
-                         "with a message); 0: normal scheduling"))
+        ge=0, le=49, doc="SCHED_FIFO priority of the control, link and capture threads from "
+                         "the link check on, where permitted (root, CAP_SYS_NICE or an rtprio "
+                         "limit; else normal, with a message); below the IRQ threads' 50; 0: "
+                         "normal scheduling"))
 
     @property
     def simulated(self) -> bool:

@@ -22,9 +22,11 @@ def test_bench_reports_every_stage_and_replay_speed() -> None:
     assert r["replay"]["frames_per_s"] > 0 and "host_median_ms_le_1" in r["targets"]
 
 
-def test_bench_rejects_a_bad_size() -> None:
+def test_bench_rejects_a_bad_size_and_a_negative_gap() -> None:
     result = CliRunner().invoke(cli, ["bench", "--size", "big"])
     assert result.exit_code == 2 and "WIDTHxHEIGHT" in result.output
+    result = CliRunner().invoke(cli, ["bench", "--gap-ms", "-1"])
+    assert result.exit_code == 2 and "--gap-ms" in result.output
 
 
 def test_bench_idles_between_frames_when_asked_and_says_so() -> None:

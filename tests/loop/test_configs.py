@@ -46,6 +46,14 @@ def test_overrides_are_validated_like_the_file() -> None:
         load_run_config(None, ("duration_s",))
 
 
+def test_realtime_priority_stays_below_the_interrupt_threads_and_is_whole() -> None:
+    assert load_run_config(None, ("realtime_priority=0",)).realtime_priority == 0
+    with pytest.raises(ConfigError, match="realtime_priority: expected a number <= 49, got 50"):
+        load_run_config(None, ("realtime_priority=50",))
+    with pytest.raises(ConfigError, match="realtime_priority: expected a whole number"):
+        load_run_config(None, ("realtime_priority=2.5",))
+
+
 def test_timestamped_log_names_never_overwrite(tmp_path: Path) -> None:
     started = datetime(2026, 12, 12, 8, 0, 0, tzinfo=timezone.utc)
     pattern = str(tmp_path / "{start}.mcap")
