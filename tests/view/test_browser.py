@@ -88,8 +88,11 @@ def live(browser: Any, tmp_path_factory: pytest.TempPathFactory) -> dict[str, An
             "points on the error plot",
             lambda: (n := _attr(browser, "plot-error", "data-points")) > 30 and n)
         a = _get(url + "api/state")
+        # Frames and acknowledgements each advance, but not necessarily within one frame:
+        # the Stamp's loop is not the camera's (and under load an ack can take longer).
         b = _until("/api/state to advance",
-                   lambda: (s := _get(url + "api/state"))["frame"] > a["frame"] and s)
+                   lambda: ((s := _get(url + "api/state"))["frame"] > a["frame"]
+                            and s["link"]["frames_acked"] > a["link"]["frames_acked"] and s))
         seen["states"] = (a, b)
         bots = [r.bot for name, r in protocol_fakebot._robots.items() if name not in others]
         assert len(bots) == 1, "expected the one simulated bench's fake robot"
