@@ -2,9 +2,10 @@
 
 The observations are the link's acknowledgements (which pulse widths reached the wheels, and
 when) and the camera's poses; never the simulator's truth. The residuals compare measured
-poses with the plant's prediction from a recent measured pose: the track is cut into windows
-of `WINDOW_S`, and every pose is predicted from the first measured pose of its window, so
-errors do not accumulate over the session. The fit is `scipy.optimize.least_squares`
+poses with the plant's predicted track: the session is cut into windows of `WINDOW_S`, and
+each window's piece of the track is placed on the floor by the rigid motion that fits that
+window's poses best (`gpibot.calibrate.model.aligned`), so errors do not accumulate over the
+session. The fit is `scipy.optimize.least_squares`
 (bounded trust region). Its 95 % confidence intervals treat each window as one independent
 sample (`clustered_covariance`, a delete-one-window jackknife), because slip noise and
 tracking errors are correlated within a window; docs/calibration.md counts how often they
@@ -24,7 +25,7 @@ from gpibot.calibrate.model import (
     WHEEL_NAMES,
     Plant,
     WheelCurve,
-    predict,
+    aligned,
     radius_ratio,
     track,
 )
@@ -32,7 +33,7 @@ from gpibot.errors import GpibotError
 from gpibot.link.check import one_way_latency_s
 
 WINDOW_S = 1.0
-"""Each measured pose is predicted from the first pose of its window of this length (s)."""
+"""Each window of this length (s) of the track is placed on its own measured poses."""
 
 MAX_GAP_S = 0.3
 """A gap between tracked frames longer than this starts a new window (s)."""
@@ -158,30 +159,17 @@ def check_identifiable(obs: Observations, min_poses: int = 60,
     return one_way
 
 
-@dataclass(frozen=True)
-class Windows:
-    """Which measured pose anchors each residual: `anchor` (M',) indexes the anchor poses,
-    `member` (M',) the predicted ones; `first` (A,) the anchors' indices into the poses."""
-
-    first: np.ndarray
-    anchor: np.ndarray
-    member: np.ndarray
-
-
-def windows(t: np.ndarray, window_s: float = WINDOW_S) -> Windows:
-    """Cut tracked pose times `t` (M,) into windows; each non-first pose joins its window."""
-    first: list[int] = []
-    anchor, member = [], []
-    start = -math.inf
+def windows(t: np.ndarray, window_s: float = WINDOW_S) -> np.ndarray:
+    """The window (0, 1, ...) of each tracked pose time of `t` (M,), shape (M,): a window
+    spans `window_s` from its first pose, and a gap in the track starts a new one."""
+    group = np.empty(t.size, dtype=int)
+    k, start = -1, -math.inf
     for i, ti in enumerate(t):
         if ti - start >= window_s or (i and ti - t[i - 1] > MAX_GAP_S):
-            first.append(i)
+            k += 1
             start = ti
-            continue
-        anchor.append(len(first) - 1)
-        member.append(i)
-    return Windows(np.array(first, dtype=int), np.array(anchor, dtype=int),
-                   np.array(member, dtype=int))
+        group[i] = k
+    return group
 
 
 @dataclass
@@ -244,14 +232,12 @@ def fit_plant(obs: Observations, radius_m: float, wheelbase_m: float,
     it saw, stop + deadband, is determined) and its backward top speed equal to its forward
     one; both are listed in `PlantFit.assumed`."""
     one_way = check_identifiable(obs, one_way_ok=one_way_ok)
-    w = windows(obs.t)
-    if w.member.size < 20:
-        raise NotIdentifiableError(f"not identifiable: only {w.member.size} poses follow an "
-                                   "anchor pose within a window; the track is too broken")
+    group = windows(obs.t)
+    shared = int(np.sum(np.bincount(group)[group] > 1))
+    if shared < 20:
+        raise NotIdentifiableError(f"not identifiable: only {shared} poses share a window "
+                                   "with another pose; the track is too broken")
     t0, t1 = min(obs.t[0], obs.t_cmd[0]), obs.t[-1]
-    fa = w.first
-    ta, xa, ya, tha = obs.t[fa], obs.x[fa], obs.y[fa], obs.theta[fa]
-    tm, xm, ym, thm = obs.t[w.member], obs.x[w.member], obs.y[w.member], obs.theta[w.member]
     full = np.array([750, NOMINAL_DEADBAND_UNITS, 5, 5, 42, 0.06] * 2 + [wheelbase_m])
     free = np.ones(full.size, dtype=bool)
     ties: list[tuple[int, int]] = []  # (copy into, from)
@@ -270,11 +256,11 @@ def fit_plant(obs: Observations, radius_m: float, wheelbase_m: float,
             v[dst] = v[src]
         return v
 
-    def raw(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def raw(x: np.ndarray, weight_m: float) -> tuple[np.ndarray, np.ndarray]:
         plant = Plant.from_vector(expand(x), radius_m)
         tr = track(plant, obs.t_cmd, obs.left, obs.right, t0, t1)
-        px, py, pth = predict(tr, w.anchor, ta, xa, ya, tha, tm)
-        return np.concatenate([px - xm, py - ym]), pth - thm
+        px, py, pth = aligned(tr, group, obs.t, obs.x, obs.y, obs.theta, weight_m)
+        return np.concatenate([px - obs.x, py - obs.y]), pth - obs.theta
 
     soft = [i for i, f in enumerate(np.flatnonzero(free))
             if PARAMETER_NAMES[f].endswith("softness_units")]
@@ -285,14 +271,14 @@ def fit_plant(obs: Observations, radius_m: float, wheelbase_m: float,
     rho, noise = 0.05, 5e-4
     for _ in range(2):
         def residuals(x: np.ndarray, r: float = rho, n: float = noise) -> np.ndarray:
-            pos, th = raw(x)
+            pos, th = raw(x, r)
             prior = n * (x[soft] - SOFTNESS_PRIOR[0]) / SOFTNESS_PRIOR[1]
             return np.concatenate([pos, r * th, prior])
 
         sol = least_squares(residuals, x0, bounds=(lower, upper), x_scale="jac",
                             diff_step=1e-4, max_nfev=400)
         x0 = sol.x
-        pos, th = raw(sol.x)
+        pos, th = raw(sol.x, rho)
         rho = float(np.std(pos) / max(np.std(th), 1e-9))
         noise = float(np.std(pos))
     names = [n for n, f in zip(PARAMETER_NAMES, free, strict=True) if f]
@@ -305,9 +291,9 @@ def fit_plant(obs: Observations, radius_m: float, wheelbase_m: float,
             raise NotIdentifiableError(
                 f"not identifiable: {name} ran to its bound {lo if at_low else hi:g}; the "
                 "observations do not determine it (a longer or livelier session will)")
-    pos, th = raw(sol.x)
+    pos, th = raw(sol.x, rho)
     try:
-        cov = clustered_covariance(sol.jac, sol.fun, residual_windows(w.anchor, soft))
+        cov = clustered_covariance(sol.jac, sol.fun, residual_windows(group, soft))
     except np.linalg.LinAlgError:
         raise NotIdentifiableError("not identifiable: the fit's Jacobian is singular; the "
                                    "observations did not excite every parameter") from None
@@ -332,11 +318,11 @@ def fit_plant(obs: Observations, radius_m: float, wheelbase_m: float,
                     tuple(assumed))
 
 
-def residual_windows(anchor: np.ndarray, prior_rows: list[int]) -> np.ndarray:
-    """The window each residual of `fit_plant` belongs to, shape (3 M' + P,): x, y and
-    heading of each predicted pose go with its anchor's window; each prior row is its own."""
-    n = int(anchor.max()) + 1 if anchor.size else 0
-    return np.concatenate([anchor, anchor, anchor, n + np.arange(len(prior_rows))])
+def residual_windows(group: np.ndarray, prior_rows: list[int]) -> np.ndarray:
+    """The window each residual of `fit_plant` belongs to, shape (3 M + P,): x, y and
+    heading of each pose go with its window (`windows`); each prior row is its own."""
+    n = int(group.max()) + 1 if group.size else 0
+    return np.concatenate([group, group, group, n + np.arange(len(prior_rows))])
 
 
 def clustered_covariance(jac: np.ndarray, fun: np.ndarray, cluster: np.ndarray) -> np.ndarray:
@@ -345,9 +331,9 @@ def clustered_covariance(jac: np.ndarray, fun: np.ndarray, cluster: np.ndarray) 
     Gauss-Newton step from the solution (the "CR3" cluster-robust estimator).
 
     jac: (N, P) Jacobian and fun: (N,) residuals at the solution; cluster: (N,) integer
-    labels. Slip noise and tracking errors are correlated over a window (every pose of it
-    is predicted from one anchor pose), so ``s^2 (J^T J)^-1``, which treats the N residuals
-    as independent, is several times too narrow; between windows they are nearly
+    labels. Slip noise and tracking errors are correlated over a window (its poses share
+    one placement and the slip accumulates along it), so ``s^2 (J^T J)^-1``, which treats
+    the N residuals as independent, is several times too narrow; between windows they are nearly
     independent. The plain cluster sandwich is still too narrow with a few dozen windows
     and 13 numbers; the jackknife is not (docs/calibration.md measures the coverage).
     Raises `numpy.linalg.LinAlgError` for a singular Jacobian."""

@@ -112,7 +112,7 @@ def radius_ratio(left_rad_s: np.ndarray, right_rad_s: np.ndarray) -> float:
 class Track:
     """The predicted motion on a regular grid: times (s), and the cumulative integrals from
     the first grid time of the turn rate (rad) and of v cos / v sin of that angle (m); each
-    shape (N,). A pose a time t after an anchor follows by rotating (see `predict`)."""
+    shape (N,). A pose on the floor follows by a rigid motion (see `aligned`)."""
 
     t: np.ndarray
     heading: np.ndarray
@@ -162,21 +162,45 @@ def track(plant: Plant, t_cmd: np.ndarray, left: np.ndarray, right: np.ndarray,
     return Track(grid, heading, cos_int, sin_int)
 
 
-def predict(tr: Track, anchor: np.ndarray, t_anchor: np.ndarray, x_anchor: np.ndarray,
-            y_anchor: np.ndarray, th_anchor: np.ndarray, t: np.ndarray
+def aligned(tr: Track, group: np.ndarray, t: np.ndarray, x: np.ndarray, y: np.ndarray,
+            theta: np.ndarray, heading_weight_m: float
             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Poses (x m, y m, theta rad) at times `t`, each predicted from its anchor's measured
-    pose. `anchor`: shape (M,), index into the anchor arrays (shape (A,)) for each of the
-    M times; returns three arrays of shape (M,)."""
+    """Poses (x m, y m, theta rad) at times `t` on the track, each window's piece of it
+    placed on the floor by the rigid motion that fits that window's measured poses best.
+
+    group: shape (M,), the window (0..G-1) of each of the M times; x, y, theta: shape (M,),
+    the measured poses; returns three arrays of shape (M,). "Best" is least squares over
+    the window's position errors (m) and heading errors (rad) times `heading_weight_m`.
+
+    A window's start pose is thus estimated from all of its poses, not taken from one
+    measured pose: a single pose's heading error (about 1 deg) would tilt the whole window's
+    predicted direction of travel and bias every speed the window measures. For a rotation
+    phi the best translation matches the centroids, which leaves
+    ``-2 (A cos phi + B sin phi) + w^2 sum (phi - delta_i)^2`` to minimise, A and B the
+    dot and cross sums of the centred tracks and delta_i the measured heading less the
+    track's; Newton's method from the mean delta converges in a few steps, as the headings
+    alone already place phi within their noise."""
     h = np.interp(t, tr.t, tr.heading)
     c = np.interp(t, tr.t, tr.cos_int)
     s = np.interp(t, tr.t, tr.sin_int)
-    ta = t_anchor[anchor]
-    ha = np.interp(ta, tr.t, tr.heading)
-    dc = c - np.interp(ta, tr.t, tr.cos_int)
-    ds = s - np.interp(ta, tr.t, tr.sin_int)
-    phi = th_anchor[anchor] - ha  # measured heading minus the track's, at the anchor
-    cp, sp = np.cos(phi), np.sin(phi)
-    x = x_anchor[anchor] + cp * dc - sp * ds
-    y = y_anchor[anchor] + sp * dc + cp * ds
-    return x, y, th_anchor[anchor] + (h - ha)
+    n = int(group.max()) + 1
+    count = np.bincount(group, minlength=n).astype(float)
+
+    def centred(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        mean = np.bincount(group, v, n) / np.maximum(count, 1.0)
+        return mean, v - mean[group]
+
+    (_, qc), (_, qs) = centred(c), centred(s)
+    (mx, nx), (my, ny) = centred(x), centred(y)
+    a = np.bincount(group, qc * nx + qs * ny, n)
+    b = np.bincount(group, qc * ny - qs * nx, n)
+    delta_mean, _ = centred(theta - h)
+    w2n = heading_weight_m ** 2 * count
+    phi = delta_mean.copy()
+    for _ in range(4):
+        cp, sp = np.cos(phi), np.sin(phi)
+        slope = a * sp - b * cp + w2n * (phi - delta_mean)
+        curvature = a * cp + b * sp + w2n
+        phi -= np.divide(slope, curvature, out=np.zeros(n), where=curvature > 0)
+    cp, sp = np.cos(phi)[group], np.sin(phi)[group]
+    return mx[group] + cp * qc - sp * qs, my[group] + sp * qc + cp * qs, h + phi[group]

@@ -11,8 +11,16 @@ from gpibot.calibrate.fit import (
     fit_plant,
     plant_ratio,
     supported_pulses,
+    windows,
 )
-from gpibot.calibrate.model import COMMAND_PULSES, Plant, WheelCurve, predict, radius_ratio, track
+from gpibot.calibrate.model import (
+    COMMAND_PULSES,
+    Plant,
+    WheelCurve,
+    aligned,
+    radius_ratio,
+    track,
+)
 from gpibot.calibrate.programme import programme
 
 TRUE = Plant(WheelCurve(1, 745.3, 2.5, 5.4, 5.1, 36.0, 0.045),
@@ -31,8 +39,11 @@ def _observe(steps, seed=0, noise_m=3e-4, noise_rad=0.005):
     t_cmd, left, right = np.array(t_cmd), np.array(left), np.array(right)
     tr = track(TRUE, t_cmd, left, right, 0.0, t)
     tp = np.arange(0.01, t - 0.05, 1 / 30)
-    x, y, th = predict(tr, np.zeros(tp.size, dtype=int), np.zeros(1), np.array([0.75]),
-                       np.array([0.75]), np.array([0.3]), tp)
+    # The track put down at (0.75, 0.75) m heading 0.3 rad.
+    c, s, h = (np.interp(tp, tr.t, v) for v in (tr.cos_int, tr.sin_int, tr.heading))
+    x = 0.75 + np.cos(0.3) * c - np.sin(0.3) * s
+    y = 0.75 + np.sin(0.3) * c + np.cos(0.3) * s
+    th = 0.3 + h
     rng = np.random.default_rng(seed)
     return Observations(t_cmd, left.astype(float), right.astype(float), tp,
                         x + noise_m * rng.standard_normal(tp.size),
@@ -103,3 +114,50 @@ def test_a_track_without_heading_is_refused():
                              [(0.1 * k, 0.7, 0.7, None) for k in range(100)])
     with pytest.raises(NotIdentifiableError, match="heading"):
         check_identifiable(obs)
+
+
+def _spin_track():
+    t_cmd = np.arange(0.0, 3.0, 0.02)
+    left = np.where(t_cmd < 1.5, 830.0, 700.0)
+    return track(TRUE, t_cmd, left, np.full(t_cmd.size, 790.0), 0.0, 3.0)
+
+
+def test_aligned_places_each_window_by_its_own_rigid_motion():
+    tr = _spin_track()
+    t = np.arange(0.02, 2.98, 1 / 30)
+    group = windows(t)
+    c, s, h = (np.interp(t, tr.t, v) for v in (tr.cos_int, tr.sin_int, tr.heading))
+    # Each window put down somewhere else: rotated by 0.2 rad per window, shifted 5 cm.
+    phi = 0.2 * group - 1.0
+    x = 0.05 * group + np.cos(phi) * c - np.sin(phi) * s
+    y = 0.3 + np.sin(phi) * c + np.cos(phi) * s
+    px, py, pth = aligned(tr, group, t, x, y, h + phi, 0.05)
+    assert np.max(np.abs(px - x)) < 1e-9 and np.max(np.abs(py - y)) < 1e-9
+    assert np.max(np.abs(pth - (h + phi))) < 1e-9
+
+
+def test_aligned_rotation_is_the_least_squares_one():
+    """With noisy poses the rotation and shift minimise position plus weighted heading
+    errors: no other rigid motion of the window fits its poses better."""
+    from scipy.optimize import minimize
+
+    tr = _spin_track()
+    t = np.arange(0.02, 0.98, 1 / 30)
+    rng = np.random.default_rng(7)
+    c, s, h = (np.interp(t, tr.t, v) for v in (tr.cos_int, tr.sin_int, tr.heading))
+    x = 0.4 + np.cos(0.5) * c - np.sin(0.5) * s + 1e-3 * rng.standard_normal(t.size)
+    y = 0.2 + np.sin(0.5) * c + np.cos(0.5) * s + 1e-3 * rng.standard_normal(t.size)
+    th = h + 0.5 + 0.02 * rng.standard_normal(t.size)
+    weight = 0.05
+
+    def cost(p):
+        cp, sp = np.cos(p[0]), np.sin(p[0])
+        return (np.sum((p[1] + cp * c - sp * s - x) ** 2) + np.sum((p[2] + sp * c + cp * s - y)
+                ** 2) + weight ** 2 * np.sum((h + p[0] - th) ** 2))
+
+    px, py, pth = aligned(tr, np.zeros(t.size, dtype=int), t, x, y, th, weight)
+    mine = np.sum((px - x) ** 2) + np.sum((py - y) ** 2) + weight ** 2 * np.sum((pth - th) ** 2)
+    best = minimize(cost, [0.0, 0.0, 0.0], method="Nelder-Mead",
+                    options={"xatol": 1e-10, "fatol": 1e-14, "maxiter": 20000}).fun
+    assert mine <= best * (1 + 1e-6)
+    assert mine == pytest.approx(best, rel=1e-4)
