@@ -14,9 +14,11 @@ and ``(750 + d, 750 - d)`` drives it straight. The programme, in order:
 5. pivots on one wheel, each wheel each way, at 40 and 100 units;
 6. spins at +-45 and +-80 (the knee of the curve); rest.
 
-Every change of step is a step input to both lags. Spins and pivots stay in place; the
-runs come back; whatever drift is left (a mis-trimmed wheel creeps), homing removes
-between steps.
+Every change of step is a step input to both lags. Spins and pivots stay in place, so the
+spins are held longest: the wheels' slip on the floor averages out only over time, and the
+radius ratio is a difference of the two wheels' speeds. The runs come back (no homing
+between a run out and its run back); whatever drift is left (a mis-trimmed wheel creeps),
+homing removes between steps.
 """
 
 from __future__ import annotations
@@ -31,29 +33,41 @@ STOP = 750
 
 @dataclass(frozen=True)
 class Step:
-    """Hold `left`, `right` (PULSOUT units) for `seconds` (s); `label` says what it is."""
+    """Hold `left`, `right` (PULSOUT units) for `seconds` (s); `label` says what it is;
+    `home_after` False for a run out that the next step brings back."""
 
     left: int
     right: int
     seconds: float
     label: str
+    home_after: bool = True
+
+
+SPIN_STEPS = 3.5
+"""Spins last this many pulse steps: they stay in place, so they are the cheapest robot
+time, and the wheels' ratio is an average over time (the slip)."""
+RUN_STEPS = 1.5
+PIVOT_STEPS = 1.5
+"""Straight runs and pivots last this many pulse steps."""
 
 
 def programme(step_s: float = 0.8) -> list[Step]:
-    """The calibration programme; each pulse step lasts `step_s` (s), runs 1.5 times that."""
+    """The calibration programme: the sweep's steps last `step_s` (s), the other steps
+    `SPIN_STEPS`, `RUN_STEPS` or `PIVOT_STEPS` times that."""
     steps = [Step(STOP, STOP, step_s, "rest at 750")]
+    spin, run, pivot = SPIN_STEPS * step_s, RUN_STEPS * step_s, PIVOT_STEPS * step_s
     for d in (100, -100, 60, -60, 35, -35, 20, -20):
-        steps.append(Step(STOP + d, STOP + d, step_s, f"spin {d:+d}"))
+        steps.append(Step(STOP + d, STOP + d, spin, f"spin {d:+d}"))
     for d in range(-21, 22, 3):
         steps.append(Step(STOP + d, STOP + d, step_s, f"sweep {d:+d}"))
     for d in (25, 50, 100):
-        steps.append(Step(STOP + d, STOP - d, 1.5 * step_s, f"straight {d} out"))
-        steps.append(Step(STOP - d, STOP + d, 1.5 * step_s, f"straight {d} back"))
+        steps.append(Step(STOP + d, STOP - d, run, f"straight {d} out", home_after=False))
+        steps.append(Step(STOP - d, STOP + d, run, f"straight {d} back"))
     for d in (100, -100, 40, -40):
-        steps.append(Step(STOP + d, STOP, step_s, f"pivot left {d:+d}"))
-        steps.append(Step(STOP, STOP - d, step_s, f"pivot right {d:+d}"))
+        steps.append(Step(STOP + d, STOP, pivot, f"pivot left {d:+d}"))
+        steps.append(Step(STOP, STOP - d, pivot, f"pivot right {d:+d}"))
     for d in (45, -45, 80, -80):
-        steps.append(Step(STOP + d, STOP + d, step_s, f"spin {d:+d}"))
+        steps.append(Step(STOP + d, STOP + d, spin, f"spin {d:+d}"))
     steps.append(Step(STOP, STOP, step_s, "rest at 750"))
     return steps
 
@@ -70,7 +84,7 @@ class Homing:
     the loop around that."""
 
     def __init__(self, home: tuple[float, float], radius_m: float, wheelbase_m: float,
-                 speed_m_s: float = 0.08, done_m: float = 0.04) -> None:
+                 speed_m_s: float = 0.12, done_m: float = 0.04) -> None:
         self.home = home
         self.map = ServoMap(ServoMapConfig())
         self.radius_m, self.wheelbase_m = radius_m, wheelbase_m

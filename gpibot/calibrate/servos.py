@@ -180,7 +180,8 @@ class _Session:
                     f"spins at 650 and 850 it turned {math.degrees(self.turned):.0f} deg and "
                     f"moved {1e3 * self.moved:.0f} mm; are the servos powered (Boe-Bot "
                     f"switch at 2) and the wheels on the floor?")
-            self.go_home()
+            if step.home_after:
+                self.go_home()
 
 
 class _OutOfTimeError(Exception):
