@@ -1,6 +1,7 @@
 """Acceptance benchmark of the servo calibration (docs/calibration.md), on hidden robots.
 
-    python tools/calibration_benchmark.py [--robots 8] [--seed 13] [--run-s 60] [--json FILE]
+    python tools/calibration_benchmark.py [--robots 8] [--seed 13] [--run-s 60] [--seeds 4]
+        [--json FILE]
 
 For each of N seeded hidden robots, drawn within a real servo spread (stop pulses 740..760,
 top speeds +-15 % with a reverse asymmetry of +-5 %, softness +-30 %, lags 40..100 ms, wheel
@@ -17,6 +18,11 @@ radii and wheelbase +-3 %), on the simulated bench:
 3. the same loop with the calibration's fragment: mean tracking error (mm, truth against
    reference after settle_s) and command jitter (`roughness`), side by side with step 2.
 
+Each arm runs `--seeds` times, each run with its own camera and slip seed (`run_seed`), the
+same seeds in both arms; the arms are compared seed by seed, with a 95 % interval of the
+mean difference (`paired`). One run per arm cannot tell the tables' effect on the jitter
+from the seed's (docs/calibration.md).
+
 Curves are compared as the calibration states them: effective wheel speeds (ground speed
 over the controller's radius), against the true curve times true radius over that radius;
 the radius ratio likewise, as `gpibot.calibrate.model.radius_ratio` of the true curves (a
@@ -29,6 +35,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import tempfile
 import time
 from dataclasses import replace
@@ -36,6 +43,7 @@ from pathlib import Path
 
 import numpy as np
 import yaml
+from scipy import stats
 
 from gpibot.calibrate.benches import SimTimeBench
 from gpibot.calibrate.fit import NotIdentifiableError, Observations, PlantFit, fit_plant
@@ -128,6 +136,29 @@ def errors(fit: PlantFit, robot: BoeBotParams, radius_m: float,
     return out
 
 
+RUN_METRICS = ("error_mm", "table_gain", "jitter_rad_s", "jitter_true_rad_s", "jitter_units",
+               "roughness")
+COMPARED = ("error_mm", "jitter_true_rad_s", "jitter_units", "jitter_rad_s")
+"""What the two arms are compared by, seed by seed (`paired`)."""
+
+
+def run_seed(robot: int, j: int) -> int:
+    """The camera and slip seed (`sim.seed`) of run `j` of robot `robot`; run 0 has the
+    robot's own, which its calibration used."""
+    return robot + 1000 * j
+
+
+def paired(nominal: list[dict], calibrated: list[dict], key: str) -> tuple[float, float]:
+    """Mean and 95 % half-width (Student t over the seeds) of calibrated minus nominal
+    `key`, the runs paired by seed: the same camera noise and slip in both arms, so the
+    difference is the tables', not the seeds'."""
+    d = np.array([c[key] - n[key] for n, c in zip(nominal, calibrated, strict=True)])
+    if d.size < 2:
+        return float(d.mean()), math.inf
+    return float(d.mean()), float(stats.t.ppf(0.975, d.size - 1) * d.std(ddof=1)
+                                  / math.sqrt(d.size))
+
+
 def run(cfg: RunConfig, log: Path, robot: BoeBotParams) -> dict[str, float | None]:
     """One logged run in simulated time; its mean tracking error and command jitter."""
     r = run_simulated(cfg, log)
@@ -200,6 +231,9 @@ def main() -> None:
     ap.add_argument("--slip", type=float, default=BoeBotParams().slip_std,
                     help="the hidden robots' slip noise (std of the multiplicative "
                          "ground-speed noise; the simulator's default)")
+    ap.add_argument("--seeds", type=int, default=4,
+                    help="runs per arm and robot, each with its own camera and slip seed; "
+                         "the arms are compared seed by seed (paired)")
     ap.add_argument("--calibration-only", action="store_true",
                     help="calibrate each robot and score it; no runs, no identify")
     args = ap.parse_args()
@@ -216,15 +250,16 @@ def main() -> None:
             r["calibration"] = errors(fit_plant(obs, cfg.controller.wheel_radius_m,
                                                 cfg.controller.wheelbase_m), robot,
                                       cfg.controller.wheel_radius_m)
-            if "nominal_run" not in r:
+            if "nominal_runs" not in r:
                 continue
-            r["identify"] = {name: identify(args.logs / f"{name}{r['robot']}.mcap", robot,
+            r["identify"] = {name: identify(args.logs / f"{name}{r['robot']}_0.mcap", robot,
                                             RunConfig())
                              for name in ("nominal", "calibrated")}
             for name in ("nominal", "calibrated"):
-                log = args.logs / f"{name}{r['robot']}.mcap"
-                logged = session_config(read_session(log, topics=set()))
-                r[f"{name}_run"].update(roughness(log, settle, robot, logged.controller))
+                for j, one in enumerate(r[f"{name}_runs"]):
+                    log = args.logs / f"{name}{r['robot']}_{j}.mcap"
+                    logged = session_config(read_session(log, topics=set()))
+                    one.update(roughness(log, settle, robot, logged.controller))
         args.json.write_text(json.dumps(rows, indent=1))
         print(table(rows))
         return
@@ -254,18 +289,18 @@ def main() -> None:
                 continue
             frag = Path(tmp) / f"robot{k}.yaml"
             frag.write_text(yaml.safe_dump(fragment(cal, cfg)))
-            nominal = run(cfg, Path(tmp) / f"nominal{k}.mcap", robot)
             merged = yaml.safe_load(frag.read_text())
             data = to_dict(cfg)
             data["controller"].update({k2: v for k2, v in merged["controller"].items()
                                        if k2 != "servo"})
             data["controller"]["servo"].update(merged["controller"]["servo"])
             calibrated_cfg = load_run_config(_write(Path(tmp) / f"cfg{k}.yaml", data))
-            calibrated = run(calibrated_cfg, Path(tmp) / f"calibrated{k}.mcap", robot)
-            identified = {name: identify(Path(tmp) / f"{name}{k}.mcap", robot, cfg)
-                          for name in ("nominal", "calibrated")}
-            row.update({"identify": identified, "nominal_run": nominal,
-                        "calibrated_run": calibrated})
+            for name, arm in (("nominal", cfg), ("calibrated", calibrated_cfg)):
+                row[f"{name}_runs"] = [
+                    run(replace(arm, sim=replace(arm.sim, seed=run_seed(k, j))),
+                        Path(tmp) / f"{name}{k}_{j}.mcap", robot) for j in range(args.seeds)]
+            row["identify"] = {name: identify(Path(tmp) / f"{name}{k}_0.mcap", robot, cfg)
+                               for name in ("nominal", "calibrated")}
             print(json.dumps(row), flush=True)
     print(table(rows))
     if args.json:
@@ -285,10 +320,17 @@ def _ident(i: dict) -> str:
             f"{i['left_curve_used_pct']:.1f} / {i['right_curve_used_pct']:.1f}")
 
 
-def _run(r: dict) -> str:
-    lost = f" (lost at {r['diverged_at_s']:.1f} s)" if r["diverged_at_s"] is not None else ""
-    return (f"{r['error_mm']:.2f}{lost} | {r['table_gain']:.2f} | {r['jitter_rad_s']:.4f} | "
-            f"{r['jitter_true_rad_s']:.4f} | {r['jitter_units']:.2f} | {r['roughness']:.2f}")
+def _run(runs: list[dict]) -> str:
+    lost = sum(r["diverged_at_s"] is not None for r in runs)
+    note = f" (lost in {lost} of {len(runs)})" if lost else ""
+    m = {key: float(np.mean([r[key] for r in runs])) for key in RUN_METRICS}
+    return (f"{m['error_mm']:.2f}{note} | {m['table_gain']:.2f} | {m['jitter_rad_s']:.4f} | "
+            f"{m['jitter_true_rad_s']:.4f} | {m['jitter_units']:.2f} | {m['roughness']:.2f}")
+
+
+def _diff(r: dict, key: str, digits: int) -> str:
+    mean, half = paired(r["nominal_runs"], r["calibrated_runs"], key)
+    return f"{mean:+.{digits}f} ({mean - half:+.{digits}f} to {mean + half:+.{digits}f})"
 
 
 def table(rows: list[dict]) -> str:
@@ -305,7 +347,7 @@ def table(rows: list[dict]) -> str:
                    f"{c['right_lag_pct']:+.0f} | {c['ratio_pct']:+.2f} | "
                    f"{'yes' if c['ratio_covered'] else 'no'} | "
                    f"{c['covered']:.0f} of {c['intervals']:.0f} |")
-    if any("nominal_run" not in r for r in rows):
+    if any("nominal_runs" not in r for r in rows):
         return "\n".join([*out, "", summary(rows)])
     out += ["", "| robot | nominal-table run: stop error L / R | curve error L / R % | "
             "inside the supported pulses % | calibrated-table run: stop error L / R | curve "
@@ -318,7 +360,13 @@ def table(rows: list[dict]) -> str:
             "error mm | table gain | jitter rad/s | jitter at the servos rad/s | jitter units "
             "| mean change units |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        out.append(f"| {r['robot']} | {_run(r['nominal_run'])} | {_run(r['calibrated_run'])} |")
+        out.append(f"| {r['robot']} | {_run(r['nominal_runs'])} | {_run(r['calibrated_runs'])} |")
+    out += ["", "| robot | mean error mm | jitter at the servos rad/s | jitter units | "
+            "jitter rad/s |", "|---|---|---|---|---|"]
+    for r in rows:
+        out.append(f"| {r['robot']} | {_diff(r, 'error_mm', 2)} | "
+                   f"{_diff(r, 'jitter_true_rad_s', 4)} | {_diff(r, 'jitter_units', 2)} | "
+                   f"{_diff(r, 'jitter_rad_s', 4)} |")
     out += ["", summary(rows)]
     return "\n".join(out)
 
@@ -339,20 +387,23 @@ def summary(rows: list[dict]) -> str:
         f"{sum(c['intervals'] for c in cal):.0f} numbers, the ratio's on "
         f"{sum(c['ratio_covered'] for c in cal):.0f} of {n}",
     ]
-    if any("nominal_run" not in r for r in rows):
+    if any("nominal_runs" not in r for r in rows):
         return "\n".join(lines)
     ids = [i for r in rows for i in r["identify"].values() if "refused" not in i]
-    better = {key: sum(r["calibrated_run"][key] < r["nominal_run"][key] for r in rows)
-              for key in ("error_mm", "jitter_rad_s", "jitter_true_rad_s", "jitter_units")}
-    lines += [
+    lines.append(
         f"identify ({len(ids)} logs fitted): stops within "
         f"{max(abs(i[f'{s}_stop']) for i in ids for s in ('left', 'right')):.2f} units; "
         f"curves within {max(i[f'{s}_curve_used_pct'] for i in ids for s in ('left', 'right')):.1f}"
         f" % inside the supported pulses, "
-        f"{max(i[f'{s}_curve_pct'] for i in ids for s in ('left', 'right')):.1f} % over 650..850",
-        "calibrated run lower than nominal: " + ", ".join(
-            f"{key} on {v} of {n}" for key, v in better.items()),
-    ]
+        f"{max(i[f'{s}_curve_pct'] for i in ids for s in ('left', 'right')):.1f} % over 650..850")
+    seeds = len(rows[0]["nominal_runs"])
+    for key in COMPARED:
+        verdicts = [paired(r["nominal_runs"], r["calibrated_runs"], key) for r in rows]
+        lower = sum(m + h < 0 for m, h in verdicts)
+        higher = sum(m - h > 0 for m, h in verdicts)
+        lines.append(f"calibrated against nominal, {key} (paired over {seeds} seeds, 95 %): "
+                     f"lower on {lower} of {n}, higher on {higher}, not resolved on "
+                     f"{n - lower - higher}")
     return "\n".join(lines)
 
 
