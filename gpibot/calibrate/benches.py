@@ -7,12 +7,15 @@ acknowledges commands, one frame at a time.
   tracker. Nothing sleeps: a 60 s programme takes the time its frames take to render and
   track. The calibration reads only what a real one reads: tracked frames and acks.
 - `DeviceBench`: a real camera and port, in real time.
+
+`open_bench` picks one for a configuration.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import time
+from contextlib import ExitStack
 from typing import Protocol
 
 from gpibot.config import load
@@ -22,6 +25,7 @@ from gpibot.link.core import Ack
 from gpibot.link.link import Link
 from gpibot.link.sim import SimLink
 from gpibot.loop.config import RunConfig
+from gpibot.loop.priority import realtime
 from gpibot.loop.simulated_bench import SimBench, sim_tracker
 from gpibot.vision.calibration import load_floor
 from gpibot.vision.camera import Frame, FrameSource, SimSource, open_source
@@ -158,3 +162,20 @@ class DeviceBench:
         with Link.open(self.link.config.url, self.link.config) as link:
             link.handshake()
             return link.store_trims(left, right)
+
+
+def open_bench(cfg: RunConfig, stack: ExitStack) -> tuple[Bench, str]:
+    """The bench of `cfg` and the scheduling its session runs under.
+
+    The simulated bench runs flat out in simulated time, at normal priority: a real-time
+    thread that never waits would take a core for the whole calibration. A device bench
+    runs in real time, and like `gpibot run` at `cfg.realtime_priority` where the system
+    permits it (`gpibot.loop.priority`): entered on `stack` before the link and capture
+    threads start, so that they inherit it, and left when `stack` closes. The robot on
+    the simulated bench is put down in the middle of the arena."""
+    if cfg.simulated:
+        a = cfg.arena_m
+        return (SimTimeBench(cfg, ((a[0] + a[1]) / 2, (a[2] + a[3]) / 2, 0.0)),
+                "normal (simulated time)")
+    scheduling = stack.enter_context(realtime(cfg.realtime_priority))
+    return DeviceBench(cfg), scheduling

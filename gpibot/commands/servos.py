@@ -5,6 +5,7 @@ from __future__ import annotations
 import shlex
 import sys
 from collections.abc import Callable
+from contextlib import ExitStack
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -61,37 +62,36 @@ def servos_command(config_path: tuple[Path, ...], camera: str | None, port: str 
     bench, in simulated time (--set sim.robot... changes the robot it calibrates). Exits 1
     on a safety stop or a lost robot, 2 if the fit is not identifiable (nothing written).
     """
-    from gpibot.calibrate.benches import DeviceBench, SimTimeBench
+    from gpibot.calibrate.benches import open_bench
 
     given = tuple(f"{k}={_yaml(v)}" for k, v in (("camera.source", camera),
                                                  ("link.url", port)) if v is not None)
     cfg = load_run_config(config_path or None, given + overrides)
     say = (lambda msg: None) if quiet else (lambda msg: click.echo(msg, err=True))
     if cfg.simulated:
-        a = cfg.arena_m
         say("simulated bench, simulated time" + (" (calibrating the synthetic camera from "
                                                   "rendered board views ...)"
                                                   if cfg.sim.calibration == "rendered" else ""))
-        bench: Bench = SimTimeBench(cfg, ((a[0] + a[1]) / 2, (a[2] + a[3]) / 2, 0.0))
-    else:
-        bench = DeviceBench(cfg)
-    if store_trims and bench.trims is None:
-        bench.close()
-        raise _no_trim_frame(bench)
-    with stop_on_signals() as stop, click.progressbar(
-            length=1000, label="calibrating", file=sys.stderr, hidden=quiet) as bar:
-        done = [0]
+    with ExitStack() as scheduled:
+        bench, scheduling = open_bench(cfg, scheduled)
+        say(f"scheduling: {scheduling}")
+        if store_trims and bench.trims is None:
+            bench.close()
+            raise _no_trim_frame(bench)
+        with stop_on_signals() as stop, click.progressbar(
+                length=1000, label="calibrating", file=sys.stderr, hidden=quiet) as bar:
+            done = [0]
 
-        def progress(fraction: float) -> None:
-            n = int(1000 * fraction)
-            bar.update(n - done[0])
-            done[0] = n
+            def progress(fraction: float) -> None:
+                n = int(1000 * fraction)
+                bar.update(n - done[0])
+                done[0] = n
 
-        try:
-            rec = record(cfg, bench, step_s=step_s, stop=stop, progress=progress)
-        except (SafetyStopError, CameraLostError) as exc:
-            click.echo(f"Error: {exc} (the robot was stopped; nothing written)", err=True)
-            sys.exit(1)
+            try:
+                rec = record(cfg, bench, step_s=step_s, stop=stop, progress=progress)
+            except (SafetyStopError, CameraLostError) as exc:
+                click.echo(f"Error: {exc} (the robot was stopped; nothing written)", err=True)
+                sys.exit(1)
     for event in rec.events:
         say(event)
     say("fitting ...")

@@ -1,0 +1,85 @@
+"""The device bench of `gpibot calibrate servos`: a real camera path (an image folder and its
+floor calibration) and a link (the in-process fake robot), in real time, at the loop's
+real-time priority."""
+
+from __future__ import annotations
+
+import os
+import threading
+from contextlib import ExitStack
+from pathlib import Path
+
+import cv2
+import pytest
+
+from gpibot.calibrate.benches import DeviceBench, SimTimeBench, open_bench
+from gpibot.calibrate.servos import CalibrationInterruptedError, record
+from gpibot.loop.config import load_run_config
+from gpibot.loop.priority import realtime
+from gpibot.vision.calibration import FloorCalibration, save_floor
+from gpibot.vision.render import RenderConfig, SyntheticCamera
+
+pytestmark = pytest.mark.skipif(not hasattr(os, "sched_getscheduler"),
+                                reason="no POSIX scheduling on this platform")
+
+
+@pytest.fixture(scope="module")
+def still_marker(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """An image folder (the marker standing still for 2 s at 30 fps) and its floor file."""
+    tmp = tmp_path_factory.mktemp("still")
+    camera = SyntheticCamera(RenderConfig(supersample=1, marker_supersample=2, clutter=0))
+    frames = tmp / "frames"
+    frames.mkdir()
+    for k in range(60):
+        cv2.imwrite(str(frames / f"{k:04d}.png"),
+                    camera.render((0.1, 0.05, 0.3), k / 30, frame_index=k).image)
+    floor = tmp / "floor.yaml"
+    save_floor(floor, FloorCalibration(camera.intrinsics, camera.pose))
+    return frames, floor
+
+
+def _policy(thread: threading.Thread) -> int:
+    assert thread.native_id is not None
+    return os.sched_getscheduler(thread.native_id)
+
+
+def test_the_device_bench_runs_its_threads_at_the_loops_priority(
+        still_marker: tuple[Path, Path]) -> None:
+    frames, floor = still_marker
+    cfg = load_run_config(None, (f"camera.source={frames}", f"camera.floor={floor}",
+                                 "link.url=fakebot://", "arena_m=[-1, 1, -1, 1]"))
+    with realtime(cfg.realtime_priority) as expected:  # what this machine permits
+        permitted = expected.startswith("real-time")
+    before = set(threading.enumerate())
+    policy_before = os.sched_getscheduler(0)
+    seen: list[tuple[int, list[int]]] = []
+    stop = threading.Event()
+
+    def progress(fraction: float) -> None:
+        started = [t for t in threading.enumerate() if t not in before and t.is_alive()]
+        seen.append((os.sched_getscheduler(0), [_policy(t) for t in started]))
+        stop.set()
+
+    with ExitStack() as stack:
+        bench, scheduling = open_bench(cfg, stack)
+        assert isinstance(bench, DeviceBench) and scheduling == expected
+        with pytest.raises(CalibrationInterruptedError):
+            record(cfg, bench, step_s=0.3, stop=stop, progress=progress)
+    fifo = os.SCHED_FIFO if permitted else policy_before
+    own, threads = seen[0]
+    assert own == fifo
+    assert threads and all(p == fifo for p in threads), threads
+    # Left when the session ends: the fit runs at the thread's own priority.
+    assert os.sched_getscheduler(0) == policy_before
+
+
+def test_the_simulated_bench_runs_at_normal_priority() -> None:
+    cfg = load_run_config(None, ("sim.calibration=exact",))
+    policy = os.sched_getscheduler(0)
+    with ExitStack() as stack:
+        bench, scheduling = open_bench(cfg, stack)
+        try:
+            assert isinstance(bench, SimTimeBench) and scheduling == "normal (simulated time)"
+            assert os.sched_getscheduler(0) == policy
+        finally:
+            bench.close()
