@@ -159,6 +159,13 @@ def paired(nominal: list[dict], calibrated: list[dict], key: str) -> tuple[float
                                   / math.sqrt(d.size))
 
 
+def slip_ratio_pct(mean_slip: tuple[float, float]) -> float:
+    """The radius ratio's error (%) that the slip alone made over a calibration: each
+    wheel's ground speed off its servo's by its mean slip (`BoeBot.mean_slip`, left and
+    right), which no camera can tell from the servo's own speed."""
+    return 100 * ((1 + mean_slip[1]) / (1 + mean_slip[0]) - 1)
+
+
 def run(cfg: RunConfig, log: Path, robot: BoeBotParams) -> dict[str, float | None]:
     """One logged run in simulated time; its mean tracking error and command jitter."""
     r = run_simulated(cfg, log)
@@ -275,14 +282,17 @@ def main() -> None:
             cfg = replace(base, sim=replace(base.sim, robot=robot, seed=k))
             a = cfg.arena_m
             t0 = time.perf_counter()
-            rec = record(cfg, SimTimeBench(cfg, ((a[0] + a[1]) / 2, (a[2] + a[3]) / 2, 0.0)),
-                         step_s=args.step_s)
+            bench = SimTimeBench(cfg, ((a[0] + a[1]) / 2, (a[2] + a[3]) / 2, 0.0))
+            rec = record(cfg, bench, step_s=args.step_s)
             cal = fit_recording(cfg, rec)
             wall = time.perf_counter() - t0
+            slip = slip_ratio_pct(bench.sim.plant.mean_slip)
             (Path(tmp) / f"recording{k}.json").write_text(json.dumps(
-                {"acks": rec.acks, "poses": rec.poses, "robot_s": rec.robot_s}))
+                {"acks": rec.acks, "poses": rec.poses, "robot_s": rec.robot_s,
+                 "slip_ratio_pct": slip}))
             row = {"robot": k, "truth": to_dict(robot), "calibration_robot_s": rec.robot_s,
-                   "calibration_wall_s": wall, "calibration": errors(cal, robot, radius)}
+                   "calibration_wall_s": wall, "calibration": errors(cal, robot, radius),
+                   "slip_ratio_pct": slip}
             rows.append(row)
             if args.calibration_only:
                 print(json.dumps(row), flush=True)
@@ -305,6 +315,10 @@ def main() -> None:
     print(table(rows))
     if args.json:
         args.json.write_text(json.dumps(rows, indent=1))
+
+
+def _slip(row: dict) -> str:
+    return f"{row['slip_ratio_pct']:+.2f}" if "slip_ratio_pct" in row else "n/a"
 
 
 def _write(path: Path, data: dict) -> Path:
@@ -336,15 +350,15 @@ def _diff(r: dict, key: str, digits: int) -> str:
 def table(rows: list[dict]) -> str:
     """The Markdown tables of docs/calibration.md, and a summary of the counts."""
     out = ["| robot | true stops L / R | stop error L / R | curve error L / R % | "
-           "lag error L / R % | ratio error % | ratio's interval holds the truth | "
-           "intervals holding the truth |", "|---|---|---|---|---|---|---|---|"]
+           "lag error L / R % | ratio error % | the slip's share % | ratio's interval holds the "
+           "truth | intervals holding the truth |", "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         c, t = r["calibration"], r["truth"]
         out.append(f"| {r['robot']} | {t['left']['stop_pulse']:.1f} / "
                    f"{t['right']['stop_pulse']:.1f} | {c['left_stop']:+.2f} / "
                    f"{c['right_stop']:+.2f} | {c['left_curve_pct']:.1f} / "
                    f"{c['right_curve_pct']:.1f} | {c['left_lag_pct']:+.0f} / "
-                   f"{c['right_lag_pct']:+.0f} | {c['ratio_pct']:+.2f} | "
+                   f"{c['right_lag_pct']:+.0f} | {c['ratio_pct']:+.2f} | {_slip(r)} | "
                    f"{'yes' if c['ratio_covered'] else 'no'} | "
                    f"{c['covered']:.0f} of {c['intervals']:.0f} |")
     if any("nominal_runs" not in r for r in rows):
@@ -387,6 +401,13 @@ def summary(rows: list[dict]) -> str:
         f"{sum(c['intervals'] for c in cal):.0f} numbers, the ratio's on "
         f"{sum(c['ratio_covered'] for c in cal):.0f} of {n}",
     ]
+    if all("slip_ratio_pct" in r for r in rows):
+        slip = np.array([r["slip_ratio_pct"] for r in rows])
+        ratio = np.array([c["ratio_pct"] for c in cal])
+        lines.append(f"radius ratio error rms {np.sqrt(np.mean(ratio ** 2)):.2f} %; the slip's "
+                     f"share alone rms {np.sqrt(np.mean(slip ** 2)):.2f} % (largest "
+                     f"{np.max(np.abs(slip)):.2f} %), within 0.5 % on "
+                     f"{int(np.sum(np.abs(slip) <= 0.5))} of {n}")
     if any("nominal_runs" not in r for r in rows):
         return "\n".join(lines)
     ids = [i for r in rows for i in r["identify"].values() if "refused" not in i]

@@ -109,6 +109,8 @@ class BoeBot:
         self._x = np.array([*pose0, 0.0, 0.0], dtype=float)
         self._target = np.zeros(2)
         self._slip = np.zeros(2)
+        self._slip_ground = np.zeros(2)  # integrals of |ground speed| x slip, and of it (m)
+        self._ground = np.zeros(2)
         self._lag = np.array([params.left.lag_s, params.right.lag_s])
         self._radius = np.array([params.wheel_radius_left_m, params.wheel_radius_right_m])
         self.pulses = (round(params.left.stop_pulse), round(params.right.stop_pulse))
@@ -169,6 +171,19 @@ class BoeBot:
             for j in range(n):
                 self._x = rk4_step(self._derivative, t0 + j * h, self._x, target, h)
             self.t = t0 + span
+        ground = np.abs(self._radius * self._x[3:]) * dt
+        self._slip_ground += ground * self._slip
+        self._ground += ground
+
+    @property
+    def mean_slip(self) -> tuple[float, float]:
+        """(left, right) slip averaged over the ground each wheel has covered so far: the
+        share by which the wheel's ground speed was off its servo's, on average. A camera
+        cannot tell it from a faster or slower servo, so it is the error of the wheel's
+        speed that no calibration over this drive could avoid (0 before any motion)."""
+        mean = np.divide(self._slip_ground, self._ground, out=np.zeros(2),
+                         where=self._ground > 0)
+        return float(mean[0]), float(mean[1])
 
     @property
     def pose(self) -> tuple[float, float, float]:

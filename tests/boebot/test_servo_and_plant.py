@@ -100,6 +100,22 @@ def test_slip_noise_is_seeded():
     assert poses[0] == poses[1] != poses[2]
 
 
+def test_mean_slip_is_what_the_wheels_covered_beyond_their_servos():
+    """Two identical wheels driven straight: the heading turns by the difference of their
+    slips over the ground they covered."""
+    bot = BoeBot(replace(IDEAL, slip_std=0.05), seed=11)
+    assert bot.mean_slip == (0.0, 0.0)
+    bot.apply_pulses(760, 740)  # slow, so that the robot stays nearly straight
+    duration, lag = 25.0, ServoParams().lag_s
+    for _ in range(round(duration / 0.005)):
+        bot.advance(0.005)
+    # Each wheel's ground without slip (m): from rest through its lag.
+    ground = ServoParams().speed(10) * 0.033 * (duration - lag)
+    left, right = bot.mean_slip
+    assert 0.001 < abs(right - left) < 0.05
+    assert bot.pose[2] == pytest.approx(ground * (right - left) / IDEAL.wheelbase_m, rel=0.05)
+
+
 @pytest.mark.parametrize("pulses", [(599, 750), (750, 901), (750.5, 750), (True, 750)])
 def test_out_of_range_pulses_are_signal_errors(pulses):
     with pytest.raises(SignalError):
