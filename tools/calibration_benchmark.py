@@ -19,9 +19,9 @@ radii and wheelbase +-3 %), on the simulated bench:
    reference after settle_s) and command jitter (`roughness`), side by side with step 2.
 
 Each arm runs `--seeds` times, each run with its own camera and slip seed (`run_seed`), the
-same seeds in both arms; the arms are compared seed by seed, with a 95 % interval of the
-mean difference (`paired`). One run per arm cannot tell the tables' effect on the jitter
-from the seed's (docs/calibration.md).
+same seeds in both arms; the arms are compared seed by seed, by the geometric mean of the
+ratios calibrated over nominal with its 95 % interval (`paired`). One run per arm cannot
+tell the tables' effect on the jitter from the seed's (docs/calibration.md).
 
 Curves are compared as the calibration states them: effective wheel speeds (ground speed
 over the controller's radius), against the true curve times true radius over that radius;
@@ -149,10 +149,11 @@ def run_seed(robot: int, j: int) -> int:
 
 
 def paired(nominal: list[dict], calibrated: list[dict], key: str) -> tuple[float, float]:
-    """Mean and 95 % half-width (Student t over the seeds) of calibrated minus nominal
-    `key`, the runs paired by seed: the same camera noise and slip in both arms, so the
-    difference is the tables', not the seeds'."""
-    d = np.array([c[key] - n[key] for n, c in zip(nominal, calibrated, strict=True)])
+    """Calibrated over nominal `key`, the runs paired by seed (the same camera noise and
+    slip in both arms, so the ratio is the tables', not the seeds'): the mean of the log
+    ratios and its 95 % half-width (Student t over the seeds). In logs, because the figures
+    are positive and a lost run is many times worse, not a fixed amount worse."""
+    d = np.log([c[key] / n[key] for n, c in zip(nominal, calibrated, strict=True)])
     if d.size < 2:
         return float(d.mean()), math.inf
     return float(d.mean()), float(stats.t.ppf(0.975, d.size - 1) * d.std(ddof=1)
@@ -342,9 +343,11 @@ def _run(runs: list[dict]) -> str:
             f"{m['jitter_true_rad_s']:.4f} | {m['jitter_units']:.2f} | {m['roughness']:.2f}")
 
 
-def _diff(r: dict, key: str, digits: int) -> str:
+def _diff(r: dict, key: str) -> str:
+    """The calibrated arm's `key` against the nominal's, % change (95 % interval)."""
     mean, half = paired(r["nominal_runs"], r["calibrated_runs"], key)
-    return f"{mean:+.{digits}f} ({mean - half:+.{digits}f} to {mean + half:+.{digits}f})"
+    lo, mid, hi = (100 * math.expm1(x) for x in (mean - half, mean, mean + half))
+    return f"{mid:+.1f} ({lo:+.1f} to {hi:+.1f})"
 
 
 def table(rows: list[dict]) -> str:
@@ -375,12 +378,12 @@ def table(rows: list[dict]) -> str:
             "| mean change units |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         out.append(f"| {r['robot']} | {_run(r['nominal_runs'])} | {_run(r['calibrated_runs'])} |")
-    out += ["", "| robot | mean error mm | jitter at the servos rad/s | jitter units | "
-            "jitter rad/s |", "|---|---|---|---|---|"]
+    out += ["", "| robot | mean error, calibrated against nominal % | jitter at the servos % "
+            "| jitter units % | jitter rad/s % |", "|---|---|---|---|---|"]
     for r in rows:
-        out.append(f"| {r['robot']} | {_diff(r, 'error_mm', 2)} | "
-                   f"{_diff(r, 'jitter_true_rad_s', 4)} | {_diff(r, 'jitter_units', 2)} | "
-                   f"{_diff(r, 'jitter_rad_s', 4)} |")
+        out.append(f"| {r['robot']} | {_diff(r, 'error_mm')} | "
+                   f"{_diff(r, 'jitter_true_rad_s')} | {_diff(r, 'jitter_units')} | "
+                   f"{_diff(r, 'jitter_rad_s')} |")
     out += ["", summary(rows)]
     return "\n".join(out)
 
