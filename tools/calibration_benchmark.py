@@ -153,9 +153,11 @@ def paired(nominal: list[dict], calibrated: list[dict], key: str) -> tuple[float
     slip in both arms, so the ratio is the tables', not the seeds'): the mean of the log
     ratios and its 95 % half-width (Student t over the seeds). In logs, because the figures
     are positive and a lost run is many times worse, not a fixed amount worse."""
-    d = np.log([c[key] / n[key] for n, c in zip(nominal, calibrated, strict=True)])
-    if d.size < 2:
-        return float(d.mean()), math.inf
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d = np.log([c[key] / n[key] for n, c in zip(nominal, calibrated, strict=True)])
+    if d.size < 2 or not np.all(np.isfinite(d)):
+        # A run lost before settle_s has no figure: the pairs cannot be summed up.
+        return float(np.mean(d)) if np.all(np.isfinite(d)) else math.nan, math.inf
     return float(d.mean()), float(stats.t.ppf(0.975, d.size - 1) * d.std(ddof=1)
                                   / math.sqrt(d.size))
 
@@ -346,6 +348,8 @@ def _run(runs: list[dict]) -> str:
 def _diff(r: dict, key: str) -> str:
     """The calibrated arm's `key` against the nominal's, % change (95 % interval)."""
     mean, half = paired(r["nominal_runs"], r["calibrated_runs"], key)
+    if not math.isfinite(mean):
+        return "n/a (a run lost before settle_s)"
     lo, mid, hi = (100 * math.expm1(x) for x in (mean - half, mean, mean + half))
     return f"{mid:+.1f} ({lo:+.1f} to {hi:+.1f})"
 

@@ -277,8 +277,8 @@ def fit_plant(obs: Observations, radius_m: float, wheelbase_m: float,
 
         sol = least_squares(residuals, x0, bounds=(lower, upper), x_scale="jac",
                             diff_step=1e-4, max_nfev=400)
-        x0 = sol.x
-        pos, th = raw(sol.x, rho)
+        x0, weight = sol.x, rho
+        pos, th = raw(sol.x, weight)
         rho = float(np.std(pos) / max(np.std(th), 1e-9))
         noise = float(np.std(pos))
     names = [n for n, f in zip(PARAMETER_NAMES, free, strict=True) if f]
@@ -291,7 +291,7 @@ def fit_plant(obs: Observations, radius_m: float, wheelbase_m: float,
             raise NotIdentifiableError(
                 f"not identifiable: {name} ran to its bound {lo if at_low else hi:g}; the "
                 "observations do not determine it (a longer or livelier session will)")
-    pos, th = raw(sol.x, rho)
+    pos, th = raw(sol.x, weight)  # the placement the solution was fitted with
     try:
         cov = clustered_covariance(sol.jac, sol.fun, residual_windows(group, soft))
     except np.linalg.LinAlgError:
@@ -344,6 +344,8 @@ def clustered_covariance(jac: np.ndarray, fun: np.ndarray, cluster: np.ndarray) 
     for g in range(int(groups.max()) + 1):
         rows = groups == g
         jg = jac[rows]
+        if not jg.any():  # a cluster that tells nothing (a window of one pose) is no sample
+            continue
         shifts.append(np.linalg.solve(full - jg.T @ jg, jg.T @ fun[rows]))
     d = np.array(shifts)
     d -= d.mean(axis=0)

@@ -44,9 +44,10 @@ _json = click.option("--json", "as_json", is_flag=True, help="Print one JSON obj
 @_out
 @_plot
 @_json
-@click.option("--step-s", default=0.8, show_default=True, type=click.FloatRange(0.3, 3.0),
-              help="Seconds each pulse step is held (43 steps; spins 3.5 steps long, runs and "
-                   "pivots 1.5).")
+@click.option("--step-s", default=0.8, show_default=True, type=click.FloatRange(0.3, 0.9),
+              help="Seconds each pulse step is held (43 steps, 80 steps long in all: spins "
+                   "3.5, runs and pivots 1.5); above 0.9 the homing between them would reach "
+                   "the 90 s limit, which cuts the programme short.")
 @click.option("--quiet", "-q", is_flag=True, help="No progress bar or messages on stderr.")
 @click.option("--store-trims/--no-store-trims", default=None,
               help="Store the trims that put each stop at 750 in the robot's EEPROM "

@@ -101,16 +101,19 @@ def test_slip_noise_is_seeded():
 
 
 def test_mean_slip_is_what_the_wheels_covered_beyond_their_servos():
-    """Two identical wheels driven straight: the heading turns by the difference of their
-    slips over the ground they covered."""
+    """Two identical wheels driven straight, slowly and then three times as fast: the heading
+    turns by the difference of their slips over the ground they covered, which weighs the
+    fast part three times as much as a time average would."""
     bot = BoeBot(replace(IDEAL, slip_std=0.05), seed=11)
     assert bot.mean_slip == (0.0, 0.0)
-    bot.apply_pulses(760, 740)  # slow, so that the robot stays nearly straight
-    duration, lag = 25.0, ServoParams().lag_s
-    for _ in range(round(duration / 0.005)):
-        bot.advance(0.005)
-    # Each wheel's ground without slip (m): from rest through its lag.
-    ground = ServoParams().speed(10) * 0.033 * (duration - lag)
+    lag, slow, fast = ServoParams().lag_s, ServoParams().speed(6), ServoParams().speed(18)
+    for d, seconds in ((6, 12.5), (18, 12.5)):  # slow, so that the robot stays nearly straight
+        bot.apply_pulses(750 + d, 750 - d)
+        for _ in range(round(seconds / 0.005)):
+            bot.advance(0.005)
+    # Each wheel's ground without slip (m): through its lag from rest, the lag's deficit at
+    # the last speed.
+    ground = 0.033 * (slow * 12.5 + fast * 12.5 - lag * fast)
     left, right = bot.mean_slip
     assert 0.001 < abs(right - left) < 0.05
     assert bot.pose[2] == pytest.approx(ground * (right - left) / IDEAL.wheelbase_m, rel=0.05)
