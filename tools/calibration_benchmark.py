@@ -38,6 +38,7 @@ import json
 import math
 import tempfile
 import time
+from contextlib import ExitStack
 from dataclasses import replace
 from pathlib import Path
 
@@ -45,7 +46,7 @@ import numpy as np
 import yaml
 from scipy import stats
 
-from gpibot.calibrate.benches import SimTimeBench
+from gpibot.calibrate.benches import SimTimeBench, open_bench
 from gpibot.calibrate.fit import NotIdentifiableError, Observations, PlantFit, fit_plant
 from gpibot.calibrate.fragment import fragment
 from gpibot.calibrate.identify import observations_from_logs
@@ -155,9 +156,10 @@ def paired(nominal: list[dict], calibrated: list[dict], key: str) -> tuple[float
     are positive and a lost run is many times worse, not a fixed amount worse."""
     with np.errstate(divide="ignore", invalid="ignore"):
         d = np.log([c[key] / n[key] for n, c in zip(nominal, calibrated, strict=True)])
-    if d.size < 2 or not np.all(np.isfinite(d)):
-        # A run lost before settle_s has no figure: the pairs cannot be summed up.
-        return float(np.mean(d)) if np.all(np.isfinite(d)) else math.nan, math.inf
+    if not np.all(np.isfinite(d)):  # a run lost before settle_s has no figure
+        return math.nan, math.inf
+    if d.size < 2:
+        return float(d.mean()), math.inf
     return float(d.mean()), float(stats.t.ppf(0.975, d.size - 1) * d.std(ddof=1)
                                   / math.sqrt(d.size))
 
@@ -247,6 +249,8 @@ def main() -> None:
     ap.add_argument("--calibration-only", action="store_true",
                     help="calibrate each robot and score it; no runs, no identify")
     args = ap.parse_args()
+    if args.seeds < 1 or args.robots < 1:
+        ap.error(f"--seeds and --robots must be at least 1, got {args.seeds} and {args.robots}")
     if args.rescore:
         rows = json.loads(args.json.read_text())
         settle = RunConfig().settle_s
@@ -283,10 +287,11 @@ def main() -> None:
         for k in range(args.robots):
             robot = replace(hidden_robot(rng), slip_std=args.slip)
             cfg = replace(base, sim=replace(base.sim, robot=robot, seed=k))
-            a = cfg.arena_m
             t0 = time.perf_counter()
-            bench = SimTimeBench(cfg, ((a[0] + a[1]) / 2, (a[2] + a[3]) / 2, 0.0))
-            rec = record(cfg, bench, step_s=args.step_s)
+            with ExitStack() as stack:
+                bench, _ = open_bench(cfg, stack)
+                assert isinstance(bench, SimTimeBench)
+                rec = record(cfg, bench, step_s=args.step_s)
             cal = fit_recording(cfg, rec)
             wall = time.perf_counter() - t0
             slip = slip_ratio_pct(bench.sim.plant.mean_slip)

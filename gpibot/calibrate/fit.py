@@ -277,8 +277,8 @@ def fit_plant(obs: Observations, radius_m: float, wheelbase_m: float,
 
         sol = least_squares(residuals, x0, bounds=(lower, upper), x_scale="jac",
                             diff_step=1e-4, max_nfev=400)
-        x0, weight = sol.x, rho
-        pos, th = raw(sol.x, weight)
+        x0 = sol.x
+        pos, th = raw(sol.x, rho)  # the placement the solution was fitted with
         rho = float(np.std(pos) / max(np.std(th), 1e-9))
         noise = float(np.std(pos))
     names = [n for n, f in zip(PARAMETER_NAMES, free, strict=True) if f]
@@ -291,7 +291,6 @@ def fit_plant(obs: Observations, radius_m: float, wheelbase_m: float,
             raise NotIdentifiableError(
                 f"not identifiable: {name} ran to its bound {lo if at_low else hi:g}; the "
                 "observations do not determine it (a longer or livelier session will)")
-    pos, th = raw(sol.x, weight)  # the placement the solution was fitted with
     try:
         cov = clustered_covariance(sol.jac, sol.fun, residual_windows(group, soft))
     except np.linalg.LinAlgError:

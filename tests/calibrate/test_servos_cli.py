@@ -179,3 +179,9 @@ def test_store_trims_on_a_version_2_firmware_is_refused_before_driving():
                                       "sim.firmware.overrides=[Version=2]"])
     assert result.exit_code != 0
     assert "protocol version 2, which has no TRIM frame" in result.output
+
+
+def test_a_step_too_long_for_the_90_s_limit_is_refused_before_driving():
+    result = CliRunner().invoke(cli, ["calibrate", "servos", "--step-s", "1.0", "-q"])
+    assert result.exit_code == 2 and "Traceback" not in result.output
+    assert "Invalid value for '--step-s': 1.0 is not in the range 0.3<=x<=0.9" in result.output
