@@ -29,11 +29,11 @@ def numbers(text: str) -> list[float]:
 
 
 def one_run(delay: float, told: str, duration: float, seed: int) -> dict[str, Any]:
-    """The summary of one `gpibot run` with frame delay `delay` (s) and camera.latency_s
+    """The --json summary of one `gpibot run` with frame delay `delay` (s) and camera.latency_s
     `told` ("auto" or a number)."""
     cfg = load_run_config(None, (f"sim.frame_delay_s={delay}", f"camera.latency_s={told}",
                                  f"duration_s={duration}", f"sim.seed={seed}", "log.path=''"))
-    return run_session(cfg).summary
+    return run_session(cfg).summary.to_json()
 
 
 def main() -> None:
