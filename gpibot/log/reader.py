@@ -40,7 +40,7 @@ from mcap.opcode import Opcode
 from mcap.records import Attachment, Channel, Chunk, Header, Message, Metadata
 from mcap.stream_reader import breakup_chunk
 
-from gpibot.log.schemas import SCHEMAS
+from gpibot.log.schemas import schema_of
 from gpibot.log.writer import CHANNEL_MAP, PROFILE, LogError
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -58,7 +58,17 @@ MAX_MESSAGES = 600_000
 """Most messages decoded from one log: about 40 minutes at 30 frames/s with every channel
 (the camera's aside), about 400 MB in memory."""
 
-_VALIDATORS = {topic: fastjsonschema.compile(schema) for topic, schema in SCHEMAS.items()}
+_VALIDATORS: dict[str, Callable[[Any], Any]] = {}
+"""Topic -> compiled schema, as topics are met (a group's log has N copies of each)."""
+
+
+def _validator(topic: str) -> Callable[[Any], Any] | None:
+    if topic not in _VALIDATORS:
+        schema = schema_of(topic)
+        if schema is None:
+            return None
+        _VALIDATORS[topic] = fastjsonschema.compile(schema)
+    return _VALIDATORS[topic]
 
 
 class _StopReadingError(Exception):
@@ -244,7 +254,7 @@ def _take(reading: _Reading, record: Any, where: str) -> None:
             CHANNEL_MAP, {}).get(str(record.channel_id))
         if topic is None or (reading.topics is not None and topic not in reading.topics):
             return
-        validate = _VALIDATORS.get(topic)
+        validate = _validator(topic)
         if validate is None:
             session.problem = session.problem or (
                 f"messages on {topic[:80]!r}, not a gpibot channel, were skipped")

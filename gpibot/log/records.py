@@ -147,6 +147,45 @@ class EventRecord(TypedDict):
     data: dict[str, Any]
 
 
+class SafetyRecord(TypedDict):
+    """/robots/K/safety: the safety layer changed robot K's unicycle inputs on a frame."""
+
+    frame: int
+    t_ctrl: float
+    u1_wanted: float
+    u2_wanted: float
+    u1: float
+    u2: float
+
+
+class GroupSafetyRecord(TypedDict):
+    """/group/safety: the safety layer on one frame."""
+
+    frame: int
+    t: float
+    interventions: int
+    solve_ms: float
+    min_distance_m: float
+
+
+def safety_payload(frame: int, t_ctrl: float, wanted: Sequence[float],
+                   given: Sequence[float]) -> SafetyRecord:
+    """The /robots/K/safety message: the inputs (u1 m/s, u2 rad/s) robot K's controller
+    `wanted` at controller time `t_ctrl` (s), and those the safety layer `given` instead
+    (what `gpibot replay` passes to the controller's override)."""
+    return {"frame": frame, "t_ctrl": t_ctrl, "u1_wanted": float(wanted[0]),
+            "u2_wanted": float(wanted[1]), "u1": float(given[0]), "u2": float(given[1])}
+
+
+def group_safety_payload(frame: int, t: float, interventions: int, solve_s: float,
+                         min_distance_m: float) -> GroupSafetyRecord:
+    """The /group/safety message of frame `frame` at session time `t` (s): how many robots'
+    inputs were changed, the solver's host time (`solve_s`, s, logged in ms) and the
+    smallest centre distance among the robots (m)."""
+    return {"frame": frame, "t": t, "interventions": interventions, "solve_ms": 1e3 * solve_s,
+            "min_distance_m": float(min_distance_m)}
+
+
 def event_payload(t: float, kind: str, message: str, data: dict[str, Any]) -> EventRecord:
     """The /event message: one step of the session (`kind`), in words and as JSON-ready
     `data`, at session time `t` (s)."""

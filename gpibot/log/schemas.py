@@ -95,5 +95,69 @@ SCHEMAS: dict[str, dict[str, Any]] = {
                 "format": {"type": "string"}},
             "required": ["timestamp", "frame_id", "data", "format"]},
 }
-"""Topic -> JSON schema. The image channel uses Foxglove's own schema name so that its
-image panel shows the video."""
+"""Topic -> JSON schema of a one-robot session (today's topics). The image channel uses
+Foxglove's own schema name so that its image panel shows the video."""
+
+ROBOT_SAFETY = "/safety"
+"""Per robot only (``/robots/K/safety``): the safety layer changed robot K's input."""
+GROUP_SAFETY = "/group/safety"
+
+SHARED = (EVENT, IMAGE)
+"""The topics a group session shares among its robots (an event about one robot carries
+``"robot": K`` in its data); every other topic of `SCHEMAS` is per robot."""
+
+GROUP_SCHEMAS: dict[str, dict[str, Any]] = {
+    ROBOT_SAFETY: _obj("gpibot.Safety", "The safety layer changed this robot's unicycle "
+                       "inputs on this frame: what its controller wanted and what it was "
+                       "given (u1 m/s, u2 rad/s), at controller time (s). Replay passes "
+                       "these to the controller's override",
+                       {"frame": _INT, "t_ctrl": _NUM, "u1_wanted": _NUM, "u2_wanted": _NUM,
+                        "u1": _NUM, "u2": _NUM}),
+    GROUP_SAFETY: _obj("gpibot.GroupSafety", "The safety layer on one frame: robots whose "
+                       "input it changed, host time in its solver (ms, 0: not solved) and the "
+                       "smallest centre distance among the robots' poses (m)",
+                       {"frame": _INT, "t": _NUM, "interventions": _INT, "solve_ms": _NUM,
+                        "min_distance_m": _NUM}),
+}
+"""The group session's own topics, beside the per-robot copies of `SCHEMAS`."""
+
+
+def robot_topic(base: str, robot: int | None) -> str:
+    """The topic of `base` (a per-robot topic, e.g. `COMMAND`) for robot `robot` (1..N):
+    ``/robots/K/command``; None: the single robot's topic, `base` itself."""
+    return base if robot is None else f"/robots/{robot}{base}"
+
+
+def robot_of(topic: str) -> tuple[int | None, str]:
+    """(robot, base topic) of a logged topic: ``/robots/2/command`` -> (2, "/command"),
+    a one-robot or shared topic -> (None, topic)."""
+    head, sep, rest = topic.removeprefix("/robots/").partition("/")
+    if topic.startswith("/robots/") and sep and head.isdigit():
+        return int(head), "/" + rest
+    return None, topic
+
+
+def session_schemas(robots: int) -> dict[str, dict[str, Any]]:
+    """Topic -> schema of a session with `robots` robots: `SCHEMAS` for one; for more, the
+    shared topics, each per-robot topic (and `ROBOT_SAFETY`) under ``/robots/K``, and
+    `GROUP_SAFETY`."""
+    if robots <= 1:
+        return dict(SCHEMAS)
+    out = {t: SCHEMAS[t] for t in SHARED}
+    for k in range(1, robots + 1):
+        out.update({robot_topic(t, k): s for t, s in _PER_ROBOT.items()})
+    out[GROUP_SAFETY] = GROUP_SCHEMAS[GROUP_SAFETY]
+    return out
+
+
+def schema_of(topic: str) -> dict[str, Any] | None:
+    """The schema of a logged topic of any session (one robot or a group); None for a topic
+    gpibot does not write."""
+    robot, base = robot_of(topic)
+    if robot is not None:
+        return _PER_ROBOT.get(base)
+    return GROUP_SCHEMAS[topic] if topic == GROUP_SAFETY else SCHEMAS.get(topic)
+
+
+_PER_ROBOT = {**{t: s for t, s in SCHEMAS.items() if t not in SHARED},
+              ROBOT_SAFETY: GROUP_SCHEMAS[ROBOT_SAFETY]}

@@ -34,7 +34,7 @@ from gpibot import __version__
 from gpibot.clock import now
 from gpibot.errors import GpibotError
 from gpibot.jsonout import plain
-from gpibot.log.schemas import IMAGE, SCHEMAS
+from gpibot.log.schemas import IMAGE, session_schemas
 from gpibot.outputs import check_writable
 
 PROFILE = "gpibot"
@@ -55,7 +55,8 @@ class LogError(GpibotError):
 
 
 class SessionWriter:
-    """Writes one session to `path` (MCAP). Times given to `write` are on `clock` (s).
+    """Writes one session to `path` (MCAP). Times given to `write` are on `clock` (s);
+    `robots` (N) registers a group's channels (`gpibot.log.schemas.session_schemas`).
 
     Use as a context manager or call `close`. `error` is set if the writer thread failed
     (disk full, ...); the loop checks it and stops the robot rather than run unrecorded.
@@ -63,7 +64,8 @@ class SessionWriter:
 
     def __init__(self, path: str | Path, *, clock: Callable[[], float] = now,
                  flush_s: float = 0.5, video_quality: int = 80,
-                 tee: Callable[[str, int, bytes], None] | None = None) -> None:
+                 tee: Callable[[str, int, bytes], None] | None = None,
+                 robots: int = 1) -> None:
         self.path = Path(path)
         self.flush_s = float(flush_s)
         self.video_quality = int(video_quality)
@@ -90,7 +92,7 @@ class SessionWriter:
         # also stored as metadata (outside any chunk): channel records live in the first chunk
         # that follows, and a reader that loses that chunk still knows every later message.
         self._channels: dict[str, int] = {}
-        for topic, schema in SCHEMAS.items():
+        for topic, schema in session_schemas(robots).items():
             sid = self._mcap.register_schema(schema["title"], "jsonschema",
                                              json.dumps(schema).encode())
             self._channels[topic] = self._mcap.register_channel(topic, "json", sid)
@@ -107,7 +109,8 @@ class SessionWriter:
         return self._epoch0_ns + round((t - self._clock0) * 1e9)
 
     def write(self, topic: str, t: float, payload: Mapping[str, Any]) -> None:
-        """Queue one message on `topic` (a key of `SCHEMAS`) at session time `t` (s)."""
+        """Queue one message on `topic` (a key of `session_schemas(robots)`) at session time
+        `t` (s)."""
         self._queue.put((topic, t, payload))
 
     def write_image(self, t: float, frame_index: int, image: np.ndarray) -> None:

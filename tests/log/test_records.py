@@ -78,3 +78,36 @@ def test_each_builder_fits_its_schema_exactly(topic: str, payload: Mapping[str, 
 def test_each_record_type_declares_its_schemas_properties() -> None:
     for topic, kind in RECORD_TYPES.items():
         assert set(get_type_hints(kind)) == set(topics.SCHEMAS[topic]["properties"]), topic
+
+
+GROUP_RECORD_TYPES: dict[str, type] = {
+    topics.ROBOT_SAFETY: records.SafetyRecord, topics.GROUP_SAFETY: records.GroupSafetyRecord,
+}
+
+
+def test_group_builders_fit_their_schemas_exactly() -> None:
+    built = {topics.ROBOT_SAFETY: records.safety_payload(7, 0.25, (0.1, 0.5), (0.05, -0.2)),
+             topics.GROUP_SAFETY: records.group_safety_payload(7, 1.0, 2, 0.0004, 0.26)}
+    assert set(built) == set(topics.GROUP_SCHEMAS) == set(GROUP_RECORD_TYPES)
+    for topic, payload in built.items():
+        schema = topics.GROUP_SCHEMAS[topic]
+        jsonschema.Draft202012Validator.check_schema(schema)
+        errors = list(jsonschema.Draft202012Validator(schema).iter_errors(plain(dict(payload))))
+        assert not errors, f"{topic}: {errors[0].message}"
+        assert set(payload) == set(schema["properties"]), topic
+        assert set(get_type_hints(GROUP_RECORD_TYPES[topic])) == set(schema["properties"])
+    assert built[topics.GROUP_SAFETY]["solve_ms"] == pytest.approx(0.4)
+
+
+def test_robot_topics_name_each_robot_and_one_robot_keeps_todays() -> None:
+    assert topics.robot_topic(topics.COMMAND, None) == "/command"
+    assert topics.robot_topic(topics.COMMAND, 2) == "/robots/2/command"
+    assert topics.robot_of("/robots/12/link/ack") == (12, "/link/ack")
+    assert topics.robot_of("/link/ack") == (None, "/link/ack")
+    assert topics.session_schemas(1) == topics.SCHEMAS
+    group = topics.session_schemas(3)
+    assert "/robots/3/safety" in group and "/group/safety" in group
+    assert "/event" in group and "/camera/image" in group and "/command" not in group
+    assert "/robots/1/event" not in group and "/robots/4/command" not in group
+    assert all(topics.schema_of(t) is s for t, s in group.items())
+    assert topics.schema_of("/robots/2/event") is None and topics.schema_of("/safety") is None
