@@ -292,7 +292,8 @@ def _convert(tp: Any, value: Any, f: dataclasses.Field[Any], where: str, key: st
         if not isinstance(value, (list, tuple)):
             raise ConfigError(f"{where}: {key}: expected a list, got {_describe(value)}")
         if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_scalar(args[0], v, f, where, f"{key}[{i}]") for i, v in enumerate(value))
+            return tuple(_convert(args[0], v, f, where, f"{key}[{i}]")
+                         for i, v in enumerate(value))
         if len(value) != len(args):
             raise ConfigError(f"{where}: {key}: expected a list of {len(args)} values, "
                               f"got {len(value)}")

@@ -11,6 +11,9 @@ import click
 from gpibot.commands.view import FOXGLOVE_HELP, PUBLIC_HELP, VIEW_HELP
 from gpibot.control.trajectory_config import TRAJECTORIES
 
+GROUP_KINDS = ("phase", "formation", "swap")
+ON_FAULT = ("hold", "stop-all")
+
 if TYPE_CHECKING:
     from gpibot.loop.metrics import RunSummary
 
@@ -27,6 +30,15 @@ if TYPE_CHECKING:
               "socket://host:port or fakebot:// (link.url).")
 @click.option("--trajectory", type=click.Choice(TRAJECTORIES), help="Reference "
               "(trajectory.kind).")
+@click.option("--robots", "robots", type=click.IntRange(min=1), metavar="N",
+              help="Robots under the one camera: on the simulated bench N robots with "
+                   "their own tags and fake robots; a config's robots: list must list N.")
+@click.option("--group", "group_kind", type=click.Choice(GROUP_KINDS),
+              help="The group's references (group.kind): each robot on its own curve "
+                   "phase-shifted, a formation, or robots swapping places through the centre.")
+@click.option("--on-fault", "on_fault", type=click.Choice(ON_FAULT),
+              help="When one robot of a group faults: hold (it stops, the others keep clear "
+                   "of it) or stop-all (group.on_fault).")
 @click.option("--duration", type=click.FloatRange(min=0), metavar="S",
               help="Seconds to drive after go; 0: the trajectory's horizon (duration_s).")
 @click.option("--log", "log_path", metavar="PATH", help="Session log (.mcap); '' for none "
@@ -51,7 +63,8 @@ if TYPE_CHECKING:
                    "http://localhost:8080 for a self-hosted Foxglove; default: "
                    "https://app.foxglove.dev. Clients that send no Origin always connect.")
 def run_command(config_path: tuple[Path, ...], camera: str | None, port: str | None,
-                trajectory: str | None, duration: float | None, log_path: str | None,
+                trajectory: str | None, robots: int | None, group_kind: str | None,
+                on_fault: str | None, duration: float | None, log_path: str | None,
                 video: bool, overrides: tuple[str, ...], as_json: bool, status: bool | None,
                 quiet: bool, print_config: bool, view_address: str | None = None,
                 view_public: bool = False, foxglove: str | None = None,
@@ -65,15 +78,18 @@ def run_command(config_path: tuple[Path, ...], camera: str | None, port: str | N
     """
     from gpibot.config import overrides_from
     from gpibot.jsonout import dumps
-    from gpibot.loop.config import documented_yaml, load_run_config
+    from gpibot.loop.config import check, documented_yaml, load_run_config, with_robots
     from gpibot.loop.status import StatusLine
     from gpibot.process import prompt_thread_switches, stop_on_signals
     from gpibot.shell import invocation
     from gpibot.view.serve import run_viewed
 
     options = {"camera.source": camera, "link.url": port, "trajectory.kind": trajectory,
-               "duration_s": duration, "log.path": log_path, "log.video": video or None}
+               "duration_s": duration, "log.path": log_path, "log.video": video or None,
+               "group.kind": group_kind, "group.on_fault": on_fault}
     cfg = load_run_config(config_path or None, overrides_from(options) + overrides)
+    if robots is not None:
+        cfg = check(with_robots(cfg, robots), "--robots")
     if print_config:
         names = ", ".join(map(str, config_path)) or "defaults"
         click.echo(documented_yaml(cfg, f"gpibot run configuration ({names})"), nl=False)

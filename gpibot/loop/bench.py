@@ -1,13 +1,14 @@
 """The bench the loop runs on, behind one interface, `Bench`, so that nothing in the session
 knows which it drives:
 
-- `RealBench`: the robot on its port and a camera over the floor, in real time;
+- `RealBench`: the robot on its port (or each robot of a group on its own) and a camera
+  over the floor, in real time;
 - `gpibot.loop.simulated_bench.SimBench`: the simulated Boe-Bot behind the fake robot's
   byte protocol, filmed by the synthetic camera, in real time (`gpibot run`'s default);
 - `gpibot.loop.simulated_bench.SimTimeBench`: the same simulated robot in *simulated* time,
   where waiting for the next frame moves the clock on instead of sleeping.
 
-A bench owns the clock (`now`), the robot link (`open_link`) and the next frame
+A bench owns the clock (`now`), the robots' links (`open_link`) and the next frame
 (`frames`); it opens the camera with its floor calibration and tracker (`camera`), says
 how the loop's tracking error is measured (`error_basis`) and under which scheduling its
 threads run (`scheduling`), and releases what it holds (`close`).
@@ -85,7 +86,12 @@ class Bench(Protocol):
 
     @property
     def url(self) -> str:
-        """The robot's port as the user names it (messages and the log)."""
+        """The robot's port as the user names it (messages and the log); robot 1's."""
+        ...
+
+    @property
+    def urls(self) -> tuple[str, ...]:
+        """Every robot's port, robot 1 first (one for a single robot)."""
         ...
 
     def now(self) -> float:
@@ -100,8 +106,8 @@ class Bench(Protocol):
         """Open the camera (`say` tells the user about a slow step)."""
         ...
 
-    def open_link(self) -> RobotLink:
-        """Open the robot's link (not yet handshaken)."""
+    def open_link(self, robot: int = 0) -> RobotLink:
+        """Open the link of robot `robot` (0-based; not yet handshaken)."""
         ...
 
     def frames(self, camera: BenchCamera) -> Frames:
@@ -141,8 +147,13 @@ class RealBench:
 
     @property
     def url(self) -> str:
-        """`link.url`."""
-        return self._cfg.link.url
+        """`link.url`, or robot 1's port."""
+        return self.urls[0]
+
+    @property
+    def urls(self) -> tuple[str, ...]:
+        """Each robot's port (`robots[i].port`); `link.url` for a single robot."""
+        return tuple(r.port for r in self._cfg.robots) or (self._cfg.link.url,)
 
     def now(self) -> float:
         """The session clock (`gpibot.clock.now`)."""
@@ -156,9 +167,9 @@ class RealBench:
         """The configured camera (`open_camera`)."""
         return open_camera(self._cfg, self.now)
 
-    def open_link(self) -> RobotLink:
-        """`Link.open` on `link.url`."""
-        return Link.open(self.url, self._cfg.link, clock=self.now)
+    def open_link(self, robot: int = 0) -> RobotLink:
+        """`Link.open` on robot `robot`'s port (0-based; each link its own thread)."""
+        return Link.open(self.urls[robot], self._cfg.link, clock=self.now)
 
     def frames(self, camera: BenchCamera) -> Frames:
         """The capture thread (`gpibot.loop.capture.CapturedFrames`), started."""

@@ -179,6 +179,23 @@ class SimBenchConfig:
 
 
 @dataclass(frozen=True)
+class RobotSettings:
+    """One robot of a group (`robots:`): its tag, its port, its servo calibration and its
+    reference."""
+
+    marker_id: int = field(default=0, metadata=bounds(
+        ge=0, doc="id of the tag on this robot (each robot its own)"))
+    port: str = field(default="fakebot://", metadata=bounds(
+        doc="this robot's link.url (each robot its own cable or eb500); fakebot:// on the "
+            "simulated bench, which names each robot's fake robot"))
+    servo: str = field(default="", metadata=bounds(
+        doc="this robot's servo calibration fragment (gpibot calibrate servos --out); "
+            "empty: controller.servo"))
+    trajectory: TrajectoryConfig | None = field(default=None, metadata=bounds(
+        doc="this robot's own reference; null: the group's (group.kind)"))
+
+
+@dataclass(frozen=True)
 class RunConfig:
     """Everything `gpibot run` needs (configs/bench_sim.yaml documents every key)."""
 
@@ -192,6 +209,9 @@ class RunConfig:
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     log: LogSettings = field(default_factory=LogSettings)
     sim: SimBenchConfig = field(default_factory=SimBenchConfig)
+    robots: tuple[RobotSettings, ...] = field(default=(), metadata=bounds(
+        doc="several robots under the one camera, robot 1 first (docs/group.md); empty: "
+            "one robot, link.url and the tag the tracker is set for"))
     duration_s: float = field(default=30.0, metadata=bounds(
         ge=0, doc="run this long after go (s); 0: the trajectory's horizon"))
     settle_s: float = field(default=5.0, metadata=bounds(
@@ -208,6 +228,11 @@ class RunConfig:
     def simulated(self) -> bool:
         """True for the simulated bench (the sim:// camera)."""
         return self.camera.source.startswith(SIM_PREFIX)
+
+    @property
+    def n_robots(self) -> int:
+        """How many robots the session drives: one without a `robots:` list."""
+        return max(1, len(self.robots))
 
 
 def check(cfg: RunConfig, where: str) -> RunConfig:
@@ -240,7 +265,68 @@ def check(cfg: RunConfig, where: str) -> RunConfig:
     except GpibotError as exc:
         raise ConfigError(f"{where}: sim.marker_dictionary: {exc}") from None
     check_servo_tables(cfg.controller.servo, where)
+    check_robots(cfg, where)
     return cfg
+
+
+def check_robots(cfg: RunConfig, where: str) -> None:
+    """Refuse two robots with one tag or one port, and a servo fragment that does not load,
+    naming both robots and the key (``robots[2].port: ... the same as robots[0].port``)."""
+    for key in ("marker_id", "port"):
+        first: dict[Any, int] = {}
+        for i, robot in enumerate(cfg.robots):
+            value = getattr(robot, key)
+            if key == "port" and value == "fakebot://":
+                continue  # the simulated bench names each robot's own fake robot
+            if value in first:
+                raise ConfigError(f"{where}: robots[{i}].{key}: {value!r} is the same as "
+                                  f"robots[{first[value]}].{key} (robots {first[value] + 1} "
+                                  f"and {i + 1}); each robot needs its own")
+            first[value] = i
+    for i, robot in enumerate(cfg.robots):
+        if cfg.simulated and robot.port != "fakebot://":
+            raise ConfigError(f"{where}: robots[{i}].port: the sim:// camera films simulated "
+                              f"robots, which only the in-process fake robots drive: expected "
+                              f"fakebot://, got {robot.port!r}")
+        if robot.servo:
+            robot_controller(cfg, i, where)
+
+
+def with_robots(cfg: RunConfig, n: int, where: str = "--robots") -> RunConfig:
+    """`cfg` with `n` robots (`gpibot run --robots N`): on the simulated bench, N robots
+    wearing tags 0..N-1 (the first keeps the tracker's), each its own fake robot; a config
+    that lists its robots must list `n`."""
+    if cfg.robots:
+        if len(cfg.robots) != n:
+            raise ConfigError(f"{where}: {n} robots, but the config lists {len(cfg.robots)} "
+                              f"(robots:); give --robots {len(cfg.robots)} or leave it out")
+        return cfg
+    if n == 1:
+        return cfg
+    if not cfg.simulated:
+        raise ConfigError(f"{where}: {n} robots on a real bench need a robots: list in the "
+                          "config, each robot with its marker_id and port")
+    return dataclasses.replace(cfg, robots=tuple(RobotSettings(marker_id=k)
+                                                 for k in range(n)))
+
+
+def robot_controller(cfg: RunConfig, index: int, where: str = "config") -> UnicycleConfig:
+    """Robot `index`'s (0-based) controller settings: `controller`, with the controller keys
+    of its servo calibration fragment (`robots[index].servo`) in place of the shared ones;
+    a fragment that does not load is one line naming the robot and the file."""
+    if not cfg.robots or not cfg.robots[index].servo:
+        return cfg.controller
+    path = cfg.robots[index].servo
+    key = f"{where}: robots[{index}].servo"
+    try:
+        data = load_yaml(path)
+        build(RunConfig, data, path)
+        controller = build(UnicycleConfig, _merged(to_dict(cfg.controller),
+                                                   data.get("controller") or {}), path)
+        check_servo_tables(controller.servo, path)
+    except GpibotError as exc:
+        raise ConfigError(f"{key}: robot {index + 1}'s servo fragment: {exc}") from None
+    return controller
 
 
 def check_servo_tables(servo: ServoMapConfig, where: str) -> None:

@@ -27,12 +27,13 @@ import dataclasses
 import itertools
 import os
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from contextlib import AbstractContextManager, nullcontext
 from typing import ClassVar
 
 from gpibot.control.trajectory import Trajectory
 from gpibot.link.api import RobotLink
+from gpibot.link.core import LinkConfig
 from gpibot.link.fakebot import FakeBot
 from gpibot.link.handlers.protocol_fakebot import attach, detach
 from gpibot.link.link import Link
@@ -69,38 +70,103 @@ def scene_url(cfg: RunConfig) -> str:
     return f"sim://?{scene}" + (f"&{query}" if query else "")
 
 
+class SimRobot:
+    """One simulated robot: the true Boe-Bot (`plant`), the fake robot running the firmware
+    that drives it (`bot`, with this as its `PulseSink`), and the fakebot:// port it is
+    reached through (`url`). The plant is advanced lazily, to each servo pulse and to each
+    pose asked of it."""
+
+    def __init__(self, cfg: RunConfig, start: Pose, seed: int, clock: Callable[[], float],
+                 t0: float) -> None:
+        """`start`: where the robot is meant to be put down (m, m, rad);
+        `cfg.sim.placement_error` is added to it; `seed` seeds its slip noise."""
+        self._lock = threading.Lock()
+        x0, y0, th0 = start
+        dx, dy, dth = cfg.sim.placement_error
+        self.plant = BoeBot(cfg.sim.robot, seed, (x0 + dx, y0 + dy, th0 + dth),
+                            pulse_hold_s=SERVO_HOLD_S)
+        self.t0 = t0
+        self.bot = FakeBot(firmware=cfg.sim.firmware, faults=cfg.sim.faults, plant=self,
+                           start=t0, record=1000)
+        self.name = f"gpibot-bench-{os.getpid()}-{next(_names)}"
+        attach(self.name, self.bot, clock=clock)
+        self.url = f"fakebot://{self.name}"
+
+    def _advance_to(self, t: float) -> None:
+        dt = t - self.t0 - self.plant.t
+        if dt > 0:
+            self.plant.advance(dt)
+
+    def apply_pulses(self, left: int, right: int) -> None:
+        """The firmware's servo pulses (`PulseSink`), applied at the time it emitted them."""
+        with self._lock:
+            self._advance_to(self.bot.pulses[-1].t)
+            self.plant.apply_pulses(left, right)
+
+    def pose(self, t: float) -> Pose:
+        """The true pose (m, m, rad) at session time `t` (s); never moves the plant back."""
+        with self._lock:
+            self._advance_to(t)
+            x, y, th = self.plant.pose
+            return (float(x), float(y), float(th))
+
+    def close(self) -> None:
+        """Unregister the fake robot's port."""
+        detach(self.name)
+
+
 class SimBench:
-    """The simulated robot and what it is reached through, in real time (a
-    `gpibot.loop.bench.Bench`): the link opens the fake robot's port through pyserial, the
-    capture thread paces the synthetic camera. `url` is the port to open, `camera_url` the
-    sim:// source (the config's, with the bench's scene put first so the config's own query
-    keys override it)."""
+    """The simulated robots and what they are reached through, in real time (a
+    `gpibot.loop.bench.Bench`): each link opens its fake robot's port through pyserial, the
+    capture thread paces the synthetic camera. `url` is robot 1's port (`urls` every
+    robot's), `camera_url` the sim:// source (the config's, with the bench's scene put first
+    so the config's own query keys override it)."""
 
     label: ClassVar[str] = "simulated bench"
     error_basis: ClassVar[str] = "truth"
 
-    def __init__(self, cfg: RunConfig, trajectory: Trajectory, clock: Callable[[], float], *,
-                 start: Pose | None = None) -> None:
-        """`start`: where the robot is meant to be put down (m, m, rad; default the
-        trajectory's start pose); `cfg.sim.placement_error` is added to it."""
+    def __init__(self, cfg: RunConfig, trajectory: Trajectory | Sequence[Trajectory],
+                 clock: Callable[[], float], *, start: Pose | None = None) -> None:
+        """`trajectory`: the robot's reference, or one per robot of `cfg.robots` (each
+        robot is put down at its reference's start); `start`: where a single robot is
+        meant to be put down (m, m, rad; default the trajectory's start pose);
+        `cfg.sim.placement_error` is added to each."""
         self._cfg, self._clock = cfg, clock
-        self._lock = threading.Lock()
-        x0, y0, th0 = start or trajectory.start_pose()
-        dx, dy, dth = cfg.sim.placement_error
-        self.plant = BoeBot(cfg.sim.robot, cfg.sim.seed, (x0 + dx, y0 + dy, th0 + dth),
-                            pulse_hold_s=SERVO_HOLD_S)
+        references = [trajectory] if isinstance(trajectory, Trajectory) else list(trajectory)
+        starts = ([start or references[0].start_pose()] if len(references) == 1 else
+                  [r.start_pose() for r in references])
         self.t0 = clock()
-        self.bot = FakeBot(firmware=cfg.sim.firmware, faults=cfg.sim.faults, plant=self,
-                           start=self.t0, record=1000)
-        self.name = f"gpibot-bench-{os.getpid()}-{next(_names)}"
-        attach(self.name, self.bot, clock=clock)
-        self.url = f"fakebot://{self.name}"
+        self.robots = [SimRobot(cfg, pose, cfg.sim.seed + k, clock, self.t0)
+                       for k, pose in enumerate(starts)]
+        self.marker_ids = tuple(r.marker_id for r in cfg.robots)
+        self.hidden: set[int] = set()
+        """Robots (0-based) whose tag the camera does not see (a covered tag)."""
         # The webcam's faults first, so that the camera.source's own keys override them.
         _, _, scene = scene_url(cfg).partition("?")
         self.camera_url = (f"sim://?frame_delay_s={cfg.sim.frame_delay_s!r}"
                            f"&camera_buffers={cfg.sim.camera_buffers}"
                            f"&low_light_fps={cfg.sim.low_light_fps!r}&{scene}")
         self._remote: RemoteCamera | None = None
+
+    @property
+    def plant(self) -> BoeBot:
+        """Robot 1's true Boe-Bot."""
+        return self.robots[0].plant
+
+    @property
+    def bot(self) -> FakeBot:
+        """Robot 1's fake robot."""
+        return self.robots[0].bot
+
+    @property
+    def url(self) -> str:
+        """Robot 1's port."""
+        return self.robots[0].url
+
+    @property
+    def urls(self) -> tuple[str, ...]:
+        """Every robot's port, robot 1 first."""
+        return tuple(r.url for r in self.robots)
 
     def now(self) -> float:
         """The bench's clock (s): the session clock it was made with."""
@@ -110,22 +176,24 @@ class SimBench:
         """`realtime_priority`, as on a real bench (`gpibot.loop.priority.realtime`)."""
         return realtime(self._cfg.realtime_priority)
 
-    def open_link(self) -> RobotLink:
-        """`Link.open` on the fake robot's port, through pyserial and the byte protocol."""
-        return Link.open(self.url, self._cfg.link, clock=self._clock)
+    def open_link(self, robot: int = 0) -> RobotLink:
+        """`Link.open` on robot `robot`'s (0-based) fake robot's port, through pyserial and
+        the byte protocol."""
+        return Link.open(self.urls[robot], self._cfg.link, clock=self._clock)
 
     def frames(self, camera: BenchCamera) -> Frames:
         """The capture thread reading the simulated webcam (`CapturedFrames`), started."""
         return CapturedFrames(camera.source, self._clock, paced=camera.paced)
 
     def open_camera(self, cfg: RunConfig) -> SimSource:
-        """The synthetic camera filming this robot, stamped by the session clock; with
-        `sim.render_process`, its frames are rendered in a child process. The webcam's
-        faults (`camera`) are left out."""
+        """The synthetic camera filming the robots (each with its tag: `cfg.robots`' marker
+        ids), stamped by the session clock; with `sim.render_process`, its frames are
+        rendered in a child process. The webcam's faults (`camera`) are left out."""
         plain, _ = split_faults(self.camera_url)
+        poses = self.pose if len(self.robots) == 1 else self.poses
         source = SimSource.from_url(plain, width=cfg.camera.width,
                                     height=cfg.camera.height, fps=cfg.camera.fps,
-                                    clock=self._clock, poses=self.pose)
+                                    clock=self._clock, poses=poses)
         if cfg.sim.render_process:
             self._remote = RemoteCamera(source.camera)
             source.camera = self._remote
@@ -162,80 +230,96 @@ class SimBench:
             return FloorCalibration(source.camera.intrinsics, source.camera.pose)
         return rendered_floor_calibration(source.camera.config)
 
-    def _advance_to(self, t: float) -> None:
-        dt = t - self.t0 - self.plant.t
-        if dt > 0:
-            self.plant.advance(dt)
-
-    def apply_pulses(self, left: int, right: int) -> None:
-        """The firmware's servo pulses (`PulseSink`), applied at the time it emitted them."""
-        with self._lock:
-            self._advance_to(self.bot.pulses[-1].t)
-            self.plant.apply_pulses(left, right)
-
     def pose(self, t: float) -> Pose:
-        """The true pose (m, m, rad) at session time `t` (s); never moves the plant back."""
-        with self._lock:
-            self._advance_to(t)
-            x, y, th = self.plant.pose
-            return (float(x), float(y), float(th))
+        """Robot 1's true pose (m, m, rad) at session time `t` (s)."""
+        return self.robots[0].pose(t)
+
+    def poses(self, t: float) -> list[tuple[int, Pose]]:
+        """(marker id, true pose) of every robot in view at session time `t` (s), robot 1
+        first; a robot in `hidden` is left out (its plant still moves)."""
+        out = [(marker, robot.pose(t)) for marker, robot in zip(self.marker_ids, self.robots,
+                                                                 strict=True)]
+        return [p for k, p in enumerate(out) if k not in self.hidden]
 
     def close(self) -> None:
-        """Unregister the fake robot's port; stop the render process."""
-        detach(self.name)
+        """Unregister the fake robots' ports; stop the render process."""
+        for robot in self.robots:
+            robot.close()
         if self._remote is not None:
             self._remote.close()
             self._remote = None
 
 
 class SimTimeBench(SimBench):
-    """The simulated bench in simulated time (module docstring): the clock is the link's
-    (`SimLink.now`), and it moves only when the link is advanced, by waiting for acks or the
-    next frame. Renders in this process (`sim.render_process` does not apply)."""
+    """The simulated bench in simulated time (module docstring): the clock is the links'
+    (`SimLink.now`), and it moves only when a link is advanced, by waiting for acks or the
+    next frame; the robots' links move together (`SharedTimeLink`). Renders in this process
+    (`sim.render_process` does not apply)."""
 
     label: ClassVar[str] = "simulated bench, simulated time"
 
-    def __init__(self, cfg: RunConfig, trajectory: Trajectory, *,
+    def __init__(self, cfg: RunConfig, trajectory: Trajectory | Sequence[Trajectory], *,
                  start: Pose | None = None) -> None:
-        self._link: SimLink | None = None
+        self.links: list[SimLink] = []
+        """The open links, robot by robot in the order opened."""
         cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, render_process=False))
         super().__init__(cfg, trajectory, self.now, start=start)
 
     def now(self) -> float:
-        """Simulated time (s): the link's, 0 before the first link is opened."""
-        return 0.0 if self._link is None else self._link.now
+        """Simulated time (s): the links', 0 before the first link is opened."""
+        return max((link.now for link in self.links), default=0.0)
 
     def scheduling(self) -> AbstractContextManager[str]:
         """Normal priority: a real-time thread that never waits would take a core."""
         return nullcontext("normal (simulated time)")
 
-    def open_link(self) -> SimLink:
-        """A `SimLink` to the fake robot from now on (after a closed one: connect again)."""
-        self._link = SimLink(self.bot, self._cfg.link, start=self.now())
-        return self._link
+    def open_link(self, robot: int = 0) -> SimLink:
+        """A `SimLink` to robot `robot`'s (0-based) fake robot from now on, moving in step
+        with the other robots' links (after a closed one: connect again)."""
+        bot = self.robots[robot].bot
+        link = SharedTimeLink(bot, self._cfg.link, start=self.now(), peers=self.links)
+        self.links[:] = [peer for peer in self.links if peer.bot is not bot] + [link]
+        return link
 
     def _webcam_wait(self) -> Callable[[float], None]:
-        """The webcam waits by advancing the link (and so the robot) to simulated time t."""
+        """The webcam waits by advancing the links (and so the robots) to simulated time t."""
         def advance(t: float) -> None:
-            assert self._link is not None, "open_link() before reading frames"
-            self._link.advance(t)
+            assert self.links, "open_link() before reading frames"
+            self.links[-1].advance(t)
         return advance
 
     def frames(self, camera: BenchCamera) -> Frames:
-        """The simulated webcam's frames in simulated time (`SimTimeFrames`); needs the
-        link open."""
-        assert self._link is not None, "open_link() before frames()"
-        return SimTimeFrames(camera.source, self._link)
+        """The simulated webcam's frames in simulated time (`SimTimeFrames`); needs a link
+        open."""
+        assert self.links, "open_link() before frames()"
+        return SimTimeFrames(camera.source, self.now)
+
+
+class SharedTimeLink(SimLink):
+    """A `SimLink` among the links of one simulated bench (`peers`, this one included),
+    which share its time: advancing any of them (waiting for its acks, for a frame)
+    advances them all, so that every robot's fake robot, plant and link are at the bench's
+    one time. A closed link stays where it stopped."""
+
+    def __init__(self, bot: FakeBot, config: LinkConfig, *, start: float,
+                 peers: list[SimLink]) -> None:
+        super().__init__(bot, config, start=start)
+        self.peers = peers
+
+    def advance(self, t_end: float) -> None:
+        """Run every open link of the bench up to time `t_end` (s)."""
+        for link in self.peers if self in self.peers else [*self.peers, self]:
+            SimLink.advance(link, t_end)
 
 
 class SimTimeFrames:
     """Frames in simulated time (a `gpibot.loop.bench.Frames`): the simulated webcam read
-    in turn, its waits advancing `link` (`SimTimeBench.wait_until`), so each frame is
+    in turn, its waits advancing the links (`SimTimeBench._webcam_wait`), so each frame is
     stamped on arrival as in real time. The loop's own work takes no time, so none is
     skipped."""
 
-    def __init__(self, source: FrameSource, link: SimLink) -> None:
-        self.source, self.link = source, link
+    def __init__(self, source: FrameSource, clock: Callable[[], float]) -> None:
+        self.source, self.clock = source, clock
         self.closed = False
         self.error: BaseException | None = None
         self.missed = 0
@@ -247,7 +331,7 @@ class SimTimeFrames:
         if frame is None:
             self.closed = True
             return None
-        return Delivered(frame, self.link.now, 0)
+        return Delivered(frame, self.clock(), 0)
 
     def stop(self) -> None:
         """Nothing runs between takes."""
