@@ -97,22 +97,29 @@ class GroupConfig:
 
 
 def group_trajectories(config: GroupConfig, base: TrajectoryConfig, n: int,
-                       arena_m: Box) -> list[Trajectory]:
+                       arena_m: Box, own: Sequence[TrajectoryConfig | None] = ()
+                       ) -> list[Trajectory]:
     """N references, robot 1 first, as `config.kind` says (kind ``none``: N times the base).
 
-    Raises `GpibotError` naming the key when the group cannot be laid out in the arena
-    (a line cannot be phase-shifted, a formation or swap circle too large for the arena).
+    `own[k]`, where given and not None, is robot k + 1's own reference (`robots[k].trajectory`)
+    in place of its group reference. Raises `GpibotError` naming the key when the group cannot
+    be laid out in the arena (a line cannot be phase-shifted, a formation or swap circle too
+    large for the arena).
     """
     if n < 1:
         raise GpibotError(f"group: needs at least one robot, got {n}")
+    if len(own) > n:
+        raise GpibotError(f"group: {len(own)} robots' own references for {n} robots")
     if config.kind == "none":
-        return [base.build() for _ in range(n)]
-    if config.kind == "swap":
-        return _swap(config, n, arena_m)
-    curve = base.build()
-    if config.kind == "phase":
-        return _phase(config, curve, n, arena_m)
-    return _formation(config, curve, n, arena_m)
+        refs = [base.build() for _ in range(n)]
+    elif config.kind == "swap":
+        refs = _swap(config, n, arena_m)
+    elif config.kind == "phase":
+        refs = _phase(config, base.build(), n, arena_m)
+    else:
+        refs = _formation(config, base.build(), n, arena_m)
+    return [r if mine is None else mine.build()
+            for r, mine in zip(refs, [*own, *[None] * (n - len(own))], strict=True)]
 
 
 def check_references(config: GroupConfig, trajectories: Sequence[Trajectory],

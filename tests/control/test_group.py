@@ -147,6 +147,15 @@ def test_none_gives_every_robot_the_base_reference() -> None:
                                                .start_pose()] * 3
 
 
+def test_a_robots_own_reference_replaces_its_group_reference() -> None:
+    line = TrajectoryConfig(kind="line")
+    refs = group_trajectories(GroupConfig(kind="swap"), TrajectoryConfig(), 3, ARENA,
+                              own=[None, line])
+    group = group_trajectories(GroupConfig(kind="swap"), TrajectoryConfig(), 3, ARENA)
+    assert [r.start_pose() for r in refs] == [group[0].start_pose(), line.build().start_pose(),
+                                              group[2].start_pose()]
+
+
 def test_check_separation_names_the_closest_pair() -> None:
     starts = [(0.2, 0.2), (1.0, 1.0), (0.5, 0.5), (0.62, 0.5)]
     who = ["robot 1 (marker 1)", "robot 2 (marker 5)", "robot 3 (marker 7)",
