@@ -30,8 +30,8 @@ def _serve(conn: Connection, config: RenderConfig) -> None:
             return
         if request is None:
             return
-        pose, t, frame_index, path = request
-        conn.send(camera.render(pose, t, frame_index=frame_index, path=path))
+        pose, t, frame_index, path, robots = request
+        conn.send(camera.render(pose, t, frame_index=frame_index, path=path, **robots))
 
 
 class RemoteCamera:
@@ -56,11 +56,13 @@ class RemoteCamera:
         return self._conn.recv()
 
     def render(self, pose: Pose, t: float = 0.0, *, frame_index: int = 0,
-               others: Sequence[Pose] = (), path: Sequence[Pose] = ()) -> Rendered:
-        """As `SyntheticCamera.render` (`others` is not supported remotely)."""
-        if others:
-            raise ValueError("RemoteCamera.render: other robots are not supported")
-        self._conn.send((pose, t, frame_index, list(path)))
+               others: Sequence[Pose] = (), path: Sequence[Pose] = (),
+               marker_id: int | None = None, other_ids: Sequence[int] = (),
+               other_paths: Sequence[Sequence[Pose]] = ()) -> Rendered:
+        """As `SyntheticCamera.render`."""
+        robots = {"others": list(others), "marker_id": marker_id, "other_ids": list(other_ids),
+                  "other_paths": [list(q) for q in other_paths]}
+        self._conn.send((pose, t, frame_index, list(path), robots))
         result = self._expect("frame")
         assert isinstance(result, Rendered)
         return result

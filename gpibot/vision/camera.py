@@ -34,9 +34,10 @@ import sys
 import time
 import urllib.parse
 from abc import ABC, abstractmethod
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import cast
 
 import cv2
 import numpy as np
@@ -64,8 +65,9 @@ _log = logging.getLogger(__name__)
 
 """A source of time in seconds."""
 
-PoseProvider = Callable[[float], Pose]
-"""Where the simulated robot is at time t (s): (x m, y m, theta rad) on the floor."""
+PoseProvider = Callable[[float], Pose | Sequence[tuple[int, Pose]]]
+"""Where the simulated robot is at time t (s): (x m, y m, theta rad) on the floor; or, for
+several robots, each one's (marker id, pose), in a fixed order."""
 
 DRIVER_STAMP_BOUND_S = 0.5
 """A V4L2 buffer stamp is used when it is at most this much before the host clock (s)."""
@@ -86,9 +88,11 @@ class Frame:
 
     `image` is (H, W, 3) uint8 BGR (or (H, W) grey from a mono camera), `t` the capture time
     (s), `index` the sequence number (gaps are dropped frames), `truth` the true robot pose
-    (x m, y m, theta rad) for simulated frames, else None. `t_exposure` is the true middle
-    of the exposure (s) of a simulated webcam's frame, which is stamped on arrival as a real
-    one is: for scoring against the truth only, never for the loop.
+    (x m, y m, theta rad) for simulated frames, else None; `truths` every simulated robot's
+    true pose, in the pose provider's order (`truth` is the first; empty for real frames).
+    `t_exposure` is the true middle of the exposure (s) of a simulated webcam's frame,
+    which is stamped on arrival as a real one is: for scoring against the truth only, never
+    for the loop.
     """
 
     image: np.ndarray
@@ -96,6 +100,7 @@ class Frame:
     index: int
     truth: Pose | None = None
     t_exposure: float | None = None
+    truths: tuple[Pose, ...] = ()
 
 
 @dataclass
@@ -573,6 +578,10 @@ def circle_poses(radius_m: float = 0.3, speed_m_s: float = 0.12) -> PoseProvider
     return pose
 
 
+def _as_pose(pose: Pose) -> Pose:
+    return (float(pose[0]), float(pose[1]), float(pose[2]))
+
+
 def _nowhere(t: float) -> Pose:
     return OUT_OF_VIEW
 
@@ -584,6 +593,10 @@ class SimSource(FrameSource):
     carries that pose as `Frame.truth`; with ``exposure_s`` > 0 the robot is also blurred
     along ``poses`` over an exposure centred on t. `drop` is the probability that a frame is
     lost (its sequence number is skipped), drawn from a generator seeded by the scene's seed.
+
+    A provider that returns (marker id, pose) pairs films several robots, each carrying its
+    own fiducial id: `Frame.truths` holds their poses in that order and `Frame.truth` the
+    first. The provider must return the same number of robots at every time.
     """
 
     def __init__(self, config: RenderConfig | None = None, *, poses: PoseProvider | None = None,
@@ -661,10 +674,29 @@ class SimSource(FrameSource):
         if t is None:
             t = self._index / self.fps
         cfg = self.camera.config
-        path: list[Pose] = []
+        ids, poses = self._robots(t)
+        paths: list[list[Pose]] = [[] for _ in poses]
         if cfg.exposure_s > 0:
             # The frame's time stamp is the middle of its exposure.
             offsets = np.linspace(-0.5, 0.5, cfg.exposure_samples) * cfg.exposure_s
-            path = [self._poses(t + dt) for dt in offsets]
-        shot = self.camera.render(self._poses(t), t, frame_index=self._index, path=path)
-        return Frame(shot.image, t, self._index, shot.pose)
+            during = [self._robots(t + dt)[1] for dt in offsets]
+            paths = [[step[k] for step in during] for k in range(len(poses))]
+        if ids is None:  # one robot with the configured marker: the single-robot call
+            shot = self.camera.render(poses[0], t, frame_index=self._index, path=paths[0])
+        else:
+            shot = self.camera.render(poses[0], t, frame_index=self._index, path=paths[0],
+                                      marker_id=ids[0], others=poses[1:], other_ids=ids[1:],
+                                      other_paths=paths[1:] if paths[0] else ())
+        truths = (shot.pose, *(_as_pose(p) for p in poses[1:]))
+        return Frame(shot.image, t, self._index, shot.pose, truths=truths)
+
+    def _robots(self, t: float) -> tuple[tuple[int, ...] | None, list[Pose]]:
+        """The marker ids (None: one robot carrying the configured marker) and the poses of
+        the robots at time `t` (s)."""
+        got = self._poses(t)
+        if len(got) == 3 and all(isinstance(v, numbers.Real) for v in got):
+            return None, [cast(Pose, got)]
+        pairs = cast(Sequence[tuple[int, Pose]], got)
+        if not pairs:
+            raise CameraError(f"{self.url}: the pose provider gave no robot at t = {t:g} s")
+        return tuple(int(i) for i, _ in pairs), [p for _, p in pairs]

@@ -25,7 +25,14 @@ from gpibot.errors import GpibotError
 from gpibot.vision.calibration import FloorCalibration, load_floor
 from gpibot.vision.camera import Frame
 from gpibot.vision.geometry import plane_to_pixels
-from gpibot.vision.tracker import Detection, FrameError, Motion, Tracker, TrackerConfig
+from gpibot.vision.tracker import (
+    Detection,
+    FrameError,
+    Missing,
+    Motion,
+    Tracker,
+    TrackerConfig,
+)
 
 _AHEAD_M = 0.01
 """How far ahead of the marker (m) its heading and scale in the image are taken."""
@@ -74,10 +81,13 @@ class VisionMeasurer:
 
     It remembers where it last saw the marker and searches there first (the tracker's region
     of interest); a caller with a better prediction (an observer) passes it to `measure`.
+    `marker_id` is the fiducial id this robot carries (None: the tracker's configured
+    `marker.marker_id`), so that robots with different ids can share one `Tracker`.
     """
 
     def __init__(self, floor: FloorCalibration,
-                 tracker: Tracker | TrackerConfig | None = None) -> None:
+                 tracker: Tracker | TrackerConfig | None = None, *,
+                 marker_id: int | None = None) -> None:
         self.floor = floor
         self.tracker = (tracker if isinstance(tracker, Tracker)
                         else Tracker(tracker, camera=floor.camera))
@@ -85,6 +95,7 @@ class VisionMeasurer:
         if marker.kind == "disc" and any(marker.offset_m):
             raise ConfigError("marker.offset_m: a disc gives no heading, so it must sit on the "
                               "axle midpoint (offset [0, 0]); use a fiducial for an offset mark")
+        self.marker_id = marker.marker_id if marker_id is None else marker_id
         self._last_px: tuple[float, float] | None = None
         self._last_theta: float | None = None
         self._last_size_px = 0.0
@@ -134,6 +145,13 @@ class VisionMeasurer:
 
         Raises `FrameError` for a frame that is not the calibrated size.
         """
+        self.check_size(frame)
+        hint, half, motion = self.window(predict_xy, predict_theta, predict_speed_mps)
+        found = self.tracker.track(frame.image, hint, half, motion, marker_id=self.marker_id)
+        return self.accept(frame, found)
+
+    def check_size(self, frame: Frame) -> None:
+        """Raise `FrameError` if `frame` is not the size the floor calibration is for."""
         image = frame.image
         if image is not None and image.size:
             w, h = self.floor.camera.size
@@ -141,6 +159,13 @@ class VisionMeasurer:
                 raise FrameError(f"frame {frame.index} is {image.shape[1]}x{image.shape[0]}, "
                                  f"but the calibration is for {w}x{h}; recalibrate or set the "
                                  f"camera to {w}x{h}")
+
+    def window(self, predict_xy: tuple[float, float] | None = None,
+               predict_theta: float | None = None, predict_speed_mps: float | None = None
+               ) -> tuple[tuple[float, float] | None, int, Motion | None]:
+        """Where to search next, as `measure` does: the window's centre (px; the prediction,
+        else the last position found, else None: the whole frame), its half side (px) and
+        the expected `Motion` (None without a prediction)."""
         hint, motion = self._last_px, None
         if predict_xy is not None:
             hint, heading, px_per_m = self._predict(predict_xy, predict_theta)
@@ -149,7 +174,11 @@ class VisionMeasurer:
             motion = Motion(heading_px=heading if known else None, smear_px=smear)
         # The window must hold the marker whatever the resolution: at least twice its size.
         half = max(self.tracker.config.roi_half_px, round(2 * self._last_size_px))
-        found = self.tracker.track(image, hint, half, motion)
+        return hint, half, motion
+
+    def accept(self, frame: Frame, found: Detection | Missing) -> Measurement:
+        """The `Measurement` of what the tracker `found` in `frame`, remembered for the next
+        window."""
         if not isinstance(found, Detection):
             self._last_px = None
             return Measurement(frame.t, frame.index, None, None, None, None, found.reason,

@@ -191,11 +191,14 @@ def unicycle_path(pose: Pose, speed_mps: float, turn_radps: float,
 @dataclass(frozen=True)
 class Rendered:
     """One synthetic image, (H, W, 3) uint8 BGR, with the truth behind it: the robot's pose
-    (x m, y m, theta rad) and the exact pixel position of the marker centre (px)."""
+    (x m, y m, theta rad) and the exact pixel position of the marker centre (px).
+    `markers_px` holds the marker centre of every robot drawn (px): the robot first, then
+    the `others` in their order."""
 
     image: np.ndarray
     pose: Pose
     marker_px: tuple[float, float]
+    markers_px: tuple[tuple[float, float], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -216,7 +219,9 @@ class Renderer(Protocol):
     pose: Pose3D
 
     def render(self, pose: Pose, t: float = 0.0, *, frame_index: int = 0,
-               others: Sequence[Pose] = (), path: Sequence[Pose] = ()) -> Rendered:
+               others: Sequence[Pose] = (), path: Sequence[Pose] = (),
+               marker_id: int | None = None, other_ids: Sequence[int] = (),
+               other_paths: Sequence[Sequence[Pose]] = ()) -> Rendered:
         """As `SyntheticCamera.render`."""
         ...
 
@@ -248,23 +253,41 @@ class SyntheticCamera:
         self._rays: dict[tuple[int, int], np.ndarray] = {}
 
     def render(self, pose: Pose, t: float = 0.0, *, frame_index: int = 0,
-               others: Sequence[Pose] = (), path: Sequence[Pose] = ()) -> Rendered:
+               others: Sequence[Pose] = (), path: Sequence[Pose] = (),
+               marker_id: int | None = None, other_ids: Sequence[int] = (),
+               other_paths: Sequence[Sequence[Pose]] = ()) -> Rendered:
         """Render the robot at `pose` (x m, y m, theta rad) at time `t` (s), plus robots at
-        `others` (to make ambiguous frames). `frame_index` seeds this frame's noise and
-        flicker, so a frame is the same whichever order frames are rendered in.
+        `others` (several robots, or ambiguous frames). `frame_index` seeds this frame's
+        noise and flicker, so a frame is the same whichever order frames are rendered in.
+
+        `marker_id` is the fiducial id the robot carries (None: the configured
+        `marker.marker_id`), `other_ids` those of the `others` in their order (empty: all
+        carry the robot's id, which makes copies of one marker).
 
         `path`, if given, is where the robot was during the exposure (evenly spaced poses):
         the image is their average, i.e. motion blur; `pose` stays the truth (the pose at
-        `t`, normally mid-exposure).
+        `t`, normally mid-exposure). `other_paths`, if given, are the others' paths (one
+        each, as long as `path`); without them the others stand still during the exposure.
         """
         cfg = self.config
+        own = cfg.marker.marker_id if marker_id is None else marker_id
+        ids = tuple(other_ids) if other_ids else (own,) * len(others)
+        if len(ids) != len(others):
+            raise GpibotError(f"render: {len(others)} other robots but {len(ids)} marker ids")
+        if other_paths and (len(other_paths) != len(others)
+                            or any(len(q) != len(path) for q in other_paths)):
+            raise GpibotError("render: other_paths needs one path per other robot, each as "
+                              "long as path")
+        robots = list(zip((own, *ids), (pose, *others), strict=True))
         if path:
             img = np.zeros_like(self._floor)
-            for p in path:
-                img += self._scene_at(p, others)
+            still = [tuple(others)] * len(path)
+            others_then = zip(*other_paths, strict=True) if other_paths else still
+            for p, q in zip(path, others_then, strict=True):
+                img += self._scene_at(list(zip((own, *ids), (p, *q), strict=True)))
             img /= len(path)
         else:
-            img = self._scene_at(pose, others)
+            img = self._scene_at(robots)
         if cfg.held_board.cols > 0 and cfg.held_board.rows > 0:
             self._paint_held_board(img, frame_index)
         rng = np.random.default_rng([cfg.seed, frame_index])
@@ -277,15 +300,17 @@ class SyntheticCamera:
         if cfg.noise_sigma > 0:
             img += np.float32(cfg.noise_sigma) * rng.standard_normal(img.shape, np.float32)
         out = np.clip(np.rint(img), 0, 255).astype(np.uint8)
-        centre = self._marker_centre(pose)
-        px = plane_to_pixels(centre[None], self.intrinsics, self.pose, cfg.marker.height_m)[0]
-        return Rendered(out, (float(pose[0]), float(pose[1]), float(pose[2])),
-                        (float(px[0]), float(px[1])))
+        centres = np.array([self._marker_centre(p) for _, p in robots])
+        px = plane_to_pixels(centres, self.intrinsics, self.pose, cfg.marker.height_m)
+        markers = tuple((float(u), float(v)) for u, v in px)
+        return Rendered(out, (float(pose[0]), float(pose[1]), float(pose[2])), markers[0],
+                        markers)
 
-    def _scene_at(self, pose: Pose, others: Sequence[Pose]) -> np.ndarray:
+    def _scene_at(self, robots: Sequence[tuple[int, Pose]]) -> np.ndarray:
+        """The floor with the robots (marker id, pose) painted on it, (H, W, 3) float32."""
         img = self._floor.copy()
-        for p in (pose, *others):
-            self._paint_robot(img, p)
+        for marker_id, p in robots:
+            self._paint_robot(img, p, marker_id)
         return img
 
     def marker_corners_px(self, pose: Pose) -> np.ndarray:
@@ -372,9 +397,11 @@ class SyntheticCamera:
     def _marker_centre(self, pose: Pose) -> np.ndarray:
         return self._robot_to_floor(pose, np.asarray(self.config.marker.offset_m)[None])[0]
 
-    def _robot_colour(self, local: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _robot_colour(self, local: np.ndarray, marker_id: int
+                      ) -> tuple[np.ndarray, np.ndarray]:
         """Colour (N, 3) and membership (N,) of robot-frame points `local` (N, 2) on the top
-        plane: the plate, the white card and the marker; membership False means floor."""
+        plane: the plate, the white card and the marker `marker_id` (-1 draws id 0);
+        membership False means floor."""
         cfg, m = self.config, self.config.marker
         a, b = local[:, 0], local[:, 1]
         bx, by = cfg.body_size_m
@@ -388,7 +415,7 @@ class SyntheticCamera:
         if m.kind == "disc":
             col[ma * ma + mb * mb <= (m.size_m / 2) ** 2] = disc_bgr(m.disc_hsv)
         else:
-            _paint_cells(col, ma, mb, m.size_m, marker_cells(m.dictionary, max(m.marker_id, 0)))
+            _paint_cells(col, ma, mb, m.size_m, marker_cells(m.dictionary, max(marker_id, 0)))
         return col, on_body | on_card
 
     # -- ray casting -------------------------------------------------------------------------
@@ -413,7 +440,7 @@ class SyntheticCamera:
             out[y0:y0 + h] = col.mean(axis=(1, 3))
         return out
 
-    def _paint_robot(self, img: np.ndarray, pose: Pose) -> None:
+    def _paint_robot(self, img: np.ndarray, pose: Pose, marker_id: int) -> None:
         cfg = self.config
         m = cfg.marker
         reach = np.hypot(*cfg.body_size_m) / 2 + np.hypot(*cfg.body_offset_m)
@@ -441,7 +468,7 @@ class SyntheticCamera:
         c, sn = math.cos(pose[2]), math.sin(pose[2])
         dx, dy = top[:, 0] - pose[0], top[:, 1] - pose[1]
         local = np.column_stack([c * dx + sn * dy, -sn * dx + c * dy])
-        col, on_robot = self._robot_colour(local)
+        col, on_robot = self._robot_colour(local, marker_id)
         # Pixels the robot does not touch keep the cached floor; only the robot's own pixels
         # and the mixed ones along its outline are recomputed.
         touched = on_robot.reshape(h, s, w, s).any(axis=(1, 3))

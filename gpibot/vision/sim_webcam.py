@@ -27,7 +27,7 @@ import time
 import urllib.parse
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from typing import Any
 
 import numpy as np
@@ -164,7 +164,7 @@ class SimWebcam(FrameSource):
     def _stamped(self, f: Frame) -> Frame:
         t = self._clock()
         self._ages.append(t - f.t)
-        return Frame(f.image, t, 0, f.truth, t_exposure=f.t)
+        return replace(f, t=t, index=0, t_exposure=f.t)
 
     def _catch_up(self, t: float) -> None:
         """Put in the queue every frame that has arrived by session time `t` (s), losing

@@ -30,6 +30,7 @@ for this tracker (wrong dtype, a greyscale frame for the colour-based disc track
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import cv2
@@ -210,28 +211,66 @@ class Tracker:
             self._refinement = auto if f.corner_refinement == "auto" else f.corner_refinement
 
     def track(self, image: np.ndarray | None, predicted_px: tuple[float, float] | None = None,
-              half_px: int | None = None, motion: Motion | None = None) -> Detection | Missing:
+              half_px: int | None = None, motion: Motion | None = None, *,
+              marker_id: int | None = None) -> Detection | Missing:
         """Find the marker in `image` ((H, W, 3) uint8 BGR, or (H, W) grey for fiducials).
 
         With `predicted_px` (u, v) and a non-zero `roi_half_px`, search that window first (of
         half side `half_px` if given, else `roi_half_px`) and the whole frame only if it yields
         nothing; an ambiguous window is not retried. `motion`, if given, is the predicted
-        heading and smear (`Motion`).
+        heading and smear (`Motion`). `marker_id` is the fiducial id to look for (None: the
+        configured `marker.marker_id`); one tracker serves robots with different ids.
         """
-        image = self._check(image)
-        if image is None:
+        checked = self._check(image)
+        if checked is None:
             return Missing("empty frame")
+        found = self._window(checked, predicted_px, half_px, motion, marker_id)
+        if found is not None and (isinstance(found, Detection) or found.ambiguous):
+            return found
+        return self._find(checked, (0, 0), "frame", motion, marker_id)
+
+    def track_window(self, image: np.ndarray | None, predicted_px: tuple[float, float] | None,
+                     half_px: int | None = None, motion: Motion | None = None, *,
+                     marker_id: int | None = None) -> Detection | Missing | None:
+        """The window search of `track` alone: the marker `marker_id` (None: the configured
+        one) in the window around `predicted_px` (px), or None where there is no window (no
+        prediction, `roi_half_px` 0, a window off the image); the whole frame is never read."""
+        checked = self._check(image)
+        if checked is None:
+            return Missing("empty frame")
+        return self._window(checked, predicted_px, half_px, motion, marker_id)
+
+    def track_frame(self, image: np.ndarray | None, marker_ids: Sequence[int],
+                    motions: Sequence[Motion | None] = ()) -> list[Detection | Missing]:
+        """One whole-frame pass for several fiducials: a `Detection` or `Missing` per id of
+        `marker_ids`, in order, each found as `track` finds one (a detection is only ever
+        returned for the id it carries). `motions`, if given, holds one `Motion` (or None)
+        per id."""
+        if self.config.marker.kind != "aruco":
+            raise GpibotError("track_frame needs a fiducial marker (kind: aruco): a disc "
+                              "carries no id")
+        checked = self._check(image)
+        if checked is None:
+            return [Missing("empty frame") for _ in marker_ids]
+        moving = [m or Motion() for m in motions] if motions else [Motion()] * len(marker_ids)
+        if len(moving) != len(marker_ids):
+            raise GpibotError(f"track_frame: {len(marker_ids)} marker ids but "
+                              f"{len(moving)} motions")
+        return self._find_fiducials(checked, (0, 0), "frame", list(marker_ids), moving)
+
+    def _window(self, image: np.ndarray, predicted_px: tuple[float, float] | None,
+                half_px: int | None, motion: Motion | None,
+                marker_id: int | None) -> Detection | Missing | None:
         half = self.config.roi_half_px and (half_px or self.config.roi_half_px)
-        if predicted_px is not None and half > 0 and all(map(math.isfinite, predicted_px)):
-            h, w = image.shape[:2]
-            u, v = round(predicted_px[0]), round(predicted_px[1])
-            x0, y0 = max(u - half, 0), max(v - half, 0)
-            x1, y1 = min(u + half + 1, w), min(v + half + 1, h)
-            if x1 - x0 > 8 and y1 - y0 > 8:
-                found = self._find(image[y0:y1, x0:x1], (x0, y0), "roi", motion)
-                if isinstance(found, Detection) or found.ambiguous:
-                    return found
-        return self._find(image, (0, 0), "frame", motion)
+        if predicted_px is None or half <= 0 or not all(map(math.isfinite, predicted_px)):
+            return None
+        h, w = image.shape[:2]
+        u, v = round(predicted_px[0]), round(predicted_px[1])
+        x0, y0 = max(u - half, 0), max(v - half, 0)
+        x1, y1 = min(u + half + 1, w), min(v + half + 1, h)
+        if x1 - x0 <= 8 or y1 - y0 <= 8:
+            return None
+        return self._find(image[y0:y1, x0:x1], (x0, y0), "roi", motion, marker_id)
 
     def _check(self, image: np.ndarray | None) -> np.ndarray | None:
         if image is None or image.size == 0:
@@ -250,10 +289,11 @@ class Tracker:
         return image
 
     def _find(self, image: np.ndarray, origin: tuple[int, int], searched: str,
-              motion: Motion | None) -> Detection | Missing:
+              motion: Motion | None, marker_id: int | None) -> Detection | Missing:
         if self.config.marker.kind == "disc":
             return self._find_disc(image, origin, searched)
-        return self._find_fiducial(image, origin, searched, motion or Motion())
+        want = self.config.marker.marker_id if marker_id is None else marker_id
+        return self._find_fiducials(image, origin, searched, [want], [motion or Motion()])[0]
 
     # -- fiducials ---------------------------------------------------------------------------
 
@@ -294,13 +334,14 @@ class Tracker:
         return det
 
     def _read_quads(self, grey: np.ndarray, quads: list[np.ndarray],
-                    found: list[tuple[np.ndarray, int]], until: int | None = None) -> None:
+                    found: list[tuple[np.ndarray, int]],
+                    until: Sequence[int] | None = None) -> None:
         """AprilTag 3 on a crop around each quad (4, 2) px of `grey`, appending to `found`
         the tags (corners in `grey`'s pixels, id) not already there; with `until`, only
-        until a tag of that id (-1: any) is found."""
+        until a tag of each of those ids (-1: any) is found."""
         h, w = grey.shape
         for q in quads:
-            if until is not None and any(until in (-1, i) for _, i in found):
+            if until is not None and _all_found(found, until):
                 return
             if any(cv2.pointPolygonTest(c.astype(np.float32), q.mean(axis=0), False) >= 0
                    for c, _ in found):
@@ -323,24 +364,25 @@ class Tracker:
         return refine_corners(grey, corners, self.config.marker.dictionary, marker_id,
                               smear_px=smear_px)
 
-    def _detect_apriltag3(self, grey: np.ndarray, whole: bool
+    def _detect_apriltag3(self, grey: np.ndarray, whole: bool, wanted: Sequence[int]
                           ) -> tuple[list[np.ndarray], list[int]]:
         """Every tag of the family in `grey` (a frame if `whole`, else a search window):
         quads from one OpenCV pass, each read by AprilTag 3. If that reads nothing, a window
-        is read whole by AprilTag 3, a frame is proposed quads by OpenCV's full detector."""
+        is read whole by AprilTag 3, a frame is proposed quads by OpenCV's full detector.
+        `wanted` are the ids followed (-1: any)."""
         found: list[tuple[np.ndarray, int]] = []
         for one_pass in (True, False):
             corners, _, rejected = self._detector(max(grey.shape), one_pass).detectMarkers(grey)
             self._read_quads(grey, [c.reshape(4, 2).astype(np.float64) for c in corners], found)
             # The quads OpenCV could not read cost the most (a frame has a few, mostly
-            # clutter); they are read only until the followed marker is found (so a second
-            # copy of it that OpenCV cannot read either goes unnoticed: the frame is not
+            # clutter); they are read only until the followed markers are found (so a second
+            # copy of one that OpenCV cannot read either goes unnoticed: the frame is not
             # called ambiguous), in a window nearest its centre, the prediction, first.
             quads = [c.reshape(4, 2).astype(np.float64) for c in rejected]
             if not whole:
                 middle = np.array(grey.shape[::-1]) / 2
                 quads.sort(key=lambda q: float(np.abs(q.mean(axis=0) - middle).sum()))
-            self._read_quads(grey, quads, found, until=self.config.marker.marker_id)
+            self._read_quads(grey, quads, found, until=wanted)
             if found:
                 break
             if not whole:
@@ -372,6 +414,14 @@ class Tracker:
             return ([self._refined(grey, t.corners_px, t.tag_id, smear_px) + origin
                      for t in tags],
                     [t.tag_id for t in tags])
+        return self._detect_opencv(grey, origin, [self.config.marker.marker_id],
+                                   {-1: smear_px})
+
+    def _detect_opencv(self, grey: np.ndarray, origin: tuple[int, int], wanted: Sequence[int],
+                       smear_px: dict[int, float]) -> tuple[list[np.ndarray], list[int]]:
+        """`detect_all` with OpenCV's decoder, on `grey` (a crop at `origin`): the `wanted`
+        ids are also recognised by their whole pattern in quads OpenCV could not read;
+        `smear_px` is each id's smear (key -1: every other id's)."""
         shift = np.asarray(origin, dtype=np.float64)
         corners, ids, rejected = self._detector(max(grey.shape)).detectMarkers(grey)
         found = [] if ids is None else [int(i) for i in ids.ravel()]
@@ -381,8 +431,9 @@ class Tracker:
             quads = [q - _APRILTAG_PIXEL_SHIFT for q in quads]
         # OpenCV's bit reader loses small, blurred markers whose quads it found; a known
         # marker is recognised in those by its whole pattern instead.
-        want = self.config.marker.marker_id
-        if want >= 0 and want not in found:
+        for want in wanted:
+            if want < 0 or want in found:
+                continue
             for r in rejected:
                 score, q = match_score(grey, r.reshape(4, 2).astype(np.float64),
                                        self.config.marker.dictionary, want)
@@ -393,42 +444,27 @@ class Tracker:
             cells = self._dictionary.markerSize + 2
             quads = [_refine_edges(grey, q, cells, self.camera, shift) for q in quads]
         elif method == "template":
-            quads = [self._refined(grey, q, i, smear_px)
+            quads = [self._refined(grey, q, i, smear_px.get(i, smear_px.get(-1, 0.0)))
                      for q, i in zip(quads, found, strict=True)]
         return [q + shift for q in quads], found
 
-    def _find_fiducial(self, image: np.ndarray, origin: tuple[int, int], searched: str,
-                       motion: Motion) -> Detection | Missing:
+    def _find_fiducials(self, image: np.ndarray, origin: tuple[int, int], searched: str,
+                        wanted: list[int], motions: list[Motion]) -> list[Detection | Missing]:
+        """The marker of each id in `wanted` (-1: any) in `image` (a crop at `origin`, or the
+        frame), each told apart from copies of itself by its `motions` entry."""
+        grey = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+        smear = {w: m.smear_px for w, m in zip(wanted, motions, strict=True)}
         if self._apriltag is None:
-            corners, ids = self.detect_all(image, origin, motion.smear_px)
+            corners, ids = self._detect_opencv(grey, origin, wanted, smear)
         else:
-            grey = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
-            corners, ids = self._detect_apriltag3(grey, searched == "frame")
-            want = self.config.marker.marker_id
-            # Only the followed marker is worth the refinement's time.
-            corners = [(self._refined(grey, c, i, motion.smear_px) if want in (-1, i) else c)
+            corners, ids = self._detect_apriltag3(grey, searched == "frame", wanted)
+            # Only the followed markers are worth the refinement's time.
+            corners = [(self._refined(grey, c, i, smear[i]) if i in smear
+                        else self._refined(grey, c, i, smear[-1]) if -1 in smear else c)
                        + origin
                        for c, i in zip(corners, ids, strict=True)]
-        want = self.config.marker.marker_id
-        hits = [(c, i) for c, i in zip(corners, ids, strict=True) if want < 0 or i == want]
-        if not hits:
-            seen = f" (saw ids {', '.join(map(str, sorted(ids)))})" if ids else ""
-            label = "a marker" if want < 0 else f"marker id {want}"
-            return Missing(f"no {label} in the {searched}{seen}", searched)
-        if len(hits) > 1 and motion.heading_px is not None:
-            # The prediction tells copies apart; it never rejects a lone marker, which a
-            # wrong prediction (a robot picked up and turned) would then lose for good.
-            hits = [h for h in hits if abs(_wrap(marker_heading(h[0]) - motion.heading_px))
-                    <= motion.heading_tol_rad] or hits
-        if len(hits) > 1:
-            label = "markers" if want < 0 else f"markers with id {want}"
-            return Missing(f"ambiguous: {len(hits)} {label} in the {searched}", searched, True)
-        c, marker_id = hits[0]
-        centre = _diagonal_crossing(c)
-        return Detection(
-            centre_px=(float(centre[0]), float(centre[1])), corners_px=c,
-            heading_px=marker_heading(c), marker_id=marker_id,
-            area_px=float(abs(cv2.contourArea(c.astype(np.float32)))), searched=searched)
+        return [_pick(corners, ids, want, searched, motion)
+                for want, motion in zip(wanted, motions, strict=True)]
 
     # -- discs -------------------------------------------------------------------------------
 
@@ -461,6 +497,37 @@ class Tracker:
         u, v = centre[0] + origin[0], centre[1] + origin[1]
         return Detection(centre_px=(float(u), float(v)), corners_px=None, heading_px=None,
                          marker_id=None, area_px=area, searched=searched)
+
+
+def _pick(corners: list[np.ndarray], ids: list[int], want: int, searched: str,
+          motion: Motion) -> Detection | Missing:
+    """The one marker of id `want` (-1: any) among `corners` (each (4, 2) px) and `ids`, or
+    why there is none: a marker is only ever taken for the id it carries."""
+    hits = [(c, i) for c, i in zip(corners, ids, strict=True) if want < 0 or i == want]
+    if not hits:
+        seen = f" (saw ids {', '.join(map(str, sorted(ids)))})" if ids else ""
+        label = "a marker" if want < 0 else f"marker id {want}"
+        return Missing(f"no {label} in the {searched}{seen}", searched)
+    if len(hits) > 1 and motion.heading_px is not None:
+        # The prediction tells copies apart; it never rejects a lone marker, which a
+        # wrong prediction (a robot picked up and turned) would then lose for good.
+        hits = [h for h in hits if abs(_wrap(marker_heading(h[0]) - motion.heading_px))
+                <= motion.heading_tol_rad] or hits
+    if len(hits) > 1:
+        label = "markers" if want < 0 else f"markers with id {want}"
+        return Missing(f"ambiguous: {len(hits)} {label} in the {searched}", searched, True)
+    c, marker_id = hits[0]
+    centre = _diagonal_crossing(c)
+    return Detection(
+        centre_px=(float(centre[0]), float(centre[1])), corners_px=c,
+        heading_px=marker_heading(c), marker_id=marker_id,
+        area_px=float(abs(cv2.contourArea(c.astype(np.float32)))), searched=searched)
+
+
+def _all_found(found: list[tuple[np.ndarray, int]], wanted: Sequence[int]) -> bool:
+    """Whether `found` (corners, id) holds a tag of every id in `wanted` (-1: any tag)."""
+    ids = {i for _, i in found}
+    return all(bool(ids) if w == -1 else w in ids for w in wanted)
 
 
 def _hue_mask(hsv: np.ndarray, hue: int, tol: int, s_min: int, v_min: int) -> np.ndarray:
