@@ -357,6 +357,24 @@ _AT_REST = (0.0, 0.0)
 """nu (m/s^2) of both axes before the first command and while the robot is held."""
 
 
+@dataclass(frozen=True)
+class _Given:
+    """What a running step decided before its wheel pair was chosen, so that `override`
+    can give another pair in its place: t and tw (s), dt (s), the position error e (m, (2,)),
+    the compensator's nu (m/s^2, (2,)), the heading (unit vector), the extension's u1
+    before the step and its wanted derivative (m/s, m/s^2) and its wanted u1 (m/s)."""
+
+    t: float
+    tw: float
+    dt: float
+    e: np.ndarray
+    nu: np.ndarray
+    heading: tuple[float, float]
+    u1_old: float
+    u1_dot: float
+    u1_wanted: float
+
+
 class GPICompensator:
     """Eq. 33 for both axes as a state-space system, stepped exactly with e held.
 
@@ -456,6 +474,7 @@ class UnicycleController:
         self._u2 = 0.0
         self._h = (math.cos(self._heading0), math.sin(self._heading0))
         self._e_held = np.zeros(2)
+        self._given: _Given | None = None
         # (controller time s, achieved nu (m/s^2) of both axes from then on), in time order.
         self._history: list[tuple[float, tuple[float, float]]] = []
         self._offset = np.zeros(2)
@@ -467,6 +486,37 @@ class UnicycleController:
         keeps running so estimates stay valid; `reset` starts again."""
         self._stopped = True
         self._u1 = self._u2 = 0.0
+
+    @property
+    def heading_rad(self) -> float:
+        """The controller's heading estimate (rad, in (-pi, pi]): the one its last step
+        decoupled with (dead-reckoned at low speed, the estimated velocity's direction
+        above), or the assumed start heading before it has run."""
+        return math.atan2(self._h[1], self._h[0])
+
+    def override(self, command: Command, u1: float, u2: float) -> Command:
+        """The command this step gave, with its unicycle inputs replaced by (u1 m/s, u2
+        rad/s) from the safety layer: wheels, pulses and the controller's own state (the
+        dynamic extension, heading, the compensator's conditioning, the observer's input
+        record) as if it had given these. Called right after `step`, at most once per step,
+        and only on a running step (mode "run"): a robot that waits, rests or is stopped
+        gives zero inputs, and is an obstacle to the others, not a robot to steer.
+
+        Overriding with the command's own (u1, u2) changes nothing, bit for bit."""
+        g = self._given
+        if g is None or command.mode != "run" or command.t != g.t:
+            raise SignalError(f"controller: override needs the command of the step just "
+                              f"run, once, in mode run; got one at t={command.t} in mode "
+                              f"{command.mode}")
+        u1, u2 = float(u1), float(u2)
+        if not (math.isfinite(u1) and math.isfinite(u2)):
+            raise SignalError(f"controller: override inputs must be finite, got u1={u1}, "
+                              f"u2={u2}")
+        self._given = None
+        if self._n == 2:
+            self._history.pop()  # the step's own record, which this one replaces
+        return self._apply(g, u1, u2, command.saturated, command.position, command.velocity,
+                           command.reference)
 
     # -- the step ----------------------------------------------------------------------
 
@@ -487,6 +537,7 @@ class UnicycleController:
         its own tw.
         """
         t, y, age = self._checked(t, measurement, age)
+        self._given = None
         tw = t + self.command_delay_s
         ref = self._reference(tw, reference)
         if not self._started:
@@ -599,26 +650,38 @@ class UnicycleController:
         u1_a, u2, saturated = limit_wheels(cfg.saturation, u1, u2, cfg.wheel_radius_m,
                                            cfg.wheelbase_m, self.wheel_limit,
                                            _reference_inputs(ref))
-        if saturated and cfg.saturation_tracking_s > 0:
+        self._given = _Given(t, tw, dt, e, nu, (hx, hy), u1_old, u1_dot, u1)
+        return self._apply(self._given, u1_a, u2, saturated, pos, vel, ref)
+
+    def _apply(self, g: _Given, u1_a: float, u2: float, saturated: bool, pos: np.ndarray,
+               vel: np.ndarray, ref: np.ndarray) -> Command:
+        """Give (u1_a m/s, u2 rad/s) at the end of the step `g`: the dynamic extension, the
+        heading, the compensator's conditioning and the observer's input record follow the
+        given pair, whether the wheel limit or the safety layer (`override`) chose it."""
+        cfg = self.config
+        hx, hy = g.heading
+        dt = g.dt
+        u1 = g.u1_wanted
+        if u1_a != u1 and cfg.saturation_tracking_s > 0:
             # Back-calculation: the extension keeps only a share of the cut, so a cut in one
             # frame is not remembered in full.
             u1 = u1 + (u1_a - u1) * -math.expm1(-dt / cfg.saturation_tracking_s)
         else:
             u1 = u1_a
-        u1_dot_a = (u1 - u1_old) / dt if dt > 0 else u1_dot
+        u1_dot_a = (u1 - g.u1_old) / dt if dt > 0 else g.u1_dot
         # What the kinematics make of it (eq. 30 differentiated): the sideways part is u1 u2,
         # which the regularised inverse deliberately leaves short at low speed.
         achieved = (u1_dot_a * hx - u1_a * u2 * hy, u1_dot_a * hy + u1_a * u2 * hx)
         nu_a = np.array(achieved)
         # Hanus conditioning: the error that would have produced the achieved output.
-        self._e_held = e + (nu - nu_a) / self.compensator.D
+        self._e_held = g.e + (g.nu - nu_a) / self.compensator.D
         self._u1, self._u2, self._h = u1, u2, (hx, hy)
-        self._record(tw, achieved)
+        self._record(g.tw, achieved)
 
         R, L = cfg.wheel_radius_m, cfg.wheelbase_m
         wheels = ((u1_a - L * u2 / 2) / R, (u1_a + L * u2 / 2) / R)
-        return Command(t, wheels, self.servo.pulses(*wheels), saturated, pos, vel, ref, nu_a,
-                       u1_a, u2, "run")
+        return Command(g.t, wheels, self.servo.pulses(*wheels), saturated, pos, vel, ref,
+                       nu_a, u1_a, u2, "run")
 
     def _start(self, t: float, y: np.ndarray, age: float) -> None:
         self.observer.reset(y)
