@@ -9,10 +9,8 @@ from typing import TYPE_CHECKING
 import click
 
 from gpibot.commands.view import FOXGLOVE_HELP, PUBLIC_HELP, VIEW_HELP
+from gpibot.control.group import GROUP_KINDS, ON_FAULT
 from gpibot.control.trajectory_config import TRAJECTORIES
-
-GROUP_KINDS = ("phase", "formation", "swap")
-ON_FAULT = ("hold", "stop-all")
 
 if TYPE_CHECKING:
     from gpibot.loop.metrics import RunSummary
@@ -33,7 +31,7 @@ if TYPE_CHECKING:
 @click.option("--robots", "robots", type=click.IntRange(min=1), metavar="N",
               help="Robots under the one camera: on the simulated bench N robots with "
                    "their own tags and fake robots; a config's robots: list must list N.")
-@click.option("--group", "group_kind", type=click.Choice(GROUP_KINDS),
+@click.option("--group", "group_kind", type=click.Choice(GROUP_KINDS[1:]),
               help="The group's references (group.kind): each robot on its own curve "
                    "phase-shifted, a formation, or robots swapping places through the centre.")
 @click.option("--on-fault", "on_fault", type=click.Choice(ON_FAULT),

@@ -21,6 +21,7 @@ from typing import Any
 import yaml
 
 from gpibot.config import ConfigError, bounds, build, load_yaml, replace_path, to_dict
+from gpibot.control.group import GroupConfig
 from gpibot.control.servo_map import ServoMap, ServoMapConfig, WheelMap
 from gpibot.control.trajectory_config import TrajectoryConfig
 from gpibot.control.unicycle import UnicycleConfig
@@ -209,6 +210,7 @@ class RunConfig:
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     log: LogSettings = field(default_factory=LogSettings)
     sim: SimBenchConfig = field(default_factory=SimBenchConfig)
+    group: GroupConfig = field(default_factory=GroupConfig)
     robots: tuple[RobotSettings, ...] = field(default=(), metadata=bounds(
         doc="several robots under the one camera, robot 1 first (docs/group.md); empty: "
             "one robot, link.url and the tag the tracker is set for"))

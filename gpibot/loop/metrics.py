@@ -9,7 +9,10 @@ from dataclasses import dataclass, field
 from typing import Any, TypedDict
 
 import numpy as np
+from scipy.spatial.distance import pdist
 
+from gpibot.control.barrier import SafetyResult
+from gpibot.control.group import GroupConfig
 from gpibot.jsonout import plain
 from gpibot.link.core import LinkStats
 from gpibot.vision.camera import FrameSource
@@ -147,10 +150,63 @@ class RunSummary:
     log: str | None
     log_error: str | None
     """Why the log could not be completed, if it could not."""
+    robots: list[dict[str, Any]] = field(default_factory=list)
+    """Each robot's own figures, robot 1 first: {robot, marker_id, port, fault,
+    goal_reached_s, and every field above but these two} (docs/group.md)."""
+    group: dict[str, Any] | None = None
+    """The group's figures (`GroupFigures.to_json`)."""
 
     def to_json(self) -> dict[str, Any]:
         """The summary as plain JSON (dicts, lists, numbers, strings), keys in field order."""
         out: dict[str, Any] = plain(self)
+        return out
+
+
+@dataclass
+class GroupFigures:
+    """Accumulated by a group's loop, once per frame: the smallest distance between any two
+    robot centres (m; from the simulator's truth where frames carry it, else the safety
+    layer's, from the estimates), the safety layer's interventions (robot-frames whose input
+    it changed) and its solve times (s)."""
+
+    config: GroupConfig
+    n: int
+    min_distance_m: float = math.inf
+    min_distance_source: str = "none"
+    interventions: int = 0
+    solve_s: list[float] = field(default_factory=list)
+
+    def frame(self, safety: SafetyResult | None, truths_xy: np.ndarray | None) -> None:
+        """One frame: what the safety layer did (None: off) and the robots' true centres
+        (N, 2) m, or None off the simulated bench."""
+        if truths_xy is not None and len(truths_xy) > 1:
+            self.min_distance_m = min(self.min_distance_m, float(pdist(truths_xy).min()))
+            self.min_distance_source = "truth"
+        elif safety is not None:
+            self.min_distance_m = min(self.min_distance_m, safety.min_distance_m)
+            self.min_distance_source = "estimate"
+        if safety is not None:
+            self.interventions += int(safety.intervened.sum())
+            if safety.solve_s > 0:
+                self.solve_s.append(safety.solve_s)
+
+    def to_json(self, reached: int, time_to_goal_s: float | None,
+                faults: list[dict[str, Any]]) -> dict[str, Any]:
+        """The --json `group` object; `reached` robots at their goal (a swap's), the time
+        (s since go) the last of them got there (None: not all did), the robots that
+        faulted."""
+        swap = self.config.kind == "swap"
+        out: dict[str, Any] = plain({
+            "kind": self.config.kind, "n": self.n,
+            "min_distance_m": None if math.isinf(self.min_distance_m) else self.min_distance_m,
+            "min_distance_source": self.min_distance_source,
+            "safety_distance_m": self.config.safety.safety_distance_m,
+            "safety_method": self.config.safety.method if self.n > 1 else "off",
+            "interventions": self.interventions,
+            "solves": len(self.solve_s), "solve_ms": percentiles_ms(self.solve_s),
+            "reached": reached if swap else None,
+            "time_to_goal_s": time_to_goal_s if swap else None,
+            "on_fault": self.config.on_fault, "faults": faults})
         return out
 
 

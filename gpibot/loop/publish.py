@@ -11,23 +11,29 @@ from dataclasses import dataclass
 from gpibot.link.core import LinkStats
 from gpibot.loop.step import Step
 from gpibot.vision.camera import Frame
+from gpibot.vision.group import GroupMeasurer
 from gpibot.vision.pipeline import Measurement, VisionMeasurer
 
 
 @dataclass(frozen=True)
 class LoopFrame:
-    """One frame as the loop saw it (see the module docstring). `step` is None before go;
-    `link` holds (sent, acked, lost, late, check failures, reconnects, robot resets);
-    `latency_s` is the
-    newest capture-to-applied latency known (s), or None."""
+    """One frame as the loop saw it, for one robot (see the module docstring). `step` is
+    None before go (and for a group's robot that is stopped); `link` holds (sent, acked,
+    lost, late, check failures, reconnects, robot resets) of this robot's link; `latency_s`
+    is the newest capture-to-applied latency known (s), or None. A group's loop publishes
+    one per robot per frame, robot 1 first, all with the same `frame` and `measurer` (the
+    group's, which found them all): `robot` is its number (1..N; 1 for a single robot),
+    `intervened` whether the safety layer changed its input on this frame."""
 
     frame: Frame
     measurement: Measurement
     step: Step | None
-    measurer: VisionMeasurer
+    measurer: VisionMeasurer | GroupMeasurer
     link: tuple[int, int, int, int, int, int, int]
     connected: bool
     latency_s: float | None
+    robot: int = 1
+    intervened: bool = False
 
 
 Publish = Callable[[LoopFrame], None]

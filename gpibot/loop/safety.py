@@ -1,6 +1,7 @@
 """The rules that stop the robot while the loop runs, checked between frames: the link gone
 or silent for `lost_link_s`, the camera failed, the log unwritable. Each raises
-`SafetyStopError`; the loop then stops the robot and closes the link and the log (see
+`SafetyStopError`; the loop then stops the robot (a group's robot alone, for its own link:
+`gpibot.loop.session`) and closes the link and the log (see
 `gpibot.loop.session`)."""
 
 from __future__ import annotations
@@ -30,10 +31,11 @@ class SafetyWatch:
         """The robot acknowledged something at session time `t` (s)."""
         self.last_ack = max(self.last_ack, t)
 
-    def check(self, now: float, link: RobotLink, camera_error: BaseException | None,
-              log_error: str | None) -> None:
+    def check(self, now: float, link: RobotLink, camera_error: BaseException | None = None,
+              log_error: str | None = None) -> None:
         """Raise `SafetyStopError` if, at session time `now` (s), the link has been gone or
-        silent too long, the camera failed (`camera_error`) or the log did (`log_error`)."""
+        silent too long, the camera failed (`camera_error`) or the log did (`log_error`:
+        `check_sources`)."""
         limit = self.lost_link_s
         if link.connected:
             self._down_since = None
@@ -46,7 +48,13 @@ class SafetyWatch:
         if now - self.last_ack > limit:
             raise SafetyStopError(f"lost link: nothing acknowledged for "
                                   f"{now - self.last_ack:.2f} s (limit {limit:g} s)")
-        if camera_error is not None:
-            raise SafetyStopError(f"camera failed: {camera_error}")
-        if log_error:
-            raise SafetyStopError(f"cannot keep the log: {log_error}")
+        check_sources(camera_error, log_error)
+
+
+def check_sources(camera_error: BaseException | None, log_error: str | None) -> None:
+    """Raise `SafetyStopError` if the camera failed (`camera_error`) or the log did
+    (`log_error`): either stops every robot."""
+    if camera_error is not None:
+        raise SafetyStopError(f"camera failed: {camera_error}")
+    if log_error:
+        raise SafetyStopError(f"cannot keep the log: {log_error}")

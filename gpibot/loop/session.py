@@ -27,6 +27,15 @@ Safety: Ctrl-C, SIGTERM (the caller sets `stop`), an exception, no position for
 `lost_tracking_s`, or the link gone or silent for `lost_link_s`: the robot is sent stop,
 the link closes (stop repeated until acknowledged), the log is closed, and the reason is
 the session's last event.
+
+A group (`robots:`, docs/group.md) is the same session over a list of robots: one camera
+and one tracker pass per frame (`gpibot.loop.group_step.GroupProcessor`), a controller and
+a link (each on its own thread) per robot, and the safety layer between the controllers and
+the links. The start sequence finds every robot, checks every link and holds every robot
+still; robot 1's latency step measures the camera's latency for all (it is the camera's);
+each robot's gains are chosen from its own clutch and link; then all go together. Lost
+tracking or a lost link stops that robot only (`group.on_fault: hold`: the others keep clear
+of where it stopped) or every robot (`stop-all`); camera, log, Ctrl-C and errors stop all.
 """
 
 from __future__ import annotations
@@ -36,7 +45,7 @@ import math
 import sys
 import tempfile
 import threading
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from datetime import datetime, timezone
 from pathlib import Path
@@ -48,9 +57,11 @@ import yaml
 from gpibot import __version__
 from gpibot.clock import Clock, now
 from gpibot.config import to_dict
+from gpibot.control.barrier import SafetyLayer
 from gpibot.control.gain_rule import measure_conditions
-from gpibot.control.trajectory import Trajectory, check_feasible
-from gpibot.control.unicycle import UnicycleController
+from gpibot.control.group import check_references, check_separation, group_trajectories
+from gpibot.control.trajectory import Feasibility, Trajectory, check_feasible
+from gpibot.control.unicycle import UnicycleConfig, UnicycleController
 from gpibot.errors import GpibotError
 from gpibot.link.api import RobotLink
 from gpibot.link.check import command_delay_s
@@ -60,22 +71,26 @@ from gpibot.log import schemas as topics
 from gpibot.log.records import (
     ack_payload,
     event_payload,
+    group_safety_payload,
     link_stats_payload,
     measurement_payload,
+    safety_payload,
 )
 from gpibot.log.writer import SessionWriter
 from gpibot.loop.bench import Bench, BenchCamera, Frames, RealBench
-from gpibot.loop.config import RunConfig
+from gpibot.loop.config import RunConfig, robot_controller
+from gpibot.loop.group_step import GroupProcessor, GroupStep
 from gpibot.loop.latency_step import camera_latency
-from gpibot.loop.metrics import CameraFigures, RunSummary, SessionMetrics
+from gpibot.loop.metrics import CameraFigures, GroupFigures, RunSummary, SessionMetrics
 from gpibot.loop.publish import LoopFrame, Publish, link_counters
-from gpibot.loop.safety import SafetyStopError, SafetyWatch
+from gpibot.loop.safety import SafetyStopError, SafetyWatch, check_sources
 from gpibot.loop.simulated_bench import SimBench, SimTimeBench
 from gpibot.loop.status import StatusLine
 from gpibot.loop.step import FrameProcessor, Step, frame_records, quantise
 from gpibot.stop import stop_reason
 from gpibot.vision.calibration import save_floor
 from gpibot.vision.camera import Frame, FrameSource
+from gpibot.vision.group import GroupMeasurer
 from gpibot.vision.latency import LatencyEstimate
 from gpibot.vision.pipeline import Measurement, VisionMeasurer
 from gpibot.vision.render import Pose
@@ -113,6 +128,24 @@ def log_path_for(pattern: str, started: datetime) -> Path | None:
     return path
 
 
+def references(cfg: RunConfig) -> list[Trajectory]:
+    """Each robot's reference, robot 1 first: the `trajectory` section's for one robot; for
+    a group, `group_trajectories` (group.kind, each robot's own `robots[i].trajectory`)."""
+    if cfg.n_robots == 1:
+        return [cfg.trajectory.build()]
+    return group_trajectories(cfg.group, cfg.trajectory, cfg.n_robots, cfg.arena_m,
+                              [r.trajectory for r in cfg.robots])
+
+
+def robot_names(cfg: RunConfig, urls: Sequence[str]) -> list[str]:
+    """The robots as messages name them: ``robot 2 (marker 7, fakebot://...)``; one
+    robot: ``robot``."""
+    if cfg.n_robots == 1:
+        return ["robot"]
+    return [f"robot {k + 1} (marker {r.marker_id}, {url})"
+            for k, (r, url) in enumerate(zip(cfg.robots, urls, strict=True))]
+
+
 def run_session(cfg: RunConfig, *, bench: Bench | None = None,
                 stop: threading.Event | None = None, status: StatusLine | None = None,
                 say: Callable[[str], None] = lambda msg: None,
@@ -122,20 +155,28 @@ def run_session(cfg: RunConfig, *, bench: Bench | None = None,
 
     `bench`: what to run on (default: the one `cfg` describes, in real time, opened by the
     session: `open_bench`); the session closes it. `publish`, if given, is handed each
-    frame's `LoopFrame` (for `gpibot run --view`); `log_tee` every log message as written
-    (`SessionWriter.tee`, for --foxglove)."""
+    frame's `LoopFrame` (for `gpibot run --view`; one per robot per frame for a group);
+    `log_tee` every log message as written (`SessionWriter.tee`, for --foxglove)."""
     stop = stop or threading.Event()
     status = status or StatusLine(False)
-    trajectory = cfg.trajectory.build()
-    feasibility = check_feasible(trajectory, cfg.controller.limits(cfg.arena_m))
-    duration = cfg.duration_s if cfg.duration_s > 0 else trajectory.horizon
-    controller = UnicycleController(cfg.controller, trajectory)
+    trajectories = references(cfg)
+    names = robot_names(cfg, bench.urls if bench is not None else
+                        [r.port for r in cfg.robots])
+    controllers = [robot_controller(cfg, k) for k in range(cfg.n_robots)]
+    if cfg.n_robots == 1:
+        feasibility = [check_feasible(trajectories[0], cfg.controller.limits(cfg.arena_m))]
+    else:
+        feasibility = check_references(cfg.group, trajectories,
+                                       [c.limits(cfg.arena_m) for c in controllers], names)
+        check_separation([(t.start_pose()[0], t.start_pose()[1]) for t in trajectories],
+                         cfg.group.safety.safety_distance_m, names)
+    duration = cfg.duration_s if cfg.duration_s > 0 else max(t.horizon for t in trajectories)
     started = datetime.now(timezone.utc)
     path = log_path_for(cfg.log.path, started)
     clock: Clock = bench.now if bench is not None else now
     with contextlib.ExitStack() as stack:
-        log = SessionWriter(path, clock=clock, flush_s=cfg.log.flush_s,
-                            tee=log_tee) if path else None
+        log = SessionWriter(path, clock=clock, flush_s=cfg.log.flush_s, tee=log_tee,
+                            robots=cfg.n_robots) if path else None
         if log is not None:
             stack.callback(log.close)
             log.attach("config.yaml", yaml.safe_dump(to_dict(cfg), sort_keys=False).encode(),
@@ -144,12 +185,20 @@ def run_session(cfg: RunConfig, *, bench: Bench | None = None,
                                     "command": command_line, "started_utc": started.isoformat(),
                                     "simulated": str(cfg.simulated)})
         kind = type(bench) if bench is not None else bench_for(cfg)
-        loop = _Loop(cfg, kind, controller, trajectory, log, clock, stop, status, say, duration)
+        robots = [_Robot(k + 1, None if cfg.n_robots == 1 else cfg.robots[k].marker_id,
+                         names[k], trajectory, c, UnicycleController(c, trajectory),
+                         SessionMetrics(cfg.settle_s, kind.error_basis),
+                         SafetyWatch(cfg.safety.lost_link_s), feasibility=f)
+                  for k, (trajectory, c, f) in enumerate(zip(trajectories, controllers,
+                                                             feasibility, strict=True))]
+        loop = _Loop(cfg, kind, robots, log, clock, stop, status, say, duration)
         loop.bench = bench
         loop.publish = publish
-        loop.event("start", f"gpibot {__version__}: {kind.label}, {trajectory.name} for "
-                   f"{duration:g} s",
-                   peak_reference_wheel_speed_rad_s=feasibility.peak_wheel_speed_rad_s)
+        what = (trajectories[0].name if len(robots) == 1 else
+                f"{len(robots)} robots, group {cfg.group.kind}")
+        loop.event("start", f"gpibot {__version__}: {kind.label}, {what} for {duration:g} s",
+                   peak_reference_wheel_speed_rad_s=max(f.peak_wheel_speed_rad_s
+                                                        for f in feasibility))
         reason, safety = loop.run()
         log_error = log.close() if log is not None else None
         summary = loop.summary(reason, safety, str(path) if path else None, log_error)
@@ -162,12 +211,13 @@ def bench_for(cfg: RunConfig) -> type[Bench]:
     return SimBench if cfg.simulated else RealBench
 
 
-def open_bench(cfg: RunConfig, trajectory: Trajectory, *, simulated_time: bool = False,
-               start: Pose | None = None) -> Bench:
+def open_bench(cfg: RunConfig, trajectory: Trajectory | Sequence[Trajectory], *,
+               simulated_time: bool = False, start: Pose | None = None) -> Bench:
     """The bench `cfg` describes (`bench_for`), or with `simulated_time` the simulated bench
     in simulated time (`SimTimeBench`; the config must describe the simulated bench).
-    `start`: where the simulated robot is put down (m, m, rad; default the trajectory's
-    start pose)."""
+    `trajectory`: the robot's reference, or each robot's (`references`), where the
+    simulated robots are put down; `start`: where a single simulated robot is put down
+    (m, m, rad; default the trajectory's start pose)."""
     if simulated_time:
         if not cfg.simulated:
             raise GpibotError(f"camera.source {cfg.camera.source!r}: simulated time needs the "
@@ -180,16 +230,35 @@ def open_bench(cfg: RunConfig, trajectory: Trajectory, *, simulated_time: bool =
 
 @dataclass
 class _Robot:
-    """What belongs to one robot on the bench: its controller, the session's figures of it,
-    the watch on its link, and, once the link is up, the link itself. (Several robots on one
-    bench would each have these, and a tracker target of their own.)"""
+    """What belongs to one robot on the bench: its number (1..N), tag and name in messages,
+    its reference and controller, the session's figures of it, the watch on its link, and,
+    once the link is up, the link itself and its per-frame processor."""
 
+    number: int
+    marker_id: int | None
+    """Its tag (None: a single robot, whose tag the tracker config names)."""
+    name: str
+    trajectory: Trajectory
+    settings: UnicycleConfig
+    """Its controller's settings (`robot_controller`: its servo fragment's, if any)."""
     controller: UnicycleController
     metrics: SessionMetrics
     watch: SafetyWatch
+    feasibility: Feasibility
     link: RobotLink | None = None
+    processor: FrameProcessor | None = None
     final_stats: LinkStats = field(default_factory=LinkStats)
     """The link's counters when it closed."""
+    last_found: float = -math.inf
+    fault: str | None = None
+    """Why this robot of a group was stopped while the others went on (None: it was not)."""
+    resets_seen: int = 0
+    goal_reached_s: float | None = None
+    """When it first came within `GOAL_TOLERANCE_M` of its reference's end (s since go)."""
+
+
+GOAL_TOLERANCE_M = 0.02
+"""A robot of a group is at its goal within this distance of its reference's end (m)."""
 
 
 class _Loop:
@@ -198,25 +267,29 @@ class _Loop:
 
     publish: Publish | None = None
     on_ack: Callable[[Ack], None] | None = None
-    """Also handed each acknowledgement (the latency step listens)."""
+    """Also handed each of robot 1's acknowledgements (the latency step listens)."""
     latency: LatencyEstimate | None = None
 
-    def __init__(self, cfg: RunConfig, kind: type[Bench], controller: UnicycleController,
-                 trajectory: Trajectory, log: SessionWriter | None, clock: Clock,
-                 stop: threading.Event, status: StatusLine, say: Callable[[str], None],
-                 duration: float) -> None:
-        self.cfg, self.kind, self.trajectory = cfg, kind, trajectory
+    def __init__(self, cfg: RunConfig, kind: type[Bench], robots: list[_Robot],
+                 log: SessionWriter | None, clock: Clock, stop: threading.Event,
+                 status: StatusLine, say: Callable[[str], None], duration: float) -> None:
+        self.cfg, self.kind, self.robots = cfg, kind, robots
         self.log, self.clock, self.stop, self.status, self.say = log, clock, stop, status, say
         self.duration = duration
-        self.robot = _Robot(controller, SessionMetrics(cfg.settle_s, kind.error_basis),
-                            SafetyWatch(cfg.safety.lost_link_s))
+        self.group = len(robots) > 1
+        self.group_figures = GroupFigures(cfg.group, len(robots))
         self.bench: Bench | None = None
+        self.measurer: VisionMeasurer | GroupMeasurer | None = None
         self.source: FrameSource | None = None
         self.frames: Frames | None = None
         self.t_go: float | None = None
         self._last_stats = -math.inf
-        self._resets_seen = 0
         self.scheduling = "normal (the loop did not start)"
+
+    @property
+    def robot(self) -> _Robot:
+        """Robot 1 (the only one, unless a group)."""
+        return self.robots[0]
 
     # ---- log helpers -------------------------------------------------------------------
 
@@ -227,22 +300,36 @@ class _Loop:
             self.log.write(topics.EVENT, now, event_payload(now, kind, message, data))
         self.say(message)
 
+    def robot_event(self, robot: _Robot, kind: str, message: str, **data: Any) -> None:
+        """An event about one robot: a group's names the robot and carries its number."""
+        if self.group:
+            self.event(kind, f"{robot.name}: {message}", robot=robot.number, **data)
+        else:
+            self.event(kind, message, **data)
+
     def _write(self, topic: str, t: float, payload: Mapping[str, Any]) -> None:
         if self.log is not None:
             self.log.write(topic, t, payload)
+
+    def _topic(self, base: str, robot: _Robot) -> str:
+        return topics.robot_topic(base, robot.number if self.group else None)
 
     # ---- the session --------------------------------------------------------------------
 
     def run(self) -> tuple[str, bool]:
         """Start, loop, stop. Returns (reason, safety_stop); re-raises other errors after
-        stopping the robot."""
+        stopping the robots."""
         reason, safety = "error", True
         try:
             if self.bench is None:
-                self.bench = open_bench(self.cfg, self.trajectory)
+                self.bench = open_bench(self.cfg, [r.trajectory for r in self.robots])
+            for robot, name in zip(self.robots, robot_names(self.cfg, self.bench.urls),
+                                   strict=True):
+                robot.name = name
             # The camera first: a calibration may take seconds, and the link check should
             # be fresh when the robot is looked for.
             camera, measurer = self._open_camera(self.bench)
+            self.measurer = measurer
             # The threads started in here inherit the priority (Linux): the link's and the
             # capture's, which the control thread waits on. At normal priority a browser
             # preempts them while they hold the interpreter lock that it needs
@@ -250,17 +337,21 @@ class _Loop:
             with self.bench.scheduling() as scheduling:
                 self.scheduling = scheduling
                 self.event("scheduling", f"control, link and capture threads: {scheduling}")
-                link = self._start_link(self.bench)
+                for k, robot in enumerate(self.robots):
+                    link = self._start_link(self.bench, k, robot)
+                    robot.processor = FrameProcessor(
+                        measurer if isinstance(measurer, VisionMeasurer) else None,
+                        robot.controller, link.send, self.clock,
+                        quantum=self.cfg.time_quantum_s,
+                        camera_latency_s=self.cfg.camera.told_latency_s,
+                        max_age_s=self.cfg.camera.max_age_s)
                 self.frames = frames = self.bench.frames(camera)
-                processor = FrameProcessor(measurer, self.robot.controller,
-                                           lambda left, right, k: link.send(left, right, k),
-                                           self.clock, quantum=self.cfg.time_quantum_s,
-                                           camera_latency_s=self.cfg.camera.told_latency_s,
-                                           max_age_s=self.cfg.camera.max_age_s)
+                processor = self._processor(measurer)
                 first = self._detect(processor, frames)
                 still = self._clutch(processor, frames, first)
-                self._measure_latency(processor, frames, link)
-                self._choose_gains(processor, still)
+                self._measure_latency(processor, frames)
+                for k, robot in enumerate(self.robots):
+                    self._choose_gains(robot, processor, [m[k] for m in still])
                 reason = self._drive(processor, frames)
             safety = False
         except SafetyStopError as exc:
@@ -274,9 +365,25 @@ class _Loop:
         self._shutdown(reason)
         return reason, safety
 
+    def _processor(self, measurer: VisionMeasurer | GroupMeasurer
+                   ) -> FrameProcessor | GroupProcessor:
+        """Robot 1's processor, or the group's around every robot's and the safety layer
+        (none when `group.safety.method` is off)."""
+        if isinstance(measurer, VisionMeasurer):
+            assert self.robot.processor is not None
+            return self.robot.processor
+        c = self.robot.settings
+        settings = self.cfg.group.safety
+        layer = None if settings.method == "off" else SafetyLayer(
+            settings, self.cfg.arena_m, c.wheel_radius_m, c.wheelbase_m,
+            min(r.controller.wheel_limit for r in self.robots))
+        processors = [r.processor for r in self.robots]
+        assert all(p is not None for p in processors)
+        return GroupProcessor(measurer, processors, layer, self.clock)  # type: ignore[arg-type]
+
     # ---- the start sequence -------------------------------------------------------------
 
-    def _open_camera(self, bench: Bench) -> tuple[BenchCamera, VisionMeasurer]:
+    def _open_camera(self, bench: Bench) -> tuple[BenchCamera, VisionMeasurer | GroupMeasurer]:
         camera = bench.camera(self.say)
         self.source = source = camera.source
         floor = camera.floor
@@ -288,212 +395,321 @@ class _Loop:
                 save_floor(Path(tmp) / "floor.yaml", floor, source=camera.floor_origin)
                 self.log.attach("floor.yaml", (Path(tmp) / "floor.yaml").read_bytes(),
                                 "application/yaml")
+        if self.group:
+            return camera, GroupMeasurer(floor, camera.tracker,
+                                         [r.marker_id or 0 for r in self.robots])
         return camera, VisionMeasurer(floor, camera.tracker)
 
-    def _start_link(self, bench: Bench) -> RobotLink:
-        """Open the port, handshake, and have a few stop commands acknowledged."""
-        cfg, url = self.cfg, bench.url
-        self.robot.link = link = bench.open_link()
+    def _start_link(self, bench: Bench, index: int, robot: _Robot) -> RobotLink:
+        """Open robot `index`'s (0-based) port, handshake, and have a few stop commands
+        acknowledged."""
+        cfg, url = self.cfg, bench.urls[index]
+        robot.link = link = bench.open_link(index)
+        who = f"{robot.name}: " if self.group else ""
         version = link.handshake()
         note = check_constants(url, link.constants, cfg.link, url)
         if note:
-            self.event("link", note, url=url)
+            self.robot_event(robot, "link", note, url=url)
         ensure_trims(link, url, version, cfg.link.trims)
         link.stop()
         n = cfg.safety.link_check_round_trips
         sent_before = link.stats.frames_acked
         if not link.wait_acks(sent_before + n, timeout_s=cfg.link.handshake_timeout_s):
             stats = link.stats
-            raise GpibotError(f"{url}: link check failed: {stats.frames_acked - sent_before} of "
-                              f"{n} stop commands acknowledged within "
-                              f"{cfg.link.handshake_timeout_s:g} s; try `gpibot link check "
-                              f"{url}`")
+            raise GpibotError(f"{who}{url}: link check failed: "
+                              f"{stats.frames_acked - sent_before} of {n} stop commands "
+                              f"acknowledged within {cfg.link.handshake_timeout_s:g} s; try "
+                              f"`gpibot link check {url}`")
         for ack in link.acks():
-            self._ack(ack)
-        self.robot.watch.heard(self.clock())
+            self._ack(robot, ack)
+        robot.watch.heard(self.clock())
         rtt = link.stats.rtt_ms()
-        self.event("link", f"link: {url}, firmware protocol v{version}"
-                   f"{describe_constants(link.constants)}, round trip "
-                   f"{rtt['p50']:.1f} ms (p50 of {link.stats.frames_acked})",
-                   url=url, version=version, rtt_ms=rtt,
-                   constants=None if link.constants is None else vars(link.constants))
+        self.robot_event(robot, "link", f"link: {url}, firmware protocol v{version}"
+                         f"{describe_constants(link.constants)}, round trip "
+                         f"{rtt['p50']:.1f} ms (p50 of {link.stats.frames_acked})",
+                         url=url, version=version, rtt_ms=rtt,
+                         constants=None if link.constants is None else vars(link.constants))
         return link
 
-    def _detect(self, processor: FrameProcessor, frames: Frames) -> Measurement:
-        """Wait for `detect_frames` consecutive frames that find the robot; the last one."""
+    def _detect(self, processor: FrameProcessor | GroupProcessor,
+                frames: Frames) -> list[Measurement]:
+        """Wait for `detect_frames` consecutive frames that find every robot; the last
+        one's measurements, robot 1 first."""
         s = self.cfg.safety
         start = self.clock()
-        run, last_reason = 0, "no frame yet"
-        m: Measurement | None = None
-        while run < s.detect_frames:
+        runs = [0] * len(self.robots)
+        last_reason = ["no frame yet"] * len(self.robots)
+        ms: list[Measurement] | None = None
+        while min(runs) < s.detect_frames:
             self._check_stop()
             if self.clock() - start > s.detect_timeout_s:
-                raise GpibotError(f"robot not found: {run} consecutive detections of "
-                                  f"{s.detect_frames} within {s.detect_timeout_s:g} s (last "
-                                  f"frame: {last_reason}); is the marker in view and lit?")
-            m = self._pre_go_frame(processor, frames)
-            if m is None:
+                raise GpibotError(self._not_found(runs, last_reason))
+            got = self._pre_go_frame(processor, frames)
+            if got is None:
                 continue
-            run = run + 1 if m.found else 0
-            last_reason = m.reason or "found"
-        assert m is not None and m.xy_m is not None
-        x, y = m.xy_m
-        self.event("detect", f"robot found at ({x:.3f}, {y:.3f}) m", x=x, y=y,
-                   theta=m.theta_rad)
-        return m
+            ms = got
+            for k, m in enumerate(ms):
+                runs[k] = runs[k] + 1 if m.found else 0
+                last_reason[k] = m.reason or "found"
+        assert ms is not None
+        for robot, m in zip(self.robots, ms, strict=True):
+            assert m.xy_m is not None
+            x, y = m.xy_m
+            self.robot_event(robot, "detect", f"{'robot ' if not self.group else ''}found at "
+                             f"({x:.3f}, {y:.3f}) m", x=x, y=y, theta=m.theta_rad)
+        return ms
 
-    def _clutch(self, processor: FrameProcessor, frames: Frames,
-                first: Measurement) -> list[Measurement]:
-        """Hold the robot still for `clutch_s`, tracked and not moving; the measurements."""
+    def _not_found(self, runs: list[int], last_reason: list[str]) -> str:
         s = self.cfg.safety
-        assert first.xy_m is not None
+        if not self.group:
+            return (f"robot not found: {runs[0]} consecutive detections of "
+                    f"{s.detect_frames} within {s.detect_timeout_s:g} s (last "
+                    f"frame: {last_reason[0]}); is the marker in view and lit?")
+        missing = [(r, n, why) for r, n, why in zip(self.robots, runs, last_reason, strict=True)
+                   if n < s.detect_frames]
+        return "; ".join(f"{r.name} not found: its tag (marker {r.marker_id}) was seen in "
+                         f"{n} consecutive frames of {s.detect_frames} within "
+                         f"{s.detect_timeout_s:g} s (last frame: {why}); is it in view and "
+                         f"lit?" for r, n, why in missing)
+
+    def _clutch(self, processor: FrameProcessor | GroupProcessor, frames: Frames,
+                first: list[Measurement]) -> list[list[Measurement]]:
+        """Hold every robot still for `clutch_s`, tracked and not moving; the frames'
+        measurements (each robot 1 first) in which every robot was found."""
+        s = self.cfg.safety
         until = self.clock() + s.clutch_s
-        moved, missed, last_found = 0.0, 0, self.clock()
-        still: list[Measurement] = []
+        n = len(self.robots)
+        moved, missed = [0.0] * n, [0] * n
+        last_found = [self.clock()] * n
+        still: list[list[Measurement]] = []
         while self.clock() < until:
             self._check_stop()
-            m = self._pre_go_frame(processor, frames)
-            if m is None or not m.found or m.xy_m is None:
-                missed += m is not None
-                # One unreadable frame is not a lost robot; the driving rule applies.
-                if self.clock() - last_found > s.lost_tracking_s:
-                    raise SafetyStopError(f"lost the robot during the clutch: "
-                                          f"{m.reason if m else 'no frames'}")
-                continue
-            last_found = self.clock()
-            still.append(m)
-            moved = max(moved, math.dist(first.xy_m, m.xy_m))
-            if moved > s.max_still_motion_m:
-                raise SafetyStopError(
-                    f"the robot moved {1e3 * moved:.0f} mm while held still (limit "
-                    f"{1e3 * s.max_still_motion_m:.0f} mm): is it stopped at 750? check the "
-                    f"servo trim")
-        self.event("clutch", f"held still {s.clutch_s:g} s (moved {1e3 * moved:.1f} mm"
-                   + (f", {missed} frames unreadable)" if missed else ")"),
-                   moved_m=moved, missed=missed)
+            ms = self._pre_go_frame(processor, frames)
+            for k, robot in enumerate(self.robots):
+                m = None if ms is None else ms[k]
+                who = "the robot" if not self.group else robot.name
+                if m is None or not m.found or m.xy_m is None:
+                    missed[k] += m is not None
+                    # One unreadable frame is not a lost robot; the driving rule applies.
+                    if self.clock() - last_found[k] > s.lost_tracking_s:
+                        raise SafetyStopError(f"lost {who} during the clutch: "
+                                              f"{m.reason if m else 'no frames'}")
+                    continue
+                last_found[k] = self.clock()
+                x0 = first[k].xy_m
+                assert x0 is not None
+                moved[k] = max(moved[k], math.dist(x0, m.xy_m))
+                if moved[k] > s.max_still_motion_m:
+                    raise SafetyStopError(
+                        f"{who} moved {1e3 * moved[k]:.0f} mm while held "
+                        f"still (limit {1e3 * s.max_still_motion_m:.0f} mm): is it stopped at "
+                        f"750? check the servo trim")
+            if ms is not None and all(m.found and m.xy_m is not None for m in ms):
+                still.append(ms)
+        for k, robot in enumerate(self.robots):
+            self.robot_event(robot, "clutch", f"held still {s.clutch_s:g} s (moved "
+                             f"{1e3 * moved[k]:.1f} mm"
+                             + (f", {missed[k]} frames unreadable)" if missed[k] else ")"),
+                             moved_m=moved[k], missed=missed[k])
         return still
 
-    def _measure_latency(self, processor: FrameProcessor, frames: Frames,
-                         link: RobotLink) -> None:
+    def _measure_latency(self, processor: FrameProcessor | GroupProcessor,
+                         frames: Frames) -> None:
         """The camera's latency, configured or measured by a robot step (`latency_step`),
-        for the measurements' ages, the gains and the prediction."""
+        for the measurements' ages, the gains and the prediction. In a group robot 1 steps
+        (the latency is the camera's, the same for every robot) while the others are held
+        still."""
+        assert self.robot.link is not None
+
+        def robot_1() -> Measurement | None:
+            ms = self._pre_go_frame(processor, frames)
+            return None if ms is None else ms[0]
+
         self.latency = latency = camera_latency(
-            self.cfg.camera.latency_s, link, self.cfg.controller.servo,
-            lambda: self._pre_go_frame(processor, frames), self.clock,
-            self.cfg.safety.lost_tracking_s, lambda f: setattr(self, "on_ack", f))
+            self.cfg.camera.latency_s, self.robot.link, self.robot.settings.servo,
+            robot_1, self.clock, self.cfg.safety.lost_tracking_s,
+            lambda f: setattr(self, "on_ack", f))
         processor.camera_latency_s = latency.latency_s
         assert self.source is not None
-        self.event("camera latency", f"camera latency {latency.describe()}; "
-                   f"{self.source.rate_report()}",
+        self.event("camera latency", f"camera latency {latency.describe()}"
+                   + (" (robot 1's step, for every robot)" if self.group else "")
+                   + f"; {self.source.rate_report()}",
                    **asdict(CameraFigures.of(latency, self.source)),
                    samples_s=list(latency.samples))
 
-    def _choose_gains(self, processor: FrameProcessor, still: list[Measurement]) -> None:
-        """Measure the conditions while the robot is held still and choose the gains from
+    def _choose_gains(self, robot: _Robot, processor: FrameProcessor | GroupProcessor,
+                      still: list[Measurement]) -> None:
+        """Measure the conditions while the robot is held still and choose its gains from
         them (controller.gains: auto), before go; refuse a reference the loop cannot follow
         at them. The event holds what `gpibot replay` needs to choose the same gains."""
-        cfg = self.cfg.controller
+        cfg = robot.settings
+        assert robot.link is not None and robot.processor is not None
         if cfg.gains == "auto" or cfg.predict_latency:
-            assert self.robot.link is not None
-            rtt = self.robot.link.stats.rtt_ms()["p50"]
-            delay = command_delay_s(rtt, self.robot.link.loop_period_s)
+            rtt = robot.link.stats.rtt_ms()["p50"]
+            delay = command_delay_s(rtt, robot.link.loop_period_s)
             measured = measure_conditions(
                 np.array([m.t for m in still]), np.array([m.xy_m for m in still]),
                 None if rtt is None else rtt / 1e3, processor.camera_latency_s, cfg.conditions,
                 None if delay is None else quantise(delay, self.cfg.time_quantum_s))
-            self.robot.controller = UnicycleController(replace(cfg, conditions=measured),
-                                                       self.trajectory)
-            processor.controller = self.robot.controller
-        self.robot.controller.check_bandwidth()
-        report = self.robot.controller.gain_report()
+            robot.controller = UnicycleController(replace(cfg, conditions=measured),
+                                                  robot.trajectory)
+            robot.processor.controller = robot.controller
+        robot.controller.check_bandwidth()
+        report = robot.controller.gain_report()
         rule, c = report.get("rule"), report["conditions"]
-        self.event("gains", f"gains: {report['mode']}"
-                   + (f", scale {rule['scale']:.3g} from {1 / c['frame_interval_s']:.3g} fps, "
-                      f"{1e3 * c['latency_s']:.0f} ms, {1e3 * c['noise_m']:.2g} mm noise"
-                      if rule else "")
-                   + f"; command delay {1e3 * self.robot.controller.command_delay_s:.0f} ms "
-                     "predicted",
-                   **report)
+        self.robot_event(robot, "gains", f"gains: {report['mode']}"
+                         + (f", scale {rule['scale']:.3g} from "
+                            f"{1 / c['frame_interval_s']:.3g} fps, "
+                            f"{1e3 * c['latency_s']:.0f} ms, {1e3 * c['noise_m']:.2g} mm noise"
+                            if rule else "")
+                         + f"; command delay {1e3 * robot.controller.command_delay_s:.0f} ms "
+                           "predicted",
+                         **report)
 
-    def _pre_go_frame(self, processor: FrameProcessor, frames: Frames) -> Measurement | None:
-        """Track one frame before go (logged as a measurement); None if none came."""
+    def _pre_go_frame(self, processor: FrameProcessor | GroupProcessor,
+                      frames: Frames) -> list[Measurement] | None:
+        """Track one frame before go (logged as measurements), every robot in it, robot 1
+        first; None if none came."""
         d = frames.take(0.1)
         self._check_health(frames)
         if d is None:
             return None
-        m = processor.measure(d.frame)
-        self._write(topics.MEASUREMENT, d.frame.t, measurement_payload(d.frame.index, m))
-        self._publish(processor, d.frame, m, None)
-        return m
+        ms = processor.measure(d.frame)
+        found = ms if isinstance(ms, list) else [ms]
+        for robot, m in zip(self.robots, found, strict=True):
+            self._write(self._topic(topics.MEASUREMENT, robot), d.frame.t,
+                        measurement_payload(d.frame.index, m))
+            self._publish(robot, d.frame, m, None, False)
+        return found
 
     # ---- driving ------------------------------------------------------------------------
 
-    def _drive(self, processor: FrameProcessor, frames: Frames) -> str:
-        assert self.robot.link is not None
+    def _drive(self, processor: FrameProcessor | GroupProcessor, frames: Frames) -> str:
         self.t_go = self.clock()
         processor.go(self.t_go)
-        self.event("go", f"go: {self.trajectory.name}, {self.duration:g} s")
-        last_found = self.t_go
+        what = self.robot.trajectory.name if not self.group else f"{len(self.robots)} robots"
+        self.event("go", f"go: {what}, {self.duration:g} s")
+        for robot in self.robots:
+            robot.last_found = self.t_go
         while True:
             self._check_stop()
             d = frames.take(0.02)
             now = self.clock()
             if d is not None:
-                step = processor.process(d.frame, d.t_available)
-                self._record(step, d.skipped)
-                self._publish(processor, d.frame, step.measurement, step)
-                if step.xy is not None:
-                    last_found = now
+                steps: list[Step | None]
+                if isinstance(processor, GroupProcessor):
+                    running = [r.fault is None for r in self.robots]
+                    group_step = processor.process(d.frame, d.t_available, running)
+                    self._record_group(group_step, d.skipped)
+                    steps = group_step.steps
+                else:
+                    step = processor.process(d.frame, d.t_available)
+                    self._record(self.robot, step, d.skipped, step.host_s, False)
+                    steps = [step]
+                for robot, taken in zip(self.robots, steps, strict=True):
+                    if taken is not None and taken.xy is not None:
+                        robot.last_found = now
             self._check_health(frames)
             if frames.closed:
                 return "the camera source ended"
-            # A stalled camera and a lost marker look the same from here: no position.
-            lost = now - last_found
-            if lost > self.cfg.safety.lost_tracking_s:
-                raise SafetyStopError(f"lost tracking: no position for {lost:.2f} s "
-                                      f"(limit {self.cfg.safety.lost_tracking_s:g} s)")
+            for robot in self.robots:
+                # A stalled camera and a lost marker look the same from here: no position.
+                lost = now - robot.last_found
+                if robot.fault is None and lost > self.cfg.safety.lost_tracking_s:
+                    self._fault(robot, f"lost tracking: no position for {lost:.2f} s (limit "
+                                       f"{self.cfg.safety.lost_tracking_s:g} s)")
             if now - self.t_go >= self.duration:
                 return f"finished: {self.duration:g} s"
             self._status(now)
 
+    def _fault(self, robot: _Robot, reason: str) -> None:
+        """Robot `robot` must stop for `reason`: a single robot's session ends
+        (`SafetyStopError`); in a group that robot stops and the others keep clear of it,
+        or with `group.on_fault: stop-all` the session ends."""
+        if not self.group:
+            raise SafetyStopError(reason)
+        if self.cfg.group.on_fault == "stop-all":
+            raise SafetyStopError(f"{robot.name}: {reason}; every robot stops "
+                                  "(group.on_fault stop-all)")
+        robot.fault = reason
+        robot.controller.stop()
+        assert robot.link is not None
+        with contextlib.suppress(Exception):
+            robot.link.stop()
+        self.robot_event(robot, "fault", f"{reason}; it stops, the others keep clear of it",
+                         reason=reason)
+        if all(r.fault is not None for r in self.robots):
+            raise SafetyStopError(f"every robot has stopped (the last, {robot.name}: {reason})")
+
     # ---- per frame ----------------------------------------------------------------------
 
-    def _record(self, step: Step, skipped: int) -> None:
+    def _record(self, robot: _Robot, step: Step, skipped: int, host_s: float,
+                intervened: bool) -> None:
         f, cmd, m = step.frame, step.command, step.measurement
         k = f.index
         # A simulated frame is scored at its true exposure (the loop sees its arrival).
         t_rel = (f.t if f.t_exposure is None else f.t_exposure) - (self.t_go or 0.0)
-        ref_now = self.trajectory.derivatives(t_rel, 0)[:, 0]
+        ref_now = robot.trajectory.derivatives(t_rel, 0)[:, 0]
+        truth = f.truth if not self.group else f.truths[robot.number - 1] if f.truths else None
         error = None
-        if f.truth is not None:
-            error = math.dist(f.truth[:2], ref_now)
+        if truth is not None:
+            error = math.dist(truth[:2], ref_now)
         elif m.xy_m is not None:
             error = math.dist(m.xy_m, ref_now)
-        self.robot.metrics.frame(k, f.t, step.t_ctrl, step.host_s, m.found, step.late, skipped,
-                           cmd.saturated, error)
+        robot.metrics.frame(k, f.t, step.t_ctrl, host_s, m.found, step.late, skipped,
+                            cmd.saturated, error)
+        if self.group and self.cfg.group.kind == "swap" and robot.goal_reached_s is None:
+            end = robot.trajectory.derivatives(robot.trajectory.horizon, 0)[:, 0]
+            where = truth[:2] if truth is not None else m.xy_m
+            if where is not None and math.dist(where, end) <= GOAL_TOLERANCE_M:
+                robot.goal_reached_s = t_rel
+        self._publish(robot, f, m, step, intervened)
         if self.log is None:
             return
-        for topic, t, payload in frame_records(step, skipped):
+        for topic, t, payload in frame_records(step, skipped,
+                                               robot.number if self.group else None):
             self.log.write(topic, t, payload)
-        if self.cfg.log.video:
+        if self.cfg.log.video and robot.number == 1:
             self.log.write_image(f.t, k, f.image)
 
-    def _publish(self, processor: FrameProcessor, frame: Frame, m: Measurement,
-                 step: Step | None) -> None:
-        """Hand the frame to the view, if any: references and counters only, no waiting."""
-        if self.publish is not None and self.robot.link is not None:
-            latency = self.robot.metrics.latency_s
-            self.publish(LoopFrame(frame, m, step, processor.measurer,
-                                   link_counters(self.robot.link.stats), self.robot.link.connected,
-                                   latency[-1] if latency else None))
+    def _record_group(self, g: GroupStep, skipped: int) -> None:
+        """A group's frame: every running robot's records, what the safety layer did, the
+        smallest distance between the robots."""
+        f = g.frame
+        for k, (robot, step) in enumerate(zip(self.robots, g.steps, strict=True)):
+            if step is None:
+                self._write(self._topic(topics.MEASUREMENT, robot), f.t,
+                            measurement_payload(f.index, g.measurements[k]))
+                continue
+            self._record(robot, step, skipped, g.host_s, g.intervened(k))
+            if g.intervened(k):
+                self._write(self._topic(topics.ROBOT_SAFETY, robot), step.t_controlled,
+                            safety_payload(f.index, step.t_ctrl, g.wanted[k],
+                                           (step.command.u1, step.command.u2)))
+        truths = np.array([t[:2] for t in f.truths]) if f.truths else None
+        self.group_figures.frame(g.safety, truths)
+        if g.safety is not None:
+            self._write(topics.GROUP_SAFETY, g.t_controlled, group_safety_payload(
+                f.index, g.t_controlled, int(g.safety.intervened.sum()), g.safety.solve_s,
+                g.safety.min_distance_m))
 
-    def _ack(self, ack: Ack) -> None:
-        if self.on_ack is not None:
+    def _publish(self, robot: _Robot, frame: Frame, m: Measurement, step: Step | None,
+                 intervened: bool) -> None:
+        """Hand the frame to the view, if any: references and counters only, no waiting."""
+        if self.publish is not None and robot.link is not None:
+            latency = robot.metrics.latency_s
+            assert self.measurer is not None
+            self.publish(LoopFrame(frame, m, step, self.measurer, link_counters(robot.link.stats),
+                                   robot.link.connected, latency[-1] if latency else None,
+                                   robot=robot.number, intervened=intervened))
+
+    def _ack(self, robot: _Robot, ack: Ack) -> None:
+        if self.on_ack is not None and robot.number == 1:
             self.on_ack(ack)
         frame = ack.frame_id if isinstance(ack.frame_id, int) else None
-        self.robot.metrics.ack(frame, ack.t_ack)
-        self.robot.watch.heard(ack.t_ack)
-        self._write(topics.LINK_ACK, ack.t_ack, ack_payload(ack))
+        robot.metrics.ack(frame, ack.t_ack)
+        robot.watch.heard(ack.t_ack)
+        self._write(self._topic(topics.LINK_ACK, robot), ack.t_ack, ack_payload(ack))
 
     # ---- safety -------------------------------------------------------------------------
 
@@ -502,54 +718,66 @@ class _Loop:
             raise _StopRequestedError
 
     def _check_health(self, frames: Frames) -> None:
-        """Collect acknowledgements; raise `SafetyStopError` if link, camera or log failed
-        (`SafetyWatch.check`); log the link's counters once a second."""
-        assert self.robot.link is not None
-        for ack in self.robot.link.acks():
-            self._ack(ack)
+        """Collect acknowledgements; a link gone or silent stops its robot (`_fault`), a
+        failed camera or log every robot (`SafetyStopError`); log the link's counters once
+        a second."""
         now = self.clock()
-        self.robot.watch.check(now, self.robot.link, frames.error,
-                         self.log.error if self.log is not None else None)
-        robot = self.robot.link.robot
-        if (robot is not None and robot.boot) or now - self._last_stats >= 1.0:
-            self._check_resets(now)  # a cheap look each frame, the counters once a second
+        check_sources(frames.error, self.log.error if self.log is not None else None)
+        for robot in self.robots:
+            assert robot.link is not None
+            for ack in robot.link.acks():
+                self._ack(robot, ack)
+            if robot.fault is None:
+                try:
+                    robot.watch.check(now, robot.link)
+                except SafetyStopError as exc:
+                    self._fault(robot, str(exc))
+            status = robot.link.robot
+            if (status is not None and status.boot) or now - self._last_stats >= 1.0:
+                self._check_resets(robot, now)  # a cheap look each frame, the counters 1/s
         if now - self._last_stats >= 1.0:
             self._last_stats = now
             self._log_stats(now)
 
-    def _check_resets(self, now: float) -> None:
+    def _check_resets(self, robot: _Robot, now: float) -> None:
         """Warn at once when the robot has reset: the link makes the handshake again and the
         robot drives on, but a reset while driving is nearly always the batteries."""
-        assert self.robot.link is not None
-        resets = self.robot.link.stats.robot_resets
-        if resets == self._resets_seen:
+        assert robot.link is not None
+        resets = robot.link.stats.robot_resets
+        if resets == robot.resets_seen:
             return
-        self._resets_seen = resets
+        robot.resets_seen = resets
         t = now - (self.t_go or now)
-        self.event("robot_reset", f"warning: the robot reset at t {t:.1f} s (the Stamp "
-                   "restarted, so it stopped until the link's new handshake); check the "
-                   "batteries: weak ones brown the Stamp out when the servos start",
-                   t_s=t, robot_resets=resets)
+        self.robot_event(robot, "robot_reset", f"warning: the robot reset at t {t:.1f} s (the "
+                         "Stamp restarted, so it stopped until the link's new handshake); "
+                         "check the batteries: weak ones brown the Stamp out when the servos "
+                         "start", t_s=t, robot_resets=resets)
 
     def _log_stats(self, now: float) -> None:
-        assert self.robot.link is not None
-        self._write(topics.LINK_STATS, now,
-                    link_stats_payload(now, self.robot.link.stats, self.robot.link.connected))
+        for robot in self.robots:
+            if robot.link is not None:
+                self._write(self._topic(topics.LINK_STATS, robot), now,
+                            link_stats_payload(now, robot.link.stats, robot.link.connected))
 
     # ---- the end ------------------------------------------------------------------------
 
     def _shutdown(self, reason: str) -> None:
         self.status.clear()
-        self.robot.controller.stop()
-        if self.robot.link is not None:
+        for robot in self.robots:
+            robot.controller.stop()
+            if robot.link is not None:
+                with contextlib.suppress(Exception):
+                    robot.link.stop()
+        with contextlib.suppress(Exception):
+            self._log_stats(self.clock())
+        for robot in self.robots:
+            if robot.link is None:
+                continue
+            robot.final_stats = robot.link.stats
             with contextlib.suppress(Exception):
-                self.robot.link.stop()
-                self._log_stats(self.clock())
-            self.robot.final_stats = self.robot.link.stats
-            with contextlib.suppress(Exception):
-                self.robot.link.close()
-            for ack in self.robot.link.acks():
-                self._ack(ack)
+                robot.link.close()
+            for ack in robot.link.acks():
+                self._ack(robot, ack)
         if self.frames is not None:
             self.frames.stop()
         if self.source is not None:
@@ -565,25 +793,46 @@ class _Loop:
 
     def summary(self, reason: str, safety_stop: bool, log: str | None,
                 log_error: str | None) -> RunSummary:
-        """The session's report (`SessionMetrics.summary`), once it has ended for `reason`
-        (`log_error`: why the log could not be completed, if it could not)."""
-        return self.robot.metrics.summary(
-            self._dropped(), self.robot.final_stats, gains=self.robot.controller.gain_report(),
+        """The session's report, once it has ended for `reason` (`log_error`: why the log
+        could not be completed, if it could not): `SessionMetrics.summary` of each robot;
+        at the top level the robot with the largest mean tracking error (the only one,
+        unless a group), with the `robots` list and the `group` object."""
+        each = [r.metrics.summary(
+            self._dropped(), r.final_stats, gains=r.controller.gain_report(),
             scheduling=self.scheduling, ended=reason, safety_stop=safety_stop,
-            duration_s=self.duration, trajectory=self.trajectory.name,
+            duration_s=self.duration, trajectory=r.trajectory.name,
             simulated=self.cfg.simulated, log=log, log_error=log_error,
-            camera=CameraFigures.of(self.latency, self.source))
+            camera=CameraFigures.of(self.latency, self.source)) for r in self.robots]
+        entries = [{"robot": r.number, "marker_id": r.marker_id,
+                    "port": port,
+                    "fault": r.fault, "goal_reached_s": r.goal_reached_s,
+                    **{k: v for k, v in s.to_json().items() if k not in ("robots", "group")}}
+                   for r, s, port in zip(self.robots, each, self._ports(), strict=True)]
+        worst = max(range(len(each)), key=lambda k: (
+            each[k].tracking_error_mm["mean"] is not None,
+            each[k].tracking_error_mm["mean"] or 0.0))
+        reached = [r.goal_reached_s for r in self.robots if r.goal_reached_s is not None]
+        group = self.group_figures.to_json(
+            reached=len(reached),
+            time_to_goal_s=max(reached) if len(reached) == len(self.robots) else None,
+            faults=[{"robot": r.number, "reason": r.fault} for r in self.robots if r.fault])
+        return replace(each[worst], robots=entries, group=group)
+
+    def _ports(self) -> list[str]:
+        """Each robot's port as configured (the simulated bench's fakebot://)."""
+        return [r.port for r in self.cfg.robots] or [self.cfg.link.url]
 
     def _status(self, now: float) -> None:
         if not self.status.due(now):
             return
         assert self.robot.link is not None and self.t_go is not None
+        recent = [e for r in self.robots for e in r.metrics.recent_m]
         m, s = self.robot.metrics, self.robot.link.stats
-        recent = m.recent_m
         err = f"{1e3 * float(np.mean(recent)):.1f} mm" if recent else "--"
         rtt = s.rtt_ms()["p50"]
         fps = m.frames / max(now - self.t_go, 1e-9)
-        self.status.show(f"t {now - self.t_go:5.1f}/{self.duration:g} s  {fps:4.1f} fps  "
+        who = f"{len(self.robots)} robots  " if self.group else ""
+        self.status.show(f"{who}t {now - self.t_go:5.1f}/{self.duration:g} s  {fps:4.1f} fps  "
                          f"error {err} ({m.error_source})  rtt "
                          f"{'--' if rtt is None else f'{rtt:.0f} ms'}  lost "
                          f"{s.frames_lost}  dropped {self._dropped() + m.skipped}")

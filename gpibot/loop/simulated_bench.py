@@ -140,7 +140,7 @@ class SimBench:
                        for k, pose in enumerate(starts)]
         self.marker_ids = tuple(r.marker_id for r in cfg.robots)
         self.hidden: set[int] = set()
-        """Robots (0-based) whose tag the camera does not see (a covered tag)."""
+        """Robots (0-based) whose tag is covered: the tracker cannot find them."""
         # The webcam's faults first, so that the camera.source's own keys override them.
         _, _, scene = scene_url(cfg).partition("?")
         self.camera_url = (f"sim://?frame_delay_s={cfg.sim.frame_delay_s!r}"
@@ -235,11 +235,13 @@ class SimBench:
         return self.robots[0].pose(t)
 
     def poses(self, t: float) -> list[tuple[int, Pose]]:
-        """(marker id, true pose) of every robot in view at session time `t` (s), robot 1
-        first; a robot in `hidden` is left out (its plant still moves)."""
-        out = [(marker, robot.pose(t)) for marker, robot in zip(self.marker_ids, self.robots,
-                                                                 strict=True)]
-        return [p for k, p in enumerate(out) if k not in self.hidden]
+        """(marker id, true pose) of every robot at session time `t` (s), robot 1 first; a
+        robot in `hidden` wears a tag no robot is looked for by (its own is covered), so
+        the tracker cannot find it, while its truth is still filmed."""
+        spare = max(self.marker_ids) + 1
+        return [(spare + k if k in self.hidden else marker, robot.pose(t))
+                for k, (marker, robot) in enumerate(zip(self.marker_ids, self.robots,
+                                                        strict=True))]
 
     def close(self) -> None:
         """Unregister the fake robots' ports; stop the render process."""

@@ -66,19 +66,24 @@ class Step:
 
 
 class FrameProcessor:
-    """The per-frame path of the loop (see the module docstring).
+    """The per-frame path of the loop (see the module docstring), for one robot.
 
     camera_latency_s: age a frame already had when it was stamped (added to every age).
+    `measurer` may be None for a robot of a group, whose frames one tracker pass measures
+    for all (`gpibot.loop.group_step.GroupProcessor`, which runs `control` and `send_command`
+    of each robot's processor).
     """
 
-    def __init__(self, measurer: VisionMeasurer, controller: UnicycleController, send: Send,
-                 clock: Callable[[], float], *, quantum: float, camera_latency_s: float,
-                 max_age_s: float) -> None:
+    def __init__(self, measurer: VisionMeasurer | None, controller: UnicycleController,
+                 send: Send, clock: Callable[[], float], *, quantum: float,
+                 camera_latency_s: float, max_age_s: float) -> None:
         self.measurer, self.controller, self.send, self.clock = measurer, controller, send, clock
         self.quantum, self.camera_latency_s, self.max_age_s = quantum, camera_latency_s, max_age_s
         self.t_go: float | None = None
-        self._last_position: tuple[float, float] | None = None
-        self._last_speed: float | None = None
+        self.last_position: tuple[float, float] | None = None
+        """The controller's last position estimate (m), or before go where the tracker last
+        saw the robot; the next frame's search starts there."""
+        self.last_speed: float | None = None
 
     def go(self, t_go: float) -> None:
         """Controller time starts now: `t_go` (s, session clock)."""
@@ -87,34 +92,50 @@ class FrameProcessor:
     def measure(self, frame: Frame) -> Measurement:
         """Track the robot in `frame`, searching first around the controller's last
         position estimate (or, before the first step, where the tracker last saw it)."""
-        return self.measurer.measure(frame, predict_xy=self._last_position,
-                                     predict_speed_mps=self._last_speed)
+        assert self.measurer is not None, "a group's frames are measured by GroupProcessor"
+        return self.measurer.measure(frame, predict_xy=self.last_position,
+                                     predict_speed_mps=self.last_speed)
 
     def process(self, frame: Frame, t_available: float) -> Step:
         """Run one frame through tracker, controller and link; needs `go` first."""
-        assert self.t_go is not None, "FrameProcessor.go() must be called first"
         t_start = self.clock()
         m = self.measure(frame)
         t_tracked = self.clock()
+        t_ctrl, age, late, xy, cmd = self.control(frame, m, t_tracked)
+        t_controlled = self.clock()
+        self.send_command(cmd, frame.index)
+        t_sent = self.clock()
+        return Step(frame, t_available, t_start, t_tracked, t_controlled, t_sent, m, t_ctrl,
+                    xy, age, late, cmd)
+
+    def control(self, frame: Frame, m: Measurement, t_tracked: float
+                ) -> tuple[float, float, bool, tuple[float, float] | None, Command]:
+        """The controller's step on measurement `m` of `frame`, tracked at `t_tracked` (s,
+        session clock): (t_ctrl s, age s, late, the position given or None, the command).
+        Needs `go` first."""
+        assert self.t_go is not None, "FrameProcessor.go() must be called first"
         t_ctrl = quantise(t_tracked - self.t_go, self.quantum)
         age = quantise(t_tracked - frame.t + self.camera_latency_s, self.quantum)
         late = m.found and age > self.max_age_s
         xy = m.xy_m if m.found and not late else None
         cmd = self.controller.step(t_ctrl, xy, age)
-        t_controlled = self.clock()
-        self.send(cmd.pulses[0], cmd.pulses[1], frame.index)
-        t_sent = self.clock()
-        self._last_position = (float(cmd.position[0]), float(cmd.position[1]))
-        self._last_speed = math.hypot(float(cmd.velocity[0]), float(cmd.velocity[1]))
-        return Step(frame, t_available, t_start, t_tracked, t_controlled, t_sent, m, t_ctrl,
-                    xy, age, late, cmd)
+        self.last_position = (float(cmd.position[0]), float(cmd.position[1]))
+        self.last_speed = math.hypot(float(cmd.velocity[0]), float(cmd.velocity[1]))
+        return t_ctrl, age, late, xy, cmd
+
+    def send_command(self, cmd: Command, frame_index: int) -> None:
+        """Hand `cmd`'s pulses for frame `frame_index` to the link (never waits)."""
+        self.send(cmd.pulses[0], cmd.pulses[1], frame_index)
 
 
-def frame_records(step: Step, skipped: int) -> list[Record]:
+def frame_records(step: Step, skipped: int, robot: int | None = None) -> list[Record]:
     """The records of one frame through the loop (`skipped`: frames the loop passed over to
     take this one); the /truth record only on a simulated bench, whose frames carry the
-    true pose. Video frames are written apart (`SessionWriter.write_image`)."""
+    true pose. `robot`: a group's robot (1..N), whose records go under ``/robots/K`` and
+    whose truth is the frame's K-th; None: the single robot's topics. Video frames are
+    written apart (`SessionWriter.write_image`)."""
     f, cmd, k = step.frame, step.command, step.frame.index
+    truth = f.truth if robot is None else f.truths[robot - 1] if f.truths else None
     records: list[Record] = [
         (topics.FRAME, f.t, frame_payload(k, f.t, step.t_available, step.t_start,
                                           step.t_tracked, step.t_controlled, step.t_sent,
@@ -127,7 +148,9 @@ def frame_records(step: Step, skipped: int) -> list[Record]:
          estimate_payload(k, step.t_ctrl, cmd.position, cmd.velocity)),
         (topics.REFERENCE, step.t_controlled, reference_payload(k, step.t_ctrl, cmd.reference)),
     ]
-    if f.truth is not None:
+    if truth is not None:
         t_true = f.t if f.t_exposure is None else f.t_exposure
-        records.append((topics.TRUTH, f.t, truth_payload(k, t_true, f.truth)))
-    return records
+        records.append((topics.TRUTH, f.t, truth_payload(k, t_true, truth)))
+    if robot is None:
+        return records
+    return [(topics.robot_topic(topic, robot), t, payload) for topic, t, payload in records]

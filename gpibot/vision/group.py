@@ -56,6 +56,7 @@ class GroupMeasurer:
                 raise ConfigError(f"marker_ids: robots {ids.index(marker_id) + 1} and {k + 1} "
                                   f"both have marker id {marker_id}; each robot needs its own")
         self.marker_ids = tuple(ids)
+        self.floor = floor
         self.tracker = Tracker(config, camera=floor.camera)
         self._robots = [VisionMeasurer(floor, self.tracker, marker_id=i) for i in ids]
 

@@ -1,0 +1,130 @@
+"""One frame through the host for a group of robots: one tracker pass for all, a controller
+per robot, the safety layer between the controllers and the links, a link per robot.
+
+`GroupProcessor.process` is the group's per-frame path, built from each robot's
+`gpibot.loop.step.FrameProcessor` (its `control` and `send_command`: the same quantised
+controller time, ages and late-frame rule as a single robot's loop), with one `GroupMeasurer`
+pass in place of each robot's own tracking. Between the controllers and the links the safety
+layer (`gpibot.control.barrier.SafetyLayer`) may change some robots' unicycle inputs; the
+controller of each such robot is told (`UnicycleController.override`), so that its state is
+as if it had given them, and `gpibot replay` re-runs it from the logged values.
+
+A robot that is stopped (a fault; or its controller not driving: waiting, resting) is not
+stepped or steered: it is an obstacle the others keep clear of, held at zero input where it
+was last estimated.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from gpibot.control.barrier import SafetyLayer, SafetyResult
+from gpibot.loop.step import FrameProcessor, Step
+from gpibot.vision.camera import Frame
+from gpibot.vision.group import GroupMeasurer, Prediction
+from gpibot.vision.pipeline import Measurement
+
+
+@dataclass(frozen=True)
+class GroupStep:
+    """What happened to one frame, for every robot (robot 1 first). Times are on the session
+    clock (s); the stage times are the group's (one tracker pass, then every controller,
+    the safety layer, then every link).
+
+    steps: each robot's `Step`, None for a robot that is stopped; wanted: (N, 2) the
+    unicycle inputs [u1 m/s, u2 rad/s] each controller gave (0 for a stopped robot); safety:
+    what the safety layer did (None: no safety layer)."""
+
+    frame: Frame
+    t_available: float
+    t_start: float
+    t_tracked: float
+    t_controlled: float
+    t_sent: float
+    measurements: list[Measurement]
+    steps: list[Step | None]
+    wanted: np.ndarray
+    safety: SafetyResult | None
+
+    @property
+    def host_s(self) -> float:
+        """Host time from frame available to the last command handed to a link (s)."""
+        return self.t_sent - self.t_available
+
+    def intervened(self, k: int) -> bool:
+        """Whether the safety layer changed robot k's (0-based) input on this frame."""
+        return self.safety is not None and bool(self.safety.intervened[k])
+
+
+class GroupProcessor:
+    """The per-frame path of a group (see the module docstring): `measurer` finds every
+    robot, `robots` are the robots' processors (robot 1 first; their own measurers are not
+    used), `safety` the safety layer (None: off)."""
+
+    def __init__(self, measurer: GroupMeasurer, robots: Sequence[FrameProcessor],
+                 safety: SafetyLayer | None, clock: Callable[[], float]) -> None:
+        self.measurer, self.robots, self.safety, self.clock = measurer, list(robots), safety, clock
+
+    @property
+    def camera_latency_s(self) -> float:
+        """The age a frame had when it was stamped (s), the same for every robot."""
+        return self.robots[0].camera_latency_s
+
+    @camera_latency_s.setter
+    def camera_latency_s(self, value: float) -> None:
+        for robot in self.robots:
+            robot.camera_latency_s = value
+
+    def go(self, t_go: float) -> None:
+        """Controller time starts now for every robot: `t_go` (s, session clock)."""
+        for robot in self.robots:
+            robot.go(t_go)
+
+    def measure(self, frame: Frame) -> list[Measurement]:
+        """Every robot in `frame` (one tracker pass), each searched first around its
+        controller's last position estimate, or where the tracker last saw it."""
+        predictions = [None if r.last_position is None else
+                       Prediction(r.last_position, r.last_speed) for r in self.robots]
+        return self.measurer.measure_all(frame, predictions)
+
+    def process(self, frame: Frame, t_available: float, running: Sequence[bool]) -> GroupStep:
+        """Run one frame through the tracker, the controllers of the robots `running`
+        (robot 1 first), the safety layer and the links; needs `go` first."""
+        t_start = self.clock()
+        ms = self.measure(frame)
+        t_tracked = self.clock()
+        n = len(self.robots)
+        controlled = [robot.control(frame, m, t_tracked) if run else None
+                      for robot, m, run in zip(self.robots, ms, running, strict=True)]
+        wanted = np.zeros((n, 2))
+        moving = np.zeros(n, bool)
+        poses = np.zeros((n, 3))
+        for k, (robot, c) in enumerate(zip(self.robots, controlled, strict=True)):
+            if c is not None and c[4].mode == "run":
+                wanted[k] = (c[4].u1, c[4].u2)
+                moving[k] = True
+            assert robot.last_position is not None, "every robot is found before go"
+            poses[k] = (*robot.last_position, robot.controller.heading_rad)
+        result = None
+        if self.safety is not None:
+            result = self.safety.filter(poses, wanted, moving)
+            for k in map(int, np.flatnonzero(result.intervened & moving)):
+                c = controlled[k]
+                assert c is not None
+                u1, u2 = result.inputs[k]
+                cmd = self.robots[k].controller.override(c[4], float(u1), float(u2))
+                controlled[k] = (*c[:4], cmd)
+        t_controlled = self.clock()
+        for robot, c in zip(self.robots, controlled, strict=True):
+            if c is not None:
+                robot.send_command(c[4], frame.index)
+        t_sent = self.clock()
+        steps = [None if c is None else
+                 Step(frame, t_available, t_start, t_tracked, t_controlled, t_sent, m, c[0],
+                      c[3], c[1], c[2], c[4])
+                 for m, c in zip(ms, controlled, strict=True)]
+        return GroupStep(frame, t_available, t_start, t_tracked, t_controlled, t_sent, ms,
+                         steps, wanted, result)
