@@ -157,3 +157,26 @@ def test_duplicate_ids_and_discs_are_refused(camera):
         GroupMeasurer(_floor(camera), TrackerConfig(marker=disc), [1, 2])
     with pytest.raises(ValueError, match="1 predictions for 2 robots"):
         _group(camera, [4, 9]).measure_all(_frame(camera, [(4, LEFT), (9, RIGHT)]), [None])
+
+
+def test_the_render_process_films_several_robots_alike():
+    """The simulated bench may render in a child process (`RemoteCamera`): the robots' ids
+    and their motion blur must reach it."""
+    from gpibot.loop.remote_render import RemoteCamera
+
+    config = RenderConfig(marker=APRILTAG, supersample=1, marker_supersample=2,
+                          exposure_s=0.02, exposure_samples=2)
+
+    def two(t: float) -> list[tuple[int, tuple[float, float, float]]]:
+        return [(2, (0.1 + t, 0.0, 0.0)), (5, (-0.2, 0.1, 1.0))]
+
+    local, remote = SimSource(config, poses=two), SimSource(config, poses=two)
+    child = RemoteCamera(local.camera)
+    remote.camera = child
+    try:
+        for _ in range(2):
+            a, b = local.read(), remote.read()
+            assert a is not None and b is not None
+            assert np.array_equal(a.image, b.image) and a.truths == b.truths
+    finally:
+        child.close()
