@@ -2,6 +2,7 @@
 `ArucoDetector`, on the same rendered frames, and on the Swarmathon photos.
 
     python tools/tracker_bench.py [--frames 300] [--frames-hd 100] [--passes 3] [--json]
+    python tools/tracker_bench.py --robots 1,4,8,16 [--frames 60] [--dictionary 4x4_50]
 
 Blocks: 352x288 and 1280x720, in the renderer's "default" and "hard" camera presets
 (`gpibot.testing.blocks.CAMERA_PRESETS`), an 8 cm apriltag_36h11 marker (and a 6 cm disc for
@@ -24,6 +25,16 @@ refinement (the tracker before AprilTag 3), "apriltag3 d1" and "d2" pupil-aprilt
 quad_decimate 1 and 2 and decode_sharpening 0.25 (restored; see gpibot.vision.apriltag3),
 "opencv" a default `cv2.aruco.ArucoDetector`; "gpibot disc" the disc tracker on the disc
 blocks.
+
+With ``--robots``, the cost per frame of tracking a group instead (`GroupMeasurer`, the
+pipeline's whole measurement: tracker, undistortion, mapping to the floor; rendering
+excluded): per N, `--frames` frames with N robots carrying distinct tags (ids 0..N-1) at
+seeded random poses 0.2 m or more apart, moving as above. Each frame is measured twice: all
+robots lost (one whole-frame pass for all), then each robot in its window around a
+prediction 2 to 3 px off its truth (the loop's steady state). Median and p99 (ms) of the
+calling thread's CPU time per frame, their ratio to N = 1, and the share of robots found
+within 3 px of their truth; the row "single" is `VisionMeasurer`, what a session with one
+robot runs.
 """
 
 from __future__ import annotations
@@ -41,9 +52,13 @@ from typing import Any
 import cv2
 import numpy as np
 
-from gpibot.testing.blocks import Shot, render_block, scene
+from gpibot.testing.blocks import Shot, render_block, render_group_block, scene
 from gpibot.vision.apriltag3 import AprilTag3
+from gpibot.vision.calibration import FloorCalibration
+from gpibot.vision.camera import Frame
+from gpibot.vision.group import GroupMeasurer, Prediction
 from gpibot.vision.marker import MarkerConfig, aruco_dictionary
+from gpibot.vision.pipeline import Measurement, VisionMeasurer
 from gpibot.vision.tracker import Detection, FiducialSettings, Tracker, TrackerConfig
 
 TAG = MarkerConfig(kind="aruco", dictionary="apriltag_36h11", size_m=0.08)
@@ -194,6 +209,100 @@ def bench_block(width: int, height: int, preset: str, marker: MarkerConfig, n: i
     return {"block": f"{width}x{height} {preset} {marker.kind}", "rows": rows}
 
 
+def _found_share(measured: list[Measurement], truths: tuple[tuple[float, ...], ...],
+                 m_per_px: float) -> float:
+    """The share of robots measured within `HIT_PX` (as metres at the view's scale) of
+    their truth."""
+    hits = sum(m.xy_m is not None and math.dist(m.xy_m, t[:2]) <= HIT_PX * m_per_px
+               for m, t in zip(measured, truths, strict=True))
+    return hits / len(truths)
+
+
+def bench_group(width: int, height: int, preset: str, dictionary: str, counts: list[int],
+                n: int, passes: int, seed: int) -> list[dict]:
+    """The group's cost per frame at each robot count of `counts`; see the module's
+    docstring."""
+    marker = MarkerConfig(kind="aruco", dictionary=dictionary, size_m=TAG.size_m)
+    cfg = scene(width, height, marker, preset, seed=seed)
+    m_per_px = cfg.field_of_view_m / width
+    rng = np.random.default_rng([seed, width, 0x6C])
+    cam = cfg.intrinsics()
+    floor = FloorCalibration(cam, cfg.camera_pose())
+    rows = []
+    for count in counts:
+        shots = render_group_block(cfg, n, seed, list(range(count)))
+        group = GroupMeasurer(floor, TrackerConfig(marker=marker), list(range(count)))
+        single = VisionMeasurer(floor, TrackerConfig(marker=marker)) if count == 1 else None
+        predicted = []
+        for shot in shots:
+            near = []
+            for x, y, theta in shot.poses:
+                a = rng.uniform(0, math.tau)
+                off = rng.uniform(2, 3) * m_per_px
+                near.append(Prediction((x + off * math.cos(a), y + off * math.sin(a)), 0.17,
+                                       theta))
+            predicted.append(near)
+        # Untimed: the first calls build the detectors for each image size.
+        group.measure_all(Frame(shots[0].image, 0.0, 0), [None] * count)
+        group.measure_all(Frame(shots[0].image, 0.0, 0), predicted[0])
+        if single is not None:
+            single.measure(Frame(shots[0].image, 0.0, 0), predict_xy=predicted[0][0].xy_m)
+        times: dict[str, list[float]] = {"whole": [], "windows": [], "single": []}
+        found = {"whole": [], "windows": [], "single": []}
+        for p in range(passes):
+            for k, (shot, near) in enumerate(zip(shots, predicted, strict=True)):
+                frame = Frame(shot.image, k / cfg.fps, k)
+                group.reset()
+                t0 = time.thread_time()
+                whole = group.measure_all(frame, [None] * count)
+                t1 = time.thread_time()
+                windows = group.measure_all(frame, near)
+                t2 = time.thread_time()
+                times["whole"].append(t1 - t0)
+                times["windows"].append(t2 - t1)
+                done = {"whole": whole, "windows": windows}
+                if single is not None:
+                    (x, y), theta = near[0].xy_m, near[0].theta_rad
+                    t0 = time.thread_time()
+                    alone = single.measure(frame, predict_xy=(x, y), predict_theta=theta,
+                                           predict_speed_mps=0.17)
+                    times["single"].append(time.thread_time() - t0)
+                    done["single"] = [alone]
+                if p == 0:
+                    for key, measured in done.items():
+                        found[key].append(_found_share(measured, shot.poses, m_per_px))
+        row: dict[str, Any] = {"size": f"{width}x{height}", "preset": preset,
+                               "dictionary": dictionary, "robots": count, "frames": n}
+        for key in ("whole", "windows", "single"):
+            if times[key]:
+                row[key] = {**_times(times[key]), "found": round(float(np.mean(found[key])), 4)}
+        rows.append(row)
+    base = rows[0]
+    for row in rows:
+        for key in ("whole", "windows"):
+            row[key]["ratio"] = round(row[key]["median_ms"] / base[key]["median_ms"], 2)
+    return rows
+
+
+def _print_group(rows: list[dict]) -> None:
+    first = rows[0]
+    print(f"\n{first['size']} {first['preset']} {first['dictionary']}: {first['frames']} "
+          f"frames per robot count; CPU ms per frame, median / p99 (ratio of medians to "
+          f"N = {first['robots']}), found")
+    print(f"{'robots':<8}{'windows':>28}{'found':>8}{'whole frame':>28}{'found':>8}")
+    for r in rows:
+        cells = ""
+        for key in ("windows", "whole"):
+            t = r[key]
+            cells += (f"{t['median_ms']:>11.2f} / {t['p99_ms']:<6.2f}({t['ratio']:>5.2f}x)"
+                      f"{t['found']:>8.1%}")
+        print(f"{r['robots']:<8}{cells}")
+        if "single" in r:
+            t = r["single"]
+            print(f"{'single':<8}{t['median_ms']:>11.2f} / {t['p99_ms']:<6.2f}{'':8}"
+                  f"{t['found']:>8.1%}")
+
+
 def _reference(path: Path) -> list[tuple[int, np.ndarray]]:
     tags = []
     for line in path.read_text().splitlines():
@@ -249,19 +358,41 @@ def bench_swarmathon() -> list[dict]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--frames", type=int, default=300, help="frames per 352x288 block")
+    parser.add_argument("--frames", type=int, default=None,
+                        help="frames per 352x288 block (default 300; with --robots, frames per "
+                             "robot count, default 60)")
     parser.add_argument("--frames-hd", type=int, default=100, help="frames per 1280x720 block")
     parser.add_argument("--passes", type=int, default=3, help="timing passes per frame")
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--sizes", default="352x288,1280x720")
     parser.add_argument("--presets", default="default,hard")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--robots", default="",
+                        help="robot counts (e.g. 1,4,8,16): the group's cost per frame instead "
+                             "of the detectors side by side")
+    parser.add_argument("--dictionary", default=TAG.dictionary,
+                        help="the group's marker dictionary (with --robots)")
     args = parser.parse_args()
     cv2.setNumThreads(1)
+    if args.robots:
+        counts = [int(v) for v in args.robots.split(",")]
+        groups = []
+        for size in args.sizes.split(","):
+            width, height = (int(v) for v in size.split("x"))
+            for preset in args.presets.split(","):
+                groups.append(bench_group(width, height, preset, args.dictionary, counts,
+                                          args.frames or 60, args.passes, args.seed))
+        if args.json:
+            print(json.dumps({"load_average": os.getloadavg(), "groups": groups}, indent=1))
+            return
+        print(f"load average {os.getloadavg()}")
+        for rows in groups:
+            _print_group(rows)
+        return
     blocks = []
     for size in args.sizes.split(","):
         width, height = (int(v) for v in size.split("x"))
-        n = args.frames if width <= 352 else args.frames_hd
+        n = (args.frames or 300) if width <= 352 else args.frames_hd
         for preset in args.presets.split(","):
             for marker in (TAG, DISC):
                 blocks.append(bench_block(width, height, preset, marker, n, args.passes,
