@@ -5,7 +5,7 @@ Three kinds (the `group` section of a run configuration, `group.kind`):
 - ``phase``: each robot on its own copy of the base curve (the `trajectory` section), scaled
   into its own cell of the arena (a grid of ``ceil(sqrt(N))`` columns, robot 1 bottom left,
   row by row), robot k started (k - 1) / N of a loop further along its curve. Two curves in
-  neighbouring cells stay `phase.spacing_m` apart; the robots never need the safety layer.
+  neighbouring cells stay `phase.spacing_m` apart, so that the safety layer need never act.
 - ``formation``: robot k at a fixed offset from a virtual centre that moves on the base curve;
   the offsets put the robots on a regular polygon with neighbours `formation.spacing_m`
   apart, and the base curve is scaled down about its centre (never up) until the whole
@@ -29,6 +29,7 @@ import numpy as np
 from scipy.spatial.distance import pdist
 
 from gpibot.config import bounds
+from gpibot.control.barrier import BarrierConfig
 from gpibot.control.trajectory import (
     Feasibility,
     HarmonicCurve,
@@ -51,17 +52,18 @@ Box = tuple[float, float, float, float]
 class PhaseConfig:
     """Each robot on its own curve, in its own cell of the arena (m)."""
 
-    spacing_m: float = field(default=0.3, metadata=bounds(
+    spacing_m: float | None = field(default=None, metadata=bounds(
         gt=0, doc="smallest gap between the curves of two neighbouring cells (m); each curve "
-                  "keeps half of it from its cell's sides"))
+                  "keeps half of it from its cell's sides; null: the group's clearance"))
 
 
 @dataclass(frozen=True)
 class FormationConfig:
     """A regular polygon of robots about a virtual centre moving on the base curve (m)."""
 
-    spacing_m: float = field(default=0.3, metadata=bounds(
-        gt=0, doc="distance between neighbouring robots of the polygon (m)"))
+    spacing_m: float | None = field(default=None, metadata=bounds(
+        gt=0, doc="distance between neighbouring robots of the polygon (m); null: the "
+                  "group's clearance"))
 
 
 @dataclass(frozen=True)
@@ -70,7 +72,7 @@ class SwapConfig:
 
     radius_m: float | None = field(default=None, metadata=bounds(
         gt=0, doc="radius of the circle about the arena's centre (m); null: the largest "
-                  "that keeps group.edge_margin_m from the arena's edge"))
+                  "that keeps the group's edge margin from the arena's edge"))
     start_s: float = field(default=2.0, metadata=bounds(
         ge=0, doc="time at which every robot leaves its place (s)"))
     move_s: float = field(default=40.0, metadata=bounds(
@@ -85,15 +87,36 @@ class GroupConfig:
         choices=GROUP_KINDS,
         doc="none: every robot on the trajectory section's reference (or its own); phase, "
             "formation, swap: the group references (docs/group_references.md)"))
-    edge_margin_m: float = field(default=0.1, metadata=bounds(
-        ge=0, doc="room every group reference keeps from the arena's edge (m)"))
+    edge_margin_m: float | None = field(default=None, metadata=bounds(
+        ge=0, doc="room every group reference keeps from the arena's edge (m); null: the "
+                  "safety layer's edge distance plus its projection distance"))
     phase: PhaseConfig = field(default_factory=PhaseConfig)
     formation: FormationConfig = field(default_factory=FormationConfig)
     swap: SwapConfig = field(default_factory=SwapConfig)
+    safety: BarrierConfig = field(default_factory=BarrierConfig)
     on_fault: str = field(default="hold", metadata=bounds(
         choices=ON_FAULT,
         doc="hold: a robot that faults stops and the others keep clear of it; stop-all: "
             "every robot stops"))
+
+    @property
+    def clearance_m(self) -> float:
+        """The default spacing of phase curves and formation robots (m): safety distance
+        plus four projection distances. Two robot centres this far apart keep their barrier
+        points (each within one projection distance of its centre) beyond the pair
+        barrier's distance (safety distance plus two projection distances), whatever their
+        headings, so the safety layer has nothing to do between them."""
+        s = self.safety
+        return s.safety_distance_m + 4 * s.projection_distance_m
+
+    @property
+    def edge_m(self) -> float:
+        """The edge margin in force (m): `edge_margin_m`, or the safety layer's edge
+        distance plus its projection distance, so that a reference turning along the edge
+        does not make the edge barrier brake."""
+        if self.edge_margin_m is not None:
+            return self.edge_margin_m
+        return self.safety.edge_m + self.safety.projection_distance_m
 
 
 def group_trajectories(config: GroupConfig, base: TrajectoryConfig, n: int,
@@ -235,7 +258,8 @@ def _phase(config: GroupConfig, curve: Trajectory, n: int, arena: Box) -> list[T
     cols = math.ceil(math.sqrt(n))
     rows = math.ceil(n / cols)
     w, h = (arena[1] - arena[0]) / cols, (arena[3] - arena[2]) / rows
-    margin = max(config.phase.spacing_m / 2, config.edge_margin_m)
+    spacing = config.phase.spacing_m or config.clearance_m
+    margin = max(spacing / 2, config.edge_m)
     path = _path_box(curve)
     cell = (0.0, w, 0.0, h)
     scale = _fit_scale(path, (w / 2, h / 2), (0.0, 0.0, 0.0, 0.0), cell, margin,
@@ -260,12 +284,12 @@ def _polygon(n: int, spacing: float) -> np.ndarray:
 
 def _formation(config: GroupConfig, curve: Trajectory, n: int,
                arena: Box) -> list[Trajectory]:
-    offsets = _polygon(n, config.formation.spacing_m)
+    offsets = _polygon(n, config.formation.spacing_m or config.clearance_m)
     path = _path_box(curve)
     centre = ((path[0] + path[1]) / 2, (path[2] + path[3]) / 2)
     extent = (float(offsets[:, 0].min()), float(offsets[:, 0].max()),
               float(offsets[:, 1].min()), float(offsets[:, 1].max()))
-    scale = _fit_scale(path, centre, extent, arena, config.edge_margin_m,
+    scale = _fit_scale(path, centre, extent, arena, config.edge_m,
                        "group.formation.spacing_m, group.edge_margin_m")
     return [_moved(curve, scale, (centre[0] + dx, centre[1] + dy)) for dx, dy in offsets]
 
@@ -273,11 +297,11 @@ def _formation(config: GroupConfig, curve: Trajectory, n: int,
 def _swap(config: GroupConfig, n: int, arena: Box) -> list[Trajectory]:
     s = config.swap
     cx, cy = (arena[0] + arena[1]) / 2, (arena[2] + arena[3]) / 2
-    largest = min(arena[1] - arena[0], arena[3] - arena[2]) / 2 - config.edge_margin_m
+    largest = min(arena[1] - arena[0], arena[3] - arena[2]) / 2 - config.edge_m
     radius = largest if s.radius_m is None else s.radius_m
     if radius <= 0 or radius > largest + 1e-12:
         raise GpibotError(f"group.swap.radius_m: {radius:g} m does not fit in the arena "
-                          f"with group.edge_margin_m {config.edge_margin_m:g} m (at most "
+                          f"with an edge margin of {config.edge_m:g} m (at most "
                           f"{max(largest, 0.0):.3g} m)")
     out: list[Trajectory] = []
     for k in range(n):

@@ -8,6 +8,7 @@ import pytest
 from scipy.spatial.distance import pdist
 
 from gpibot.config import ConfigError, build
+from gpibot.control.barrier import SafetyLayer
 from gpibot.control.group import (
     GroupConfig,
     check_references,
@@ -43,10 +44,28 @@ def build_group(kind: str, n: int, base: str = "rose", **section: object) -> lis
     return group_trajectories(cfg, TrajectoryConfig(kind=base), n, ARENA)
 
 
+SPACED = {"phase": {"spacing_m": 0.3}, "formation": {"spacing_m": 0.3}}
+"""Room for eight robots in the 1.5 m arena (the default clearance, 0.45 m, fits four)."""
+
+
+def reference_inputs(refs: list[Trajectory], t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Poses (T, N, 3) and unicycle inputs (T, N, 2) of robots exactly on their references
+    (flatness: heading along the velocity, u1 the speed, u2 the turn rate)."""
+    d = np.stack([r.derivatives(t, 2) for r in refs], axis=1)
+    v, a = d[..., 1], d[..., 2]
+    u1 = np.hypot(v[..., 0], v[..., 1])
+    moving = u1 > 1e-9
+    start = np.array([r.start_pose()[2] for r in refs])
+    theta = np.where(moving, np.arctan2(v[..., 1], v[..., 0]), start)
+    u2 = np.where(moving, (v[..., 0] * a[..., 1] - v[..., 1] * a[..., 0])
+                  / np.where(moving, u1 * u1, 1.0), 0.0)
+    return np.concatenate((d[..., 0], theta[..., None]), axis=2), np.stack((u1, u2), axis=2)
+
+
 @pytest.mark.parametrize("kind", ["phase", "formation", "swap"])
 @pytest.mark.parametrize("n", range(2, 9))
 def test_starts_are_distinct_and_separated(kind: str, n: int) -> None:
-    refs = build_group(kind, n, "circle")
+    refs = build_group(kind, n, "circle", **{kind: SPACED.get(kind, {})})
     starts = [r.start_pose()[:2] for r in refs]
     assert len(refs) == n
     assert pdist(np.array(starts)).min() >= 0.3 - 1e-9
@@ -55,17 +74,47 @@ def test_starts_are_distinct_and_separated(kind: str, n: int) -> None:
 
 @pytest.mark.parametrize("n", range(2, 9))
 def test_phase_curves_stay_apart_at_every_time(n: int) -> None:
-    cfg = GroupConfig(kind="phase")
+    cfg = build(GroupConfig, {"kind": "phase", "phase": SPACED["phase"]}, "test.yaml")
     refs = group_trajectories(cfg, TrajectoryConfig(kind="circle"), n, ARENA)
     check_references(cfg, refs, [LIMITS] * n, names(n))
     _, pos = positions(refs)
-    assert closest(pos) >= cfg.phase.spacing_m - 1e-6
-    # Inside the arena with the margin (spacing / 2 from every cell side).
+    assert closest(pos) >= 0.3 - 1e-6
+    # Inside the arena with the margin (spacing / 2 = 0.15 m from every cell side).
     assert pos.min() >= 0.15 - 1e-6 and pos.max() <= 1.35 + 1e-6
 
 
+@pytest.mark.parametrize(("kind", "base"), [("phase", "circle"), ("formation", "rose")])
+def test_four_robots_at_the_default_clearance_never_wake_the_safety_layer(
+        kind: str, base: str) -> None:
+    cfg = GroupConfig(kind=kind)
+    assert cfg.clearance_m == pytest.approx(0.45) and cfg.edge_m == pytest.approx(0.175)
+    refs = group_trajectories(cfg, TrajectoryConfig(kind=base), 4, ARENA)
+    check_references(cfg, refs, [LIMITS] * 4, names(4))
+    c = UnicycleConfig()
+    layer = SafetyLayer(cfg.safety, ARENA, c.wheel_radius_m, c.wheelbase_m, c.wheel_limit())
+    t = np.arange(0.0, max(r.horizon for r in refs), 0.1)
+    poses, inputs = reference_inputs(refs, t)
+    assert closest(poses[..., :2]) >= 0.45 - 1e-6
+    for p, u in zip(poses, inputs, strict=True):
+        result = layer.filter(p, u, np.ones(4, bool))
+        assert not result.intervened.any() and result.solve_s == 0.0
+
+
+def test_swap_robots_on_their_references_make_the_safety_layer_act() -> None:
+    cfg = GroupConfig(kind="swap")
+    refs = group_trajectories(cfg, TrajectoryConfig(), 4, ARENA)
+    c = UnicycleConfig()
+    layer = SafetyLayer(cfg.safety, ARENA, c.wheel_radius_m, c.wheelbase_m, c.wheel_limit())
+    poses, inputs = reference_inputs(refs, np.arange(0.0, refs[0].horizon, 0.1))
+    acted = np.array([layer.filter(p, u, np.ones(4, bool)).intervened
+                      for p, u in zip(poses, inputs, strict=True)])
+    assert acted.any(axis=0).all()  # every robot is steered at some point ...
+    assert not acted[:10].any() and not acted[-10:].any()  # ... but not at its ends
+
+
 def test_four_roses_are_the_base_curve_scaled_and_phase_shifted() -> None:
-    cfg = GroupConfig(kind="phase")
+    cfg = build(GroupConfig, {"kind": "phase", "phase": {"spacing_m": 0.3},
+                              "edge_margin_m": 0.15}, "test.yaml")
     refs = group_trajectories(cfg, TrajectoryConfig(), 4, ARENA)
     check_references(cfg, refs, [LIMITS] * 4, names(4))
     t, pos = positions(refs)
@@ -98,19 +147,20 @@ def test_eight_roses_do_not_fit_and_the_error_names_the_robot_and_the_room() -> 
                                                     for k in range(8)])
 
 
-@pytest.mark.parametrize("n", [1, 2, 4, 8])
-def test_formation_offsets_are_constant(n: int) -> None:
-    cfg = GroupConfig(kind="formation")
-    refs = group_trajectories(cfg, TrajectoryConfig(), n, ARENA)
+@pytest.mark.parametrize(("n", "base"), [(1, "rose"), (2, "rose"), (4, "rose"), (8, "circle")])
+def test_formation_offsets_are_constant(n: int, base: str) -> None:
+    cfg = build(GroupConfig, {"kind": "formation", "formation": SPACED["formation"]},
+                "test.yaml")
+    refs = group_trajectories(cfg, TrajectoryConfig(kind=base), n, ARENA)
     check_references(cfg, refs, [LIMITS] * n, names(n))
     _, pos = positions(refs)
     offsets = pos - pos.mean(axis=1, keepdims=True)
     assert np.allclose(offsets, offsets[0], atol=1e-9)
     if n > 1:
         neighbours = np.linalg.norm(offsets[0] - np.roll(offsets[0], 1, axis=0), axis=1)
-        assert np.allclose(neighbours, cfg.formation.spacing_m)
+        assert np.allclose(neighbours, 0.3)
     # The whole formation is scaled down, never out of the arena's margin.
-    assert pos.min() >= cfg.edge_margin_m - 1e-6 and pos.max() <= 1.5 - cfg.edge_margin_m + 1e-6
+    assert pos.min() >= cfg.edge_m - 1e-6 and pos.max() <= 1.5 - cfg.edge_m + 1e-6
 
 
 def test_formation_of_one_keeps_the_base_curve() -> None:
@@ -130,7 +180,7 @@ def test_swap_ends_at_the_antipodes_through_the_centre_together(n: int) -> None:
     ends = np.array([r.derivatives(r.horizon, 0)[..., 0] for r in refs])
     centre = np.array([0.75, 0.75])
     assert np.allclose(ends, 2 * centre - starts, atol=1e-12)
-    assert np.allclose(np.linalg.norm(starts - centre, axis=1), 0.75 - cfg.edge_margin_m)
+    assert np.allclose(np.linalg.norm(starts - centre, axis=1), 0.75 - cfg.edge_m)
     # One schedule for all: the same distance from the centre at every time, so that they
     # all meet there at once (the safety layer's to resolve).
     _, pos = positions(refs)
@@ -172,7 +222,7 @@ def test_check_separation_names_the_closest_pair() -> None:
 
 @pytest.mark.parametrize(("kind", "section", "base", "message"), [
     ("phase", {}, "line", r"^group\.kind phase: needs a closed curve"),
-    ("swap", {"swap": {"radius_m": 0.7}}, "rose", r"^group\.swap\.radius_m: 0\.7 m does not fit"),
+    ("swap", {"swap": {"radius_m": 0.6}}, "rose", r"^group\.swap\.radius_m: 0\.6 m does not fit"),
     ("formation", {"formation": {"spacing_m": 1.5}}, "rose",
      r"^group\.formation\.spacing_m, group\.edge_margin_m: the robots do not fit"),
 ])
