@@ -4,13 +4,18 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import click
 
 from gpibot.commands.view import FOXGLOVE_HELP, PUBLIC_HELP, VIEW_HELP
-from gpibot.control.group import GROUP_KINDS, ON_FAULT
 from gpibot.control.trajectory_config import TRAJECTORIES
+
+GROUP_CHOICES = ("phase", "formation", "swap")
+ON_FAULT_CHOICES = ("hold", "stop-all")
+"""--group and --on-fault: `gpibot.control.group`'s GROUP_KINDS (but none) and ON_FAULT,
+spelt out so that `gpibot run --help` does not import scipy (tests/loop/test_group.py
+checks they agree)."""
 
 if TYPE_CHECKING:
     from gpibot.loop.metrics import RunSummary
@@ -31,10 +36,10 @@ if TYPE_CHECKING:
 @click.option("--robots", "robots", type=click.IntRange(min=1), metavar="N",
               help="Robots under the one camera: on the simulated bench N robots with "
                    "their own tags and fake robots; a config's robots: list must list N.")
-@click.option("--group", "group_kind", type=click.Choice(GROUP_KINDS[1:]),
+@click.option("--group", "group_kind", type=click.Choice(GROUP_CHOICES),
               help="The group's references (group.kind): each robot on its own curve "
                    "phase-shifted, a formation, or robots swapping places through the centre.")
-@click.option("--on-fault", "on_fault", type=click.Choice(ON_FAULT),
+@click.option("--on-fault", "on_fault", type=click.Choice(ON_FAULT_CHOICES),
               help="When one robot of a group faults: hold (it stops, the others keep clear "
                    "of it) or stop-all (group.on_fault).")
 @click.option("--duration", type=click.FloatRange(min=0), metavar="S",
@@ -117,6 +122,25 @@ def _ms(value: float | None) -> str:
     return "--" if value is None else f"{value:.1f}"
 
 
+def _robot_line(r: dict[str, Any]) -> str:
+    e = r["tracking_error_mm"]
+    err = "--" if e["mean"] is None else f"mean {e['mean']:.2f} mm, max {e['max']:.2f} mm"
+    fault = f"; stopped: {r['fault']}" if r["fault"] else ""
+    return (f"  robot {r['robot']:<3}     marker {r['marker_id']}: {err}, "
+            f"{r['frames_tracked']} of {r['frames']} frames tracked{fault}")
+
+
+def _group_line(g: dict[str, Any]) -> str:
+    dist = ("--" if g["min_distance_m"] is None else
+            f"{g['min_distance_m']:.3f} m ({g['min_distance_source']})")
+    reached = ("" if g["reached"] is None else
+               f", {g['reached']} of {g['n']} robots at their goal"
+               + ("" if g["time_to_goal_s"] is None else f" by {g['time_to_goal_s']:.1f} s"))
+    return (f"group            {g['kind']}, {g['n']} robots: closest centres {dist}, safety "
+            f"distance {g['safety_distance_m']:g} m ({g['safety_method']}), "
+            f"{g['interventions']} interventions{reached}; on a fault: {g['on_fault']}")
+
+
 def describe(s: RunSummary) -> str:
     """The human-readable summary of a run."""
     e, lat, host, link = s.tracking_error_mm, s.latency_ms, s.host_ms, s.link
@@ -144,6 +168,10 @@ def describe(s: RunSummary) -> str:
         f"{_ms(link.rtt_ms['p50'])} ms",
         f"log              {s.log or 'none'}",
     ]
+    if s.group is not None and s.group["n"] > 1:
+        lines[2:3] = [f"tracking error   worst robot: {err}"] + [_robot_line(r)
+                                                               for r in s.robots]
+        lines.insert(-1, _group_line(s.group))
     if s.log:
         from gpibot.shell import join
 

@@ -12,7 +12,9 @@ import pytest
 from click.testing import CliRunner
 
 from gpibot.cli import cli
+from gpibot.commands.run import GROUP_CHOICES, ON_FAULT_CHOICES
 from gpibot.config import ConfigError
+from gpibot.control.group import GROUP_KINDS, ON_FAULT
 from gpibot.errors import GpibotError
 from gpibot.log import read_session
 from gpibot.log import schemas as topics
@@ -163,6 +165,7 @@ def test_run_robots_option_is_checked_against_the_config(tmp_path: Path) -> None
     assert out.exit_code == 0, out.output
     assert "kind: swap" in out.output and "on_fault: stop-all" in out.output
     assert out.output.count("marker_id") == 3
+    assert (GROUP_KINDS[1:], ON_FAULT) == (GROUP_CHOICES, ON_FAULT_CHOICES)
 
 
 def test_one_robot_writes_exactly_todays_topics(tmp_path: Path) -> None:
