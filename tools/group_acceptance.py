@@ -1,0 +1,192 @@
+"""The acceptance figures of several robots under one camera (docs/group.md), on the
+simulated bench in SIMULATED time (`SimTimeBench`), so that every figure but the host cost
+is independent of the machine's load:
+
+    python tools/group_acceptance.py [--only phase,swap,host,methods,realtime] [--json]
+
+- phase: 4 robots on phase-shifted curves (`group.kind: phase`, the `circle` base curve):
+  each robot's mean tracking error (truth, after settle_s) and the safety layer's
+  interventions;
+- swap: 4 and 8 robots swapping places through the centre (`group.kind: swap`): the
+  smallest distance between two robot centres at any frame (simulator truth) against the
+  safety distance, the robots that reached their goal and when the last did (s after go);
+- host: the host's cost per frame of the group's per-frame path (`GroupProcessor.process`:
+  one tracker pass, N controllers, the safety layer, N sends; for N = 1 `FrameProcessor`,
+  what a one-robot session runs) at N = 1, 2, 4, 8 on pre-rendered 30 fps frames of robots
+  on their swap references as they close in on the centre, from 30 % of the move on (the
+  safety layer at work; rendering excluded). Times are the control thread's CPU time
+  (`time.thread_time`): on a loaded machine wall time would measure the other processes.
+  Median and p99 (ms), and the cost per robot over N = 1's;
+- methods: the 4-robot swap side by side with `group.safety.method` gpibot and robotarium
+  (minimum distance, time to finish, the QP solver's time per solve);
+- realtime: one 4-robot phase run on the real-time simulated bench (`SimBench`: N fake robots
+  running the firmware in the interpreter, threads, the render process), frames processed
+  and skipped against the 30 fps the camera offers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from gpibot.config import replace_path
+from gpibot.control.barrier import SafetyLayer
+from gpibot.control.unicycle import UnicycleController
+from gpibot.loop.config import RunConfig, check, with_robots
+from gpibot.loop.group_step import GroupProcessor
+from gpibot.loop.metrics import percentiles_ms
+from gpibot.loop.session import open_bench, references, run_session
+from gpibot.loop.simulated_bench import SimBench, scene_url, sim_tracker
+from gpibot.loop.step import FrameProcessor
+from gpibot.vision.camera import Frame, SimSource
+from gpibot.vision.group import GroupMeasurer
+from gpibot.vision.pipeline import VisionMeasurer
+
+BASE = ("sim.calibration=exact", "log.path=''")
+
+
+def config(n: int, kind: str, *settings: str) -> RunConfig:
+    """The simulated bench with `n` robots in group `kind`, `settings` as --set items."""
+    cfg = RunConfig()
+    for item in (*BASE, f"group.kind={kind}", *settings):
+        key, _, value = item.partition("=")
+        cfg = replace_path(cfg, key, value)
+    return check(with_robots(cfg, n), "group_acceptance")
+
+
+def session(cfg: RunConfig, simulated_time: bool = True) -> dict[str, Any]:
+    """One session's --json summary, with the wall time it took (s)."""
+    t0 = time.perf_counter()
+    result = run_session(cfg, bench=open_bench(cfg, references(cfg),
+                                               simulated_time=simulated_time))
+    out: dict[str, Any] = result.summary.to_json()
+    out["wall_s"] = time.perf_counter() - t0
+    return out
+
+
+def phase_row() -> dict[str, Any]:
+    s = session(config(4, "phase", "trajectory.kind=circle", "duration_s=30"))
+    means = [r["tracking_error_mm"]["mean"] for r in s["robots"]]
+    return {"robots": 4, "mean_error_mm": means, "worst_mean_mm": max(means),
+            "interventions": s["group"]["interventions"],
+            "min_distance_m": s["group"]["min_distance_m"], "wall_s": s["wall_s"]}
+
+
+def swap_row(n: int, method: str = "gpibot") -> dict[str, Any]:
+    s = session(config(n, "swap", "duration_s=0", f"group.safety.method={method}"))
+    g = s["group"]
+    return {"robots": n, "method": method, "min_distance_m": g["min_distance_m"],
+            "safety_distance_m": g["safety_distance_m"], "reached": g["reached"],
+            "time_to_goal_s": g["time_to_goal_s"], "interventions": g["interventions"],
+            "solves": g["solves"], "solve_ms": g["solve_ms"], "ended": s["ended"],
+            "wall_s": s["wall_s"]}
+
+
+def _frames(cfg: RunConfig, n_frames: int, t0: float) -> tuple[list[Frame], SimSource]:
+    """`n_frames` frames at the camera's rate from `t0` (s) of the robots on their
+    references (heading along the reference's velocity), rendered in advance."""
+    refs = references(cfg)
+    ids = [r.marker_id for r in cfg.robots] or [0]
+
+    def pose(traj: Any, t: float) -> tuple[float, float, float]:
+        d = traj.derivatives(t, 1)
+        heading = math.atan2(d[1, 1], d[0, 1]) if np.hypot(d[0, 1], d[1, 1]) > 1e-6 else 0.0
+        return (float(d[0, 0]), float(d[1, 0]), heading)
+
+    def poses(t: float) -> Any:
+        if len(refs) == 1:
+            return pose(refs[0], t)
+        return [(i, pose(r, t)) for i, r in zip(ids, refs, strict=True)]
+
+    source = SimSource.from_url(scene_url(cfg), width=cfg.camera.width,
+                                height=cfg.camera.height, fps=cfg.camera.fps, poses=poses)
+    frames = [source.shoot(t0 + k / cfg.camera.fps) for k in range(n_frames)]
+    return frames, source
+
+
+def host_row(n: int, n_frames: int) -> dict[str, Any]:
+    cfg = config(n, "swap" if n > 1 else "none", "camera.fps=30")
+    refs = references(cfg)
+    closing = cfg.group.swap.start_s + 0.3 * cfg.group.swap.move_s if n > 1 else 5.0
+    frames, source = _frames(cfg, n_frames, closing)
+    floor = SimBench.floor(source, "exact")
+    tracker = sim_tracker(cfg, source.camera.config.marker, source.size[0])
+    sim_t = [0.0]
+
+    def clock() -> float:
+        return sim_t[0]
+
+    def send(left: int, right: int, frame: int) -> None:
+        """The link takes the command without waiting (its own thread sends it)."""
+
+    processors = [FrameProcessor(VisionMeasurer(floor, tracker) if n == 1 else None,
+                                 UnicycleController(cfg.controller, r), send, clock,
+                                 quantum=cfg.time_quantum_s, camera_latency_s=0.03,
+                                 max_age_s=cfg.camera.max_age_s) for r in refs]
+    c = cfg.controller
+    group = None if n == 1 else GroupProcessor(
+        GroupMeasurer(floor, tracker, [r.marker_id for r in cfg.robots]), processors,
+        SafetyLayer(cfg.group.safety, cfg.arena_m, c.wheel_radius_m, c.wheelbase_m,
+                    c.wheel_limit()), clock)
+    for p in processors:
+        p.go(0.0)  # controller time is the references' time
+    cost: list[float] = []
+    interventions = found = 0
+    for f in frames:
+        sim_t[0] = f.t + 0.005
+        c0 = time.thread_time()
+        if group is None:
+            found += processors[0].process(f, sim_t[0]).measurement.found
+        else:
+            g = group.process(f, sim_t[0], [True] * n)
+            interventions += int(g.safety.intervened.sum()) if g.safety is not None else 0
+            found += sum(m.found for m in g.measurements)
+        cost.append(time.thread_time() - c0)
+    return {"robots": n, "frames": len(frames), "host_ms": percentiles_ms(cost[5:]),
+            "interventions": interventions, "found": found / (n * len(frames))}
+
+
+def realtime_row(n: int) -> dict[str, Any]:
+    s = session(config(n, "phase", "trajectory.kind=circle", "duration_s=10",
+                       "camera.latency_s=0.04"), simulated_time=False)
+    return {"robots": n, "frames": s["frames"], "expected_frames": 10 * 30,
+            "skipped_by_loop": s["skipped_by_loop"], "dropped_by_camera": s["dropped_by_camera"],
+            "measured_fps": s["camera"]["measured_fps"], "host_ms": s["host_ms"]}
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--only", default="phase,swap,host,methods,realtime",
+                    help="comma-separated parts to run")
+    ap.add_argument("--host-frames", type=int, default=60, help="frames per N for host")
+    ap.add_argument("--json", action="store_true", help="print one JSON object")
+    args = ap.parse_args(argv)
+    parts = set(args.only.split(","))
+    out: dict[str, Any] = {"load_average": os.getloadavg() if hasattr(os, "getloadavg")
+                           else None}
+    if "phase" in parts:
+        out["phase"] = phase_row()
+    if "swap" in parts:
+        out["swap"] = [swap_row(n) for n in (4, 8)]
+    if "host" in parts:
+        rows = [host_row(n, args.host_frames) for n in (1, 2, 4, 8)]
+        one = rows[0]["host_ms"]["p50"]
+        for r in rows:
+            r["per_robot_over_one"] = r["host_ms"]["p50"] / (r["robots"] * one)
+        out["host"] = rows
+    if "methods" in parts:
+        out["methods"] = [swap_row(4, m) for m in ("gpibot", "robotarium")]
+    if "realtime" in parts:
+        out["realtime"] = realtime_row(4)
+    print(json.dumps(out, indent=1, default=float))
+
+
+if __name__ == "__main__":
+    main()
