@@ -78,6 +78,11 @@ class BarrierConfig:
     robotarium_gain: float = field(default=100.0, metadata=bounds(
         gt=0, doc="robotarium: gamma in dh/dt >= -gamma h^3 (h in m^2 for pairs, m for "
                   "edges), Robotarium's default"))
+    pass_on_right: float = field(default=0.3, metadata=bounds(
+        ge=0, le=10, doc="gpibot: while a certificate binds, each robot closing on another "
+                         "also aims sideways to pass it on the right, at this share of the "
+                         "closing speed (more at closer range): symmetric swaps would "
+                         "otherwise stop in a deadlock; 0: off"))
     activation_distance_m: float | None = field(default=None, metadata=bounds(
         gt=0, doc="pairs of barrier points farther apart than this are left out of the QP "
                   "(m); null: derived from the wheel limit and the gain, the distance beyond "
@@ -238,7 +243,35 @@ class SafetyLayer:
         keeps = bool(np.all(G @ z_w <= self._alpha(h_arr, pair)))
         if keeps and (not box or np.all(np.abs(z_w) <= self.w_max)):
             return None
-        return _Problem(z_w, G, h_arr, pair, self.w_max if box else None)
+        if robotarium or self.config.pass_on_right == 0:
+            return _Problem(z_w, G, h_arr, pair, None if robotarium else self.w_max)
+        v_w = np.where(free[:, None], (T @ wanted[:, :, None])[:, :, 0], 0.0)
+        target = np.linalg.solve(J[idx], self._keep_right(points, v_w)[idx][:, :, None])
+        return _Problem(target.reshape(-1), G, h_arr, pair, self.w_max)
+
+    def _keep_right(self, points: np.ndarray, v_w: np.ndarray) -> np.ndarray:
+        """The wanted point velocities v_w (N, 2) (m/s; 0 for a stopped robot) of robots
+        with barrier points (N, 2), each closing pair adding to both a sideways velocity
+        that passes the other on the right: ``pass_on_right`` x closing speed x proximity (0
+        at the activation distance, 1 at the barrier). Returns (N, 2) m/s."""
+        v = v_w.copy()
+        span = self.activation_m - self.pair_m
+        for i, j in zip(*np.triu_indices(len(points), 1), strict=True):
+            d = points[i] - points[j]
+            dist = float(np.hypot(*d))
+            if dist >= self.activation_m or dist == 0:
+                continue
+            u = d / dist  # from j towards i
+            closing = -float(u @ (v_w[i] - v_w[j]))
+            if closing <= 0:
+                continue
+            near = min(1.0, (self.activation_m - dist) / span)
+            # Heading for j is -u; its right-hand side is -u turned by -90 deg, i.e. u
+            # turned by +90 deg; j's right-hand side is the opposite.
+            side = self.config.pass_on_right * closing * near * np.array((-u[1], u[0]))
+            v[i] += side
+            v[j] -= side
+        return v
 
     def _edge_rows(self, pose: np.ndarray, point: np.ndarray, J: np.ndarray, c: float,
                    s: float, robotarium: bool) -> list[tuple[np.ndarray, float]]:

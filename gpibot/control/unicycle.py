@@ -353,6 +353,10 @@ def _reference_inputs(ref: np.ndarray) -> tuple[float, float]:
     return math.sqrt(speed2), (vx * ay - vy * ax) / speed2
 
 
+_PARK_AFTER_OVERRIDE_S = 2.0
+"""A robot the safety layer held back has not finished its move: it parks only once it has
+run this long (s) on its own inputs again, so that it may speed up and reach its goal."""
+
 _AT_REST = (0.0, 0.0)
 """nu (m/s^2) of both axes before the first command and while the robot is held."""
 
@@ -475,6 +479,7 @@ class UnicycleController:
         self._h = (math.cos(self._heading0), math.sin(self._heading0))
         self._e_held = np.zeros(2)
         self._given: _Given | None = None
+        self._overridden_tw = -math.inf
         # (controller time s, achieved nu (m/s^2) of both axes from then on), in time order.
         self._history: list[tuple[float, tuple[float, float]]] = []
         self._offset = np.zeros(2)
@@ -513,6 +518,7 @@ class UnicycleController:
             raise SignalError(f"controller: override inputs must be finite, got u1={u1}, "
                               f"u2={u2}")
         self._given = None
+        self._overridden_tw = g.tw
         if self._n == 2:
             self._history.pop()  # the step's own record, which this one replaces
         return self._apply(g, u1, u2, command.saturated, command.position, command.velocity,
@@ -714,7 +720,7 @@ class UnicycleController:
     def _should_park(self, t: float, vel: np.ndarray) -> bool:
         rest = self.trajectory.rest_after
         return rest is not None and t >= rest and float(np.hypot(*vel)) < \
-            self.config.min_speed_m_s
+            self.config.min_speed_m_s and t - self._overridden_tw >= _PARK_AFTER_OVERRIDE_S
 
     def _estimates(self, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(position, velocity) of both axes from an observer state (2, N): shapes (2,)."""
