@@ -383,7 +383,8 @@ class Tracker:
                 middle = np.array(grey.shape[::-1]) / 2
                 quads.sort(key=lambda q: float(np.abs(q.mean(axis=0) - middle).sum()))
             self._read_quads(grey, quads, found, until=wanted)
-            if found:
+            # Other robots' tags found are no reason to stop looking for the followed ones.
+            if _all_found(found, wanted):
                 break
             if not whole:
                 side = math.sqrt(grey.size) / 4  # the window is about four sides across

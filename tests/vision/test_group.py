@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from gpibot.config import ConfigError
+from gpibot.testing.blocks import render_group_block, scene
 from gpibot.vision.calibration import FloorCalibration
 from gpibot.vision.camera import Frame, SimSource
 from gpibot.vision.group import GroupMeasurer, Prediction
@@ -144,6 +145,32 @@ def test_a_robot_found_elsewhere_when_its_window_holds_only_a_neighbour(camera):
     found, there = group.measure_all(frame, [Prediction(RIGHT[:2]), Prediction(RIGHT[:2])])
     assert found.searched == "frame" and _error_mm(found.xy_m, far) < 2
     assert there.searched == "roi" and _error_mm(there.xy_m, RIGHT) < 2
+
+
+def test_a_moving_group_in_the_hard_camera_is_measured_whole_and_in_windows():
+    """The benchmark's frames (tools/tracker_bench.py --robots): four robots at random
+    poses, moving, under the hard camera preset, each within 3 px of its truth."""
+    config = scene(352, 288, APRILTAG, "hard", seed=2)
+    m_per_px = config.field_of_view_m / config.width
+    camera = SyntheticCamera(config)
+    group = _group(camera, [0, 1, 2, 3])
+    for k, shot in enumerate(render_group_block(config, 3, seed=2, ids=[0, 1, 2, 3])):
+        frame = Frame(shot.image, k / 30, k)
+        group.reset()
+        whole = group.measure_all(frame, [None] * 4)
+        near = [Prediction((x + 2 * m_per_px, y), 0.17, theta) for x, y, theta in shot.poses]
+        windows = group.measure_all(frame, near)
+        assert [m.searched for m in windows] == ["roi"] * 4
+        for m in (*whole, *windows):
+            truth = shot.poses[m.marker_id]
+            assert _error_mm(m.xy_m, truth) < 3e3 * m_per_px
+
+
+def test_an_empty_frame_is_missing_for_every_robot(camera):
+    group = _group(camera, [4, 9])
+    empty = Frame(np.zeros((0, 0, 3), np.uint8), 0.0, 0)
+    assert [m.reason for m in group.measure_all(empty, [Prediction(LEFT[:2]), None])] == \
+        ["empty frame", "empty frame"]
 
 
 def test_duplicate_ids_and_discs_are_refused(camera):
