@@ -26,7 +26,7 @@ from __future__ import annotations
 import json
 import struct
 from collections import defaultdict
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Container, Iterator
 from dataclasses import dataclass, field
 from io import BytesIO
 from pathlib import Path
@@ -116,7 +116,7 @@ class Session:
                            "damaged") from None
 
 
-def read_session(path: str | Path, topics: set[str] | None = None,
+def read_session(path: str | Path, topics: Container[str] | None = None,
                  progress: Callable[[int, int], None] | None = None) -> Session:
     """Read the session log at `path`; `topics` limits which messages are decoded.
 
@@ -163,7 +163,7 @@ class _Reading:
     """What reading one log keeps besides the session: channels, budgets."""
 
     session: Session
-    topics: set[str] | None
+    topics: Container[str] | None
     inflation_left: int  # bytes that chunks may still decompress to
     channels: dict[int, str] = field(default_factory=dict)
     messages: int = 0

@@ -9,11 +9,19 @@ through the logged inputs. With no overrides it must give the logged commands bi
 `max_command_diff` says how far it is from that; with overrides it shows what the
 controller would have commanded from the same measurements. That is open loop: the robot
 would have moved differently under other commands, which replay cannot know.
+
+A group's log (several robots, ``robots:`` in its configuration) holds the same topics per
+robot, under ``/robots/K``; `replay` re-runs robot K's controller on robot K's inputs, with
+its own reference and servo calibration, and where the safety layer changed robot K's
+inputs on a frame (``/robots/K/safety``) it hands the controller the logged inputs through
+`UnicycleController.override` at the same step, as the session did. `replay_group` re-runs
+every robot. The safety layer itself is not re-run (it needs every robot's true pose at
+once): with ``--set`` the logged overrides are applied as they were.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Collection, Container
 from dataclasses import dataclass
 from typing import Any
 
@@ -22,11 +30,13 @@ import numpy as np
 from gpibot.clock import now
 from gpibot.config import ConfigError, build, parse_yaml
 from gpibot.control.unicycle import LEGACY_CONTROLLER, UnicycleController
+from gpibot.errors import GpibotError
 from gpibot.log import schemas as topics
 from gpibot.log.reader import Session
 from gpibot.log.writer import LogError
-from gpibot.loop.config import LEGACY_SIM, RunConfig, apply_overrides
+from gpibot.loop.config import LEGACY_SIM, RunConfig, apply_overrides, robot_controller
 from gpibot.loop.metrics import error_stats_mm
+from gpibot.loop.session import references
 
 
 @dataclass
@@ -63,6 +73,10 @@ class ReplayResult:
     """`UnicycleController.gain_report` of the replayed controller."""
     logged_gains: dict[str, Any] | None = None
     """The log's `gains` event (None in a log from before issue 10)."""
+    robot: int | None = None
+    """Which robot of a group (1..N); None for a one-robot session."""
+    safety_overrides: int = 0
+    """Steps at which the logged safety layer's inputs replaced the controller's."""
 
     @property
     def frames(self) -> int:
@@ -81,7 +95,9 @@ class ReplayResult:
         after = self.t >= self.config.settle_s
         have = after & np.all(np.isfinite(self.measured), axis=1)
         err = np.hypot(*(self.measured[have] - self.reference_then[have]).T)
-        out: dict[str, Any] = {
+        out: dict[str, Any] = {} if self.robot is None else {
+            "robot": self.robot, "safety_overrides": self.safety_overrides}
+        out.update({
             "frames": self.frames,
             "max_command_diff": self.max_command_diff,
             "max_command_diff_unit": "rad/s (wheel speed)",
@@ -94,7 +110,7 @@ class ReplayResult:
             "saturated_frames": int(np.sum(self.saturated)),
             "replay_frames_per_s": self.frames / self.elapsed_s if self.elapsed_s > 0 else None,
             "gains": self.gains,
-        }
+        })
         if self.logged_gains is not None and self.gains is not None:
             out["gains_match_log"] = all(
                 self.gains[k] == self.logged_gains.get(k)
@@ -110,8 +126,41 @@ _REPLAYED = ("reference", "position", "velocity", "wheel_speeds", "pulses", "sat
 """The `Command` fields a replay keeps, per frame."""
 
 
-def session_config(session: Session) -> RunConfig:
-    """The configuration stored in the log, validated like a file."""
+REPLAY_TOPICS = (topics.CONTROL_INPUT, topics.COMMAND, topics.TRUTH, topics.ROBOT_SAFETY)
+"""The per-robot topics a replay reads (and the shared `topics.EVENT`)."""
+
+
+class RobotTopics(Container[str]):
+    """The topics `bases` of every robot (``/robots/K/<base>``, any K) and of a one-robot
+    session, and `shared`: the `topics` filter of `read_session` for a log whose number of
+    robots is not known before it is read."""
+
+    def __init__(self, bases: Collection[str], shared: Collection[str] = (topics.EVENT,)
+                 ) -> None:
+        self.bases, self.shared = frozenset(bases), frozenset(shared)
+
+    def __contains__(self, topic: object) -> bool:
+        if not isinstance(topic, str):
+            return False
+        robot, base = topics.robot_of(topic)
+        return base in self.bases if robot is not None else (
+            topic in self.bases or topic in self.shared)
+
+
+def check_robot(cfg: RunConfig, robot: int | None, where: str) -> None:
+    """Refuse `--robot K` on a one-robot log, and a K that is not one of the log's robots."""
+    if robot is None:
+        return
+    if cfg.n_robots == 1:
+        raise GpibotError(f"--robot {robot}: {where} is a one-robot session; leave --robot "
+                          "out to replay it")
+    if not 1 <= robot <= cfg.n_robots:
+        raise GpibotError(f"--robot {robot}: {where} has robots 1 to {cfg.n_robots}")
+
+
+def session_config(session: Session, robot: int | None = None) -> RunConfig:
+    """The configuration stored in the log, validated like a file; with `robot` (1..N of a
+    group), its controller conditions are those robot K's start sequence measured."""
     where = f"{session.path}: config.yaml"
     try:
         data = parse_yaml(session.config_text(), where)
@@ -122,7 +171,7 @@ def session_config(session: Session) -> RunConfig:
         data["controller"] = {**LEGACY_CONTROLLER, **data["controller"]}
     if isinstance(data, dict) and isinstance(data.get("sim"), dict):
         data["sim"] = {**LEGACY_SIM, **data["sim"]}
-    gains = [e for e in session.topic(topics.EVENT) if e.get("kind") == "gains"]
+    gains = _gains_events(session, robot)
     if gains and isinstance(data, dict) and isinstance(data.get("controller"), dict):
         # The conditions the start sequence measured, from which auto gains were chosen.
         data["controller"]["conditions"] = gains[-1]["data"]["conditions"]
@@ -132,23 +181,61 @@ def session_config(session: Session) -> RunConfig:
         raise LogError(f"{exc} (was the log written by another gpibot version?)") from None
 
 
+def _gains_events(session: Session, robot: int | None) -> list[dict[str, Any]]:
+    """The `gains` events of the session (of robot `robot` in a group's log)."""
+    return [e for e in session.topic(topics.EVENT) if e.get("kind") == "gains"
+            and (robot is None or (e.get("data") or {}).get("robot") == robot)]
+
+
+def replay_group(session: Session, overrides: tuple[str, ...] = (),
+                 progress: Callable[[int], None] | None = None) -> list[ReplayResult]:
+    """`replay` of every robot of `session`, robot 1 first (one result for a one-robot
+    log). `progress(frames_done)` counts the frames of all robots together."""
+    cfg = session_config(session)
+    if cfg.n_robots == 1:
+        return [replay(session, overrides, progress)]
+    out: list[ReplayResult] = []
+    done = 0
+    for k in range(1, cfg.n_robots + 1):
+        def advance(n: int, before: int = done) -> None:
+            if progress is not None:
+                progress(before + n)
+        out.append(replay(session, overrides, advance, robot=k))
+        done += out[-1].frames
+    return out
+
+
 def replay(session: Session, overrides: tuple[str, ...] = (),
-           progress: Callable[[int], None] | None = None) -> ReplayResult:
-    """Re-run the controller of `session` on its logged inputs (see the module docstring).
+           progress: Callable[[int], None] | None = None,
+           robot: int | None = None) -> ReplayResult:
+    """Re-run the controller of `session` on its logged inputs (see the module docstring);
+    `robot` (1..N) picks one robot of a group's log, None the one robot of a one-robot log.
 
     `progress(frames_done)` is called every 1000 frames and at the end.
     """
-    cfg = apply_overrides(session_config(session), overrides)
-    inputs = session.topic(topics.CONTROL_INPUT)
-    logged = {c["frame"]: c for c in session.topic(topics.COMMAND)}
-    truth = {m["frame"]: (m["x"], m["y"]) for m in session.topic(topics.TRUTH)}
+    cfg = apply_overrides(session_config(session, robot), overrides)
+    check_robot(cfg, robot, str(session.path))
+    if robot is None and cfg.n_robots > 1:
+        raise GpibotError(f"{session.path}: a session of {cfg.n_robots} robots; replay one "
+                          "with --robot K, or all of them (replay_group)")
+    index = 0 if robot is None else robot - 1
+
+    def topic(base: str) -> list[dict[str, Any]]:
+        return session.topic(topics.robot_topic(base, robot))
+
+    inputs = topic(topics.CONTROL_INPUT)
+    logged = {c["frame"]: c for c in topic(topics.COMMAND)}
+    truth = {m["frame"]: (m["x"], m["y"]) for m in topic(topics.TRUTH)}
+    safety = {s["frame"]: s for s in topic(topics.ROBOT_SAFETY)} if robot is not None else {}
     # A log cut short may hold an input whose command did not make it: compare what has both.
     inputs = [i for i in inputs if i["frame"] in logged]
     if not inputs:
-        raise LogError(f"{session.path}: no controller steps in the log (the session ended "
-                       "before go, or the log was cut before its first second)")
-    trajectory = cfg.trajectory.build()
-    controller = UnicycleController(cfg.controller, trajectory)
+        who = "" if robot is None else f" of robot {robot}"
+        raise LogError(f"{session.path}: no controller steps{who} in the log (the session "
+                       "ended before go, or the log was cut before its first second)")
+    trajectory = references(cfg)[index]
+    controller = UnicycleController(robot_controller(cfg, index, str(session.path)),
+                                    trajectory)
     K = len(inputs)
     start = now()
     t = np.array([i["t_ctrl"] for i in inputs])
@@ -162,8 +249,12 @@ def replay(session: Session, overrides: tuple[str, ...] = (),
     pending = []
     for j, item in enumerate(inputs):
         xy = item["xy"]
-        pending.append(controller.step(item["t_ctrl"], None if xy is None else np.array(xy),
-                                       item["age"], reference[j]))
+        command = controller.step(item["t_ctrl"], None if xy is None else np.array(xy),
+                                  item["age"], reference[j])
+        given = safety.get(item["frame"])
+        if given is not None:
+            command = controller.override(command, given["u1"], given["u2"])
+        pending.append(command)
         if len(pending) == 1000 or j == K - 1:
             for name, parts in chunks.items():
                 parts.append(np.array([getattr(c, name) for c in pending]))
@@ -189,5 +280,5 @@ def replay(session: Session, overrides: tuple[str, ...] = (),
         replayed["saturated"],
         np.array([truth.get(i["frame"], no_xy) for i in inputs], dtype=float) if truth else None,
         elapsed, controller.gain_report(),
-        next((e["data"] for e in reversed(session.topic(topics.EVENT))
-              if e.get("kind") == "gains"), None))
+        next((e["data"] for e in reversed(_gains_events(session, robot))), None), robot,
+        sum(1 for i in inputs if i["frame"] in safety))

@@ -15,6 +15,10 @@ the page on the loop's own cores takes CPU time in proportion to the messages an
 is sent, so during a run it gets the newest state and image ten times a second (the plots
 still get every frame's point) and the JPEG is encoded for those pushes only. A push is
 never delayed: the stop, the end of the session, events and the scene go at once.
+
+A group's loop publishes one frame per robot: the slot holds the newest of each robot, the
+view thread converts them together, and the state, the overlay and the plot points carry
+every robot (`robot`, and whether the safety layer changed its input, `intervened`).
 """
 
 from __future__ import annotations
@@ -66,7 +70,7 @@ class ViewHub:
         self.mode, self.arena_m, self.on_stop = mode, arena_m, on_stop
         self.push_period_s = 1.0 / push_hz if push_hz else 0.0
         self.jpeg_quality, self.max_width_px, self.clock = jpeg_quality, max_width_px, clock
-        self._slot: LoopFrame | ViewFrame | None = None
+        self._slot: dict[int, LoopFrame | ViewFrame] = {}
         self._slot_lock = threading.Lock()
         self._wake = threading.Event()
         self._events_in: deque[str] = deque(maxlen=100)
@@ -82,6 +86,10 @@ class ViewHub:
         self.dropped = 0
         self.clients = 0
         self.latest: ViewFrame | None = None
+        self.robots: dict[int, ViewFrame] = {}
+        """The newest frame of each robot (robot -> frame); `latest` is robot 1's."""
+        self.interventions: dict[int, int] = {}
+        """Frames on which the safety layer changed each robot's input (robot -> count)."""
         self.points: deque[tuple[int, dict[str, Any]]] = deque()
         self.events: deque[str] = deque(maxlen=20)
         self.summary: dict[str, Any] | None = None
@@ -96,18 +104,19 @@ class ViewHub:
         self._delivered: dict[int, int] = {}
         self._next_client = 0
         self._t0: float | None = None
-        self._held: LoopFrame | None = None
+        self._held: dict[int, LoopFrame] = {}
         self._seq = 0
 
     # ---- the producer's side (the control thread) ----------------------------------------
 
     def publish(self, item: LoopFrame | ViewFrame) -> None:
-        """Offer the newest frame; returns at once, replacing one not yet taken."""
+        """Offer the newest frame (of its robot); returns at once, replacing the same
+        robot's frame if not yet taken."""
         with self._slot_lock:
             self.published += 1
-            if self._slot is not None:
+            if item.robot in self._slot:
                 self.dropped += 1
-            self._slot = item
+            self._slot[item.robot] = item
         self._wake.set()
 
     def event(self, message: str) -> None:
@@ -156,31 +165,28 @@ class ViewHub:
             self._thread.join(timeout=2.0)
 
     def _run(self) -> None:
-        previous: ViewFrame | None = None
+        previous: dict[int, ViewFrame] = {}
         while not self._closed:
             self._wake.wait(0.5)
             self._wake.clear()
             with self._slot_lock:
-                item, self._slot = self._slot, None
+                items, self._slot = self._slot, {}
             messages = []
             while self._events_in:
                 messages.append(self._events_in.popleft())
-            if item is None and not messages:
+            if not items and not messages:
                 continue
-            vf = None
-            if isinstance(item, LoopFrame):
-                self._set_floor(item.measurer.floor, item.frame.image)
+            loop = [i for i in items.values() if isinstance(i, LoopFrame)]
+            if loop:
+                self._set_floor(loop[0].measurer.floor, loop[0].frame.image)
                 if self.clients == 0:
-                    # Nobody watching: keep the frame as it is; /api/state converts it if
-                    # asked. The loop's host time is then untouched by the view.
-                    self._hold(item, messages)
+                    # Nobody watching: keep the frames as they are; /api/state converts
+                    # them if asked. The loop's host time is then untouched by the view.
+                    self._hold(loop, messages)
                     continue
-                vf = self._convert(item, previous)
-            elif item is not None:
-                vf = self._convert(item, previous)
-            if vf is not None:
-                previous = vf
-            self._update(vf, messages)
+            frames = [self._convert(items[k], previous.get(k)) for k in sorted(items)]
+            previous.update((vf.robot, vf) for vf in frames)
+            self._update(frames, messages)
 
     def _convert(self, item: LoopFrame | ViewFrame, previous: ViewFrame | None) -> ViewFrame:
         vf = to_view(item, previous) if isinstance(item, LoopFrame) else item
@@ -189,11 +195,11 @@ class ViewHub:
         vf.t -= self._t0
         return vf
 
-    def _hold(self, item: LoopFrame, messages: list[str]) -> None:
+    def _hold(self, items: list[LoopFrame], messages: list[str]) -> None:
         with self._cond:
             self.events.extend(messages)
-            self._held = item
-            if self.lifecycle == "starting" and item.step is not None:
+            self._held.update((item.robot, item) for item in items)
+            if self.lifecycle == "starting" and any(i.step is not None for i in items):
                 self.lifecycle = "running"
             self._bump(push=False)
 
@@ -213,31 +219,43 @@ class ViewHub:
         if floor is not self._floor and image is not None:
             self.set_scene(floor, (image.shape[1], image.shape[0]))
 
-    def _update(self, vf: ViewFrame | None, messages: list[str]) -> None:
+    def _update(self, frames: list[ViewFrame], messages: list[str]) -> None:
+        """Take the frames just converted (one per robot, robot order) and `messages`."""
         now = self.clock()
-        starts = self.lifecycle == "starting" and vf is not None and vf.driving
+        starts = self.lifecycle == "starting" and any(vf.driving for vf in frames)
         push = bool(messages) or starts or now - self._last_push >= self.push_period_s
         jpeg = None
-        if push and vf is not None and vf.image is not None and self.clients > 0:
-            jpeg = self.encode(vf.image)
-        point = vf.point() if vf is not None and vf.driving else None
+        # The robots of a group share the camera frame: one image, encoded once.
+        shot = next(((vf.frame, vf.image) for vf in frames if vf.image is not None), None)
+        if push and shot is not None and self.clients > 0:
+            jpeg = self.encode(shot[1])
+        points = [vf.point() for vf in frames if vf.driving]
         with self._cond:
             self.events.extend(messages)
-            if vf is not None:
-                self.latest, self._held = vf, None
-                if starts:
-                    self.lifecycle = "running"
-            if point is not None:
+            for vf in frames:
+                self._take(vf)
+            if starts:
+                self.lifecycle = "running"
+            for point in points:
                 self._seq += 1
                 self.points.append((self._seq, point))
-                while self.points and point["t"] - self.points[0][1]["t"] > WINDOW_S:
-                    self.points.popleft()
-            if jpeg is not None and vf is not None:
-                self.jpeg, self.jpeg_frame = jpeg, vf.frame
+            while points and points[-1]["t"] - self.points[0][1]["t"] > WINDOW_S:
+                self.points.popleft()
+            if jpeg is not None and shot is not None:
+                self.jpeg, self.jpeg_frame = jpeg, shot[0]
                 self.jpeg_version += 1
             if push:
                 self._last_push = now
             self._bump(push)
+
+    def _take(self, vf: ViewFrame) -> None:
+        """`vf` is its robot's newest frame (under _cond)."""
+        self.robots[vf.robot] = vf
+        self._held.pop(vf.robot, None)
+        if vf.robot == min(self.robots):
+            self.latest = vf
+        if vf.intervened and vf.driving:
+            self.interventions[vf.robot] = self.interventions.get(vf.robot, 0) + 1
 
     def _bump(self, push: bool) -> None:
         """A new state (under _cond); with `push`, one the browsers are sent now."""
@@ -260,12 +278,17 @@ class ViewHub:
     def state(self) -> dict[str, Any]:
         """GET /api/state: the newest frame's figures and the session's state."""
         with self._cond:
-            if self._held is not None:
-                self.latest, self._held = self._convert(self._held, self.latest), None
+            for k in sorted(self._held):
+                self._take(self._convert(self._held[k], self.robots.get(k)))
             frame = self.latest.state() if self.latest is not None else {
                 "frame": None, "t": None, "tracking_error_mm": None, "pulses": None,
                 "link": None}
-            return {**frame, "state": self.lifecycle, "mode": self.mode,
+            group = {}
+            if len(self.robots) > 1:
+                group = {"robots": [{**self.robots[k].state(),
+                                     "interventions": self.interventions.get(k, 0)}
+                                    for k in sorted(self.robots)]}
+            return {**frame, **group, "state": self.lifecycle, "mode": self.mode,
                     "stop_requested": self.stop_requested,
                     "stop_requested_at": self.stop_requested_at,
                     "frames_published": self.published,
@@ -294,6 +317,8 @@ class ViewHub:
             last_point = self.points[-1][0] if self.points else since_point
             msg: dict[str, Any] = {"state": state, "points": points,
                                    "overlay": self.latest.overlay() if self.latest else None}
+            if len(self.robots) > 1:
+                msg["overlays"] = [self.robots[k].overlay() for k in sorted(self.robots)]
             if self.jpeg is not None and self.jpeg_version > since_jpeg:
                 msg["jpeg"] = base64.b64encode(self.jpeg).decode("ascii")
                 msg["jpeg_frame"] = self.jpeg_frame

@@ -2,7 +2,9 @@
 
 The page gets every plot point at once (GET /api/timeline) and moves through them with its
 slider; it asks for frame N's image (GET /api/frame.jpg?frame=N) when the log stored video
-(`gpibot run --video`), and otherwise draws the paths on a map of the floor.
+(`gpibot run --video`), and otherwise draws the paths on a map of the floor. A group's log
+gives every robot's points (each with its `robot`, and `intervened` on the frames where the
+safety layer changed its input).
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ from typing import Any
 
 from gpibot.log import schemas as topics
 from gpibot.log.reader import Session
-from gpibot.loop.metrics import error_stats_mm
+from gpibot.loop.metrics import ErrorStats, error_stats_mm
 from gpibot.replay.rerun import session_config
 from gpibot.view.snapshot import ViewFrame
 from gpibot.vision.calibration import FloorCalibration, load_floor
@@ -28,7 +30,9 @@ class SessionReplay:
         self.session = session
         self.floor = _floor(session)
         self.size = self.floor.camera.size if self.floor is not None else None
-        self.arena_m = _arena(session)
+        cfg = session_config(session) if "config.yaml" in session.attachments else None
+        self.arena_m = cfg.arena_m if cfg is not None else None
+        self.robots = cfg.n_robots if cfg is not None else 1
         self._images: dict[int, str] = {}
         for msg in session.topic(topics.IMAGE):
             _, _, number = str(msg.get("frame_id", "")).rpartition("/")
@@ -44,26 +48,39 @@ class SessionReplay:
         self._points = [vf.point() for vf in self.frames]
 
     def _frames(self) -> list[ViewFrame]:
+        if self.robots == 1:
+            return self._robot_frames(None)
+        frames = [vf for k in range(1, self.robots + 1) for vf in self._robot_frames(k)]
+        return sorted(frames, key=lambda vf: (vf.frame, vf.robot))
+
+    def _robot_frames(self, robot: int | None) -> list[ViewFrame]:
+        """The frames of robot `robot` of a group's log (None: the one robot's)."""
         s = self.session
+
+        def topic(base: str) -> list[dict[str, Any]]:
+            return s.topic(topics.robot_topic(base, robot))
+
         by_frame: dict[str, dict[int, dict[str, Any]]] = {
-            name: {m["frame"]: m for m in s.topic(topic) if isinstance(m.get("frame"), int)}
-            for name, topic in (("measurement", topics.MEASUREMENT),
-                                ("estimate", topics.ESTIMATE), ("reference", topics.REFERENCE),
-                                ("truth", topics.TRUTH), ("frame", topics.FRAME))}
+            name: {m["frame"]: m for m in topic(base) if isinstance(m.get("frame"), int)}
+            for name, base in (("measurement", topics.MEASUREMENT),
+                               ("estimate", topics.ESTIMATE), ("reference", topics.REFERENCE),
+                               ("truth", topics.TRUTH), ("frame", topics.FRAME))}
+        steered = {m["frame"] for m in topic(topics.ROBOT_SAFETY)} if robot else set()
         captured = {k: m["t_capture"] for k, m in by_frame["measurement"].items()}
         latency: dict[int, float] = {}
-        for ack in s.topic(topics.LINK_ACK):
+        for ack in topic(topics.LINK_ACK):
             k = ack.get("frame")
             if isinstance(k, int) and k in captured and k not in latency:
                 latency[k] = 1e3 * (ack["t_ack"] - captured[k])
         frames, last_latency = [], None
-        for cmd in s.topic(topics.COMMAND):
+        for cmd in topic(topics.COMMAND):
             k = cmd["frame"]
             m = by_frame["measurement"].get(k, {})
             vf = ViewFrame(frame=k, t=float(m.get("t_capture", cmd["t_ctrl"])), driving=True,
                            found=bool(m.get("found")), reason=m.get("reason", ""),
                            wheel_rad_s=(cmd["left_rad_s"], cmd["right_rad_s"]),
-                           pulses=(cmd["left_pulse"], cmd["right_pulse"]))
+                           pulses=(cmd["left_pulse"], cmd["right_pulse"]),
+                           robot=robot or 1, intervened=k in steered)
             if m.get("x") is not None:
                 vf.measured = (m["x"], m["y"])
             for name in ("estimate", "reference", "truth"):
@@ -95,12 +112,23 @@ class SessionReplay:
     def summary(self) -> dict[str, Any]:
         """What the page shows under Summary: how the session ended and its figures."""
         stops = [e for e in self.session.topic(topics.EVENT) if e.get("kind") == "stop"]
-        errors = [vf.tracking_error_mm * 1e-3 for vf in self.frames
-                  if vf.tracking_error_mm is not None]
-        return {"log": str(self.session.path), "ended": stops[-1]["message"] if stops else None,
-                "frames": len(self.frames), "video_frames": len(self._images),
-                "tracking_error_mm": error_stats_mm(errors),
-                "log_problem": self.session.problem}
+        out = {"log": str(self.session.path), "ended": stops[-1]["message"] if stops else None,
+               "frames": len({vf.frame for vf in self.frames}),
+               "video_frames": len(self._images),
+               "tracking_error_mm": _errors(self.frames), "log_problem": self.session.problem}
+        if self.robots > 1:
+            out["robots"] = [
+                {"robot": k, "tracking_error_mm": _errors(mine),
+                 "interventions": sum(vf.intervened for vf in mine)}
+                for k in range(1, self.robots + 1)
+                for mine in [[vf for vf in self.frames if vf.robot == k]]]
+        return out
+
+
+def _errors(frames: list[ViewFrame]) -> ErrorStats:
+    """The tracking-error figures (mm) of `frames`."""
+    return error_stats_mm([vf.tracking_error_mm * 1e-3 for vf in frames
+                           if vf.tracking_error_mm is not None])
 
 
 def _floor(session: Session) -> FloorCalibration | None:
@@ -112,8 +140,3 @@ def _floor(session: Session) -> FloorCalibration | None:
         path.write_bytes(data)
         return load_floor(path)
 
-
-def _arena(session: Session) -> tuple[float, float, float, float] | None:
-    if "config.yaml" not in session.attachments:
-        return None
-    return session_config(session).arena_m

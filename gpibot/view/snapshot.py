@@ -6,6 +6,10 @@ step) and a handful of integers, no copy and no conversion, so publishing costs 
 few microseconds. `to_view` runs on the view thread and turns it into a `ViewFrame`: plain
 numbers in floor metres and image pixels, ready for JSON. `gpibot replay --view` and
 `gpibot view` build `ViewFrame`s directly.
+
+A group's loop hands over one `LoopFrame` per robot per frame, each with its `robot`
+(1..N) and whether the safety layer changed its input (`intervened`); each becomes its own
+`ViewFrame`, keyed by `robot`.
 """
 
 from __future__ import annotations
@@ -40,7 +44,8 @@ class ViewFrame:
     frame they see); `driving` whether controller time had started. Each of `reference`,
     `estimate`, `measured`, `truth` is a floor point (m) or None; the `*_px` fields are the
     same points projected into the image (the floor plane for paths, the marker's plane for
-    the marker and its heading).
+    the marker and its heading). `robot` is the robot (1..N; 1 for a single robot),
+    `intervened` whether the safety layer changed its input on this frame.
     """
 
     frame: int
@@ -65,11 +70,14 @@ class ViewFrame:
     connected: bool | None = None
     extra: dict[str, Any] | None = None
     paths_px: dict[str, XY] | None = None
+    robot: int = 1
+    intervened: bool = False
 
     def point(self) -> dict[str, Any]:
         """The plot and path sample of this frame (JSON-ready); `project_paths` first for
         the pixel positions."""
-        out: dict[str, Any] = {"frame": self.frame, "t": self.t,
+        out: dict[str, Any] = {"frame": self.frame, "t": self.t, "robot": self.robot,
+                               "intervened": self.intervened,
                                "error_mm": self.tracking_error_mm, "latency_ms": self.latency_ms,
                                "host_ms": self.host_ms, "wheel_rad_s": self.wheel_rad_s,
                                "pulses": self.pulses, "found": self.found, "reason": self.reason}
@@ -87,7 +95,8 @@ class ViewFrame:
 
     def state(self) -> dict[str, Any]:
         """The per-frame part of GET /api/state (JSON-ready)."""
-        return {"frame": self.frame, "t": self.t, "driving": self.driving, "found": self.found,
+        return {"frame": self.frame, "t": self.t, "robot": self.robot,
+                "intervened": self.intervened, "driving": self.driving, "found": self.found,
                 "reason": self.reason, "tracking_error_mm": self.tracking_error_mm,
                 "wheel_rad_s": self.wheel_rad_s, "pulses": self.pulses,
                 "latency_ms": self.latency_ms, "host_ms": self.host_ms, "link": self.link,
@@ -95,7 +104,8 @@ class ViewFrame:
 
     def overlay(self) -> dict[str, Any]:
         """What is drawn over this frame's image (px)."""
-        return {"marker": self.marker_px, "heading": self.heading_px, "window": self.window_px}
+        return {"marker": self.marker_px, "heading": self.heading_px, "window": self.window_px,
+                "robot": self.robot, "intervened": self.intervened}
 
 
 def pixels(floor: FloorCalibration | None, points_m: list[XY], z_m: float = 0.0
@@ -137,9 +147,12 @@ def to_view(lf: LoopFrame, previous: ViewFrame | None) -> ViewFrame:
     vf = ViewFrame(frame=f.index, t=f.t, image=f.image, driving=step is not None,
                    found=m.found, reason=m.reason, marker_px=m.pixel, measured=m.xy_m,
                    link=dict(zip(LINK_KEYS, lf.link, strict=True)), connected=lf.connected,
-                   latency_ms=None if lf.latency_s is None else 1e3 * lf.latency_s)
-    if f.truth is not None:
-        vf.truth = (float(f.truth[0]), float(f.truth[1]))
+                   latency_ms=None if lf.latency_s is None else 1e3 * lf.latency_s,
+                   robot=lf.robot, intervened=lf.intervened)
+    truth = f.truths[lf.robot - 1] if lf.robot <= len(f.truths) else (
+        f.truth if lf.robot == 1 else None)
+    if truth is not None:
+        vf.truth = (float(truth[0]), float(truth[1]))
     if step is not None:
         cmd = step.command
         vf.estimate = (float(cmd.position[0]), float(cmd.position[1]))

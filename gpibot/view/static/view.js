@@ -8,11 +8,17 @@ const PLOT_PERIOD_MS = 200;     // plots and figures redrawn at most 5 times a s
                                 // browser shares the cores with the loop
 const COLORS = { reference: "#2ca02c", estimate: "#ff7f0e", measured: "#1f77b4",
                  truth: "#999999", left: "#1f77b4", right: "#d62728" };
+// A group: each robot drawn in its own colour (robot 1 first), its reference dashed; where
+// the safety layer changed a robot's input, a red dot on its path and a red ring.
+const ROBOT_COLORS = ["#1f77b4", "#2ca02c", "#9467bd", "#ff7f0e", "#17becf", "#8c564b",
+                      "#e377c2", "#bcbd22"];
+const INTERVENED = "#e00000";
+const robotColor = (k) => ROBOT_COLORS[(k - 1) % ROBOT_COLORS.length];
 
 const view = {
   scene: null, points: [], overlay: null, state: null, image: null, imageFrame: -1,
   now: null, replay: null, playing: false, dirty: true, plotsDirty: true, stateDirty: true,
-  fresh: true,
+  fresh: true, robots: [1], selected: 1,
 };
 window.gpibotView = view;        // for the browser tests
 
@@ -35,14 +41,35 @@ function onMessage(msg) {
   view.fresh = false;
   // The overlay is drawn with the image it belongs to: the canvas changes only when a new
   // image has been decoded (or, with no image, with the plots).
-  if (msg.jpeg) showJpeg(Promise.resolve(base64Blob(msg.jpeg)), msg.jpeg_frame, msg.overlay);
+  const overlays = msg.overlays || (msg.overlay ? [msg.overlay] : null);
+  if (msg.jpeg) showJpeg(Promise.resolve(base64Blob(msg.jpeg)), msg.jpeg_frame, overlays);
   if (msg.state) {
     view.state = msg.state;
+    if (msg.state.robots) setRobots(msg.state.robots.map((r) => r.robot));
     if (!view.replay && msg.state.t !== null) view.now = msg.state.t;
     view.stateDirty = true;
   }
   schedule();
 }
+
+// A group's robots: a choice of whose figures, wheels, pulses and latency are shown (the
+// tracking error is plotted for every robot, and the image shows them all).
+function setRobots(robots) {
+  if (robots.join() === view.robots.join()) return;
+  view.robots = robots;
+  if (!robots.includes(view.selected)) view.selected = robots[0];
+  const select = $("robot");
+  select.replaceChildren(...robots.map((k) => {
+    const o = document.createElement("option");
+    o.value = k; o.textContent = "robot " + k; o.selected = k === view.selected; return o;
+  }));
+  select.hidden = robots.length < 2;
+  $("legend-group").hidden = robots.length < 2;
+  view.dirty = view.plotsDirty = view.stateDirty = true;
+}
+
+const group = () => view.robots.length > 1;
+const ofRobot = (pts, k) => pts.filter((p) => (p.robot ?? 1) === k);
 
 function base64Blob(text) {
   let bytes;
@@ -88,6 +115,7 @@ async function loadTimeline() {
   const tl = await r.json();
   view.replay = tl;
   view.points = tl.points;
+  setRobots([...new Set(tl.points.map((p) => p.robot ?? 1))].sort((a, b) => a - b));
   const slider = $("slider");
   slider.min = tl.t0; slider.max = tl.t1; slider.step = 1 / 30; slider.value = tl.t0;
   view.now = tl.t0;
@@ -111,6 +139,20 @@ function showState(s) {
   if (pill.className !== "pill " + label) pill.className = "pill " + label;
   if (s.state === "stopped") $("stop").disabled = true;
   const rows = [["frame", fmt(s.frame, 0)], ["time", fmt(s.t, 2, "s")]];
+  if (s.robots) {
+    // One line per robot, then the chosen robot's figures.
+    for (const r of s.robots) {
+      const err = fmt(r.tracking_error_mm, 1, "mm");
+      const where = r.found ? "tracked" : (r.reason || "not found");
+      const link = r.connected === false ? ", link DOWN" : "";
+      const steer = r.interventions + " safety interventions" + (r.intervened ? " (now)" : "");
+      rows.push(["robot " + r.robot, err + ", " + where + link + ", " + steer,
+                 !r.found || r.connected === false]);
+    }
+    const chosen = s.robots.find((r) => r.robot === view.selected);
+    if (chosen) s = { ...s, ...chosen };
+    rows.push(["shown below", "robot " + view.selected]);
+  }
   if (s.mode !== "setup") {
     rows.push(["tracking error", fmt(s.tracking_error_mm, 1, "mm")],
       ["wheels", s.wheel_rad_s ? s.wheel_rad_s.map((v) => v.toFixed(2)).join(" / ") + " rad/s" : "--"],
@@ -170,9 +212,15 @@ function setRows(table, rows) {
 }
 
 function replayState() {
-  // A replay's figures are those of the point at the slider.
-  const pts = visiblePoints(), p = pts[pts.length - 1] || {};
-  return { ...view.state, frame: p.frame ?? null, t: p.t ?? null,
+  // A replay's figures are those of the point at the slider (of each robot in a group).
+  const all = visiblePoints(), pts = ofRobot(all, view.selected), p = pts[pts.length - 1] || {};
+  const robots = !group() ? undefined : view.robots.map((k) => {
+    const mine = ofRobot(all, k), q = mine[mine.length - 1] || {};
+    return { robot: k, tracking_error_mm: q.error_mm ?? null, found: q.found,
+             reason: q.reason, intervened: !!q.intervened,
+             interventions: mine.filter((x) => x.intervened).length };
+  });
+  return { ...view.state, robots, frame: p.frame ?? null, t: p.t ?? null,
            tracking_error_mm: p.error_mm ?? null, wheel_rad_s: p.wheel_rad_s || null,
            pulses: p.pulses || null, latency_ms: p.latency_ms ?? null, host_ms: p.host_ms ?? null,
            found: p.found, reason: p.reason };
@@ -224,26 +272,67 @@ function drawPixelOverlays(ctx, scene, pts, px) {
   // Drawn in camera px; `px` camera px make one px on the screen (widths are screen px).
   for (const line of scene.grid || []) polyline(ctx, line, "rgba(102,204,255,0.45)", 1.4 * px);
   polyline(ctx, scene.arena || [], "rgba(102,204,255,0.95)", 2 * px);
-  for (const name of ["truth", "reference", "estimate", "measured"]) {
-    polyline(ctx, pts.map((p) => p[name + "_px"]), COLORS[name], 2 * px);
+  drawPaths(ctx, pts, (p, name) => p[name + "_px"], px);
+  for (const o of view.replay ? [] : view.overlay || []) {
+    const color = group() ? robotColor(o.robot) : "#ff00ff";
+    if (o.window) {
+      const [u0, v0, u1, v1] = o.window;
+      ctx.strokeStyle = group() ? color : "#e0e000"; ctx.lineWidth = 1.5 * px;
+      ctx.setLineDash([4 * px, 3 * px]);
+      ctx.strokeRect(u0, v0, u1 - u0, v1 - v0); ctx.setLineDash([]);
+    }
+    if (o.marker) {
+      const [u, v] = o.marker;
+      ctx.strokeStyle = color; ctx.lineWidth = 2 * px;
+      ctx.beginPath(); ctx.arc(u, v, 6, 0, 2 * Math.PI); ctx.stroke();
+      if (o.heading) { ctx.beginPath(); ctx.moveTo(u, v); ctx.lineTo(o.heading[0], o.heading[1]); ctx.stroke(); }
+      if (group()) robotLabel(ctx, o.robot, [u, v], o.intervened, px);
+    }
   }
-  const o = view.replay ? null : view.overlay;
-  if (o && o.window) {
-    const [u0, v0, u1, v1] = o.window;
-    ctx.strokeStyle = "#e0e000"; ctx.lineWidth = 1.5 * px; ctx.setLineDash([4 * px, 3 * px]);
-    ctx.strokeRect(u0, v0, u1 - u0, v1 - v0); ctx.setLineDash([]);
+  if (view.replay) {
+    for (const k of view.robots) {
+      const mine = ofRobot(pts, k), last = mine[mine.length - 1];
+      if (!last || !last.measured_px) continue;
+      ctx.fillStyle = group() ? robotColor(k) : COLORS.measured; ctx.beginPath();
+      ctx.arc(last.measured_px[0], last.measured_px[1], 4, 0, 2 * Math.PI); ctx.fill();
+      if (group()) robotLabel(ctx, k, last.measured_px, last.intervened, px);
+    }
   }
-  if (o && o.marker) {
-    const [u, v] = o.marker;
-    ctx.strokeStyle = "#ff00ff"; ctx.lineWidth = 2 * px;
-    ctx.beginPath(); ctx.arc(u, v, 6, 0, 2 * Math.PI); ctx.stroke();
-    if (o.heading) { ctx.beginPath(); ctx.moveTo(u, v); ctx.lineTo(o.heading[0], o.heading[1]); ctx.stroke(); }
+}
+
+// Every robot's paths, `at(point, name)` giving a point's position on the canvas. One robot:
+// reference, estimate, measured and truth in their own colours. A group: each robot in its
+// colour, the reference dashed, where it was (truth, else measured) solid, and a red dot
+// wherever the safety layer changed its input.
+function drawPaths(ctx, pts, at, px) {
+  if (!group()) {
+    for (const name of ["truth", "reference", "estimate", "measured"]) {
+      polyline(ctx, pts.map((p) => at(p, name)), COLORS[name], 2 * px);
+    }
+    return;
   }
-  const last = pts[pts.length - 1];
-  if (view.replay && last && last.measured_px) {
-    ctx.fillStyle = COLORS.measured; ctx.beginPath();
-    ctx.arc(last.measured_px[0], last.measured_px[1], 4, 0, 2 * Math.PI); ctx.fill();
+  for (const k of view.robots) {
+    const mine = ofRobot(pts, k), color = robotColor(k);
+    const where = mine.some((p) => p.truth) ? "truth" : "measured";
+    ctx.setLineDash([5 * px, 4 * px]);
+    polyline(ctx, mine.map((p) => at(p, "reference")), color, 1.5 * px);
+    ctx.setLineDash([]);
+    polyline(ctx, mine.map((p) => at(p, where)), color, 2.5 * px);
+    ctx.fillStyle = INTERVENED;
+    for (const p of mine) {
+      const q = p.intervened && at(p, where);
+      if (q) { ctx.beginPath(); ctx.arc(q[0], q[1], 2.5 * px, 0, 2 * Math.PI); ctx.fill(); }
+    }
   }
+}
+
+function robotLabel(ctx, k, at, intervened, px) {
+  if (intervened) {
+    ctx.strokeStyle = INTERVENED; ctx.lineWidth = 3 * px;
+    ctx.beginPath(); ctx.arc(at[0], at[1], 11 * px, 0, 2 * Math.PI); ctx.stroke();
+  }
+  ctx.fillStyle = robotColor(k); ctx.font = "bold " + Math.round(13 * px) + "px sans-serif";
+  ctx.fillText(String(k), at[0] + 9 * px, at[1] - 9 * px);
 }
 
 function drawFloorMap(ctx, canvas, scene, pts) {
@@ -264,8 +353,13 @@ function drawFloorMap(ctx, canvas, scene, pts) {
   for (let x = Math.ceil(x0 * 10) / 10; x <= x1 + 1e-9; x += 0.1) polyline(ctx, [map([x, y0]), map([x, y1])], "#dde", 1);
   for (let y = Math.ceil(y0 * 10) / 10; y <= y1 + 1e-9; y += 0.1) polyline(ctx, [map([x0, y]), map([x1, y])], "#dde", 1);
   polyline(ctx, [map([x0, y0]), map([x1, y0]), map([x1, y1]), map([x0, y1]), map([x0, y0])], "#669", 2);
-  for (const name of ["truth", "reference", "estimate", "measured"]) {
-    polyline(ctx, pts.map((p) => map(p[name])), COLORS[name], 2);
+  drawPaths(ctx, pts, (p, name) => map(p[name]), 1);
+  if (group()) {
+    for (const k of view.robots) {
+      const mine = ofRobot(pts, k), last = mine[mine.length - 1];
+      const q = last && map(last.truth || last.measured);
+      if (q) robotLabel(ctx, k, q, last.intervened, 1);
+    }
   }
   ctx.fillStyle = "#444"; ctx.font = "12px sans-serif";
   ctx.fillText("floor (m), 10 cm grid; no stored video", pad, 14);
@@ -279,8 +373,9 @@ function plot(id, pts, series, minSpan) {
   ctx.setTransform(1, 0, 0, 1, 0, 0);
   ctx.fillStyle = "#fff"; ctx.fillRect(0, 0, W, H);
   const t1 = view.now === null ? 0 : view.now, t0 = t1 - WINDOW_S;
+  // A series may bring its own points (`s.pts`: one robot's of a group), else `pts`.
   let lo = Infinity, hi = -Infinity, n = 0;
-  for (const p of pts) for (const s of series) {
+  for (const s of series) for (const p of s.pts || pts) {
     const v = s.get(p);
     if (v !== null && v !== undefined && isFinite(v)) { lo = Math.min(lo, v); hi = Math.max(hi, v); n++; }
   }
@@ -296,7 +391,7 @@ function plot(id, pts, series, minSpan) {
   for (const s of series) {
     ctx.strokeStyle = s.color; ctx.lineWidth = 1; ctx.beginPath();   // hairlines: cheapest
     let pen = false;
-    for (const p of pts) {
+    for (const p of s.pts || pts) {
       const v = s.get(p);
       if (v === null || v === undefined || !isFinite(v)) { pen = false; continue; }
       if (pen) ctx.lineTo(x(p.t), y(v)); else ctx.moveTo(x(p.t), y(v));
@@ -307,9 +402,12 @@ function plot(id, pts, series, minSpan) {
 }
 
 function drawPlots() {
-  const pts = visiblePoints();
+  const all = visiblePoints(), pts = group() ? ofRobot(all, view.selected) : all;
   const pick = (key, i) => (p) => (p[key] ? p[key][i] : null);
-  plot("plot-error", pts, [{ get: (p) => p.error_mm, color: "#222" }], 5);
+  if (group()) {
+    plot("plot-error", all, view.robots.map((k) => ({
+      pts: ofRobot(all, k), get: (p) => p.error_mm, color: robotColor(k) })), 5);
+  } else plot("plot-error", pts, [{ get: (p) => p.error_mm, color: "#222" }], 5);
   plot("plot-wheels", pts, [{ get: pick("wheel_rad_s", 0), color: COLORS.left },
                             { get: pick("wheel_rad_s", 1), color: COLORS.right }], 1);
   plot("plot-pulses", pts, [{ get: pick("pulses", 0), color: COLORS.left },
@@ -408,6 +506,11 @@ $("slider").addEventListener("input", (e) => {
   schedule();
 });
 $("play").addEventListener("click", () => togglePlay(!view.playing));
+$("robot").addEventListener("change", (e) => {
+  view.selected = Number(e.target.value);
+  view.dirty = view.plotsDirty = view.stateDirty = true;
+  schedule();
+});
 
 // A hidden tab draws nothing and closes its stream, so the server stops encoding for it.
 let events = null;
