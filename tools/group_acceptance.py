@@ -166,27 +166,35 @@ def main(argv: Sequence[str] | None = None) -> None:
     ap.add_argument("--only", default="phase,swap,host,methods,realtime",
                     help="comma-separated parts to run")
     ap.add_argument("--host-frames", type=int, default=60, help="frames per N for host")
-    ap.add_argument("--json", action="store_true", help="print one JSON object")
+    ap.add_argument("--json", action="store_true",
+                    help="print one JSON object at the end (default: one line per part)")
     args = ap.parse_args(argv)
     parts = set(args.only.split(","))
-    out: dict[str, Any] = {"load_average": os.getloadavg() if hasattr(os, "getloadavg")
-                           else None}
+    out: dict[str, Any] = {}
+
+    def done(name: str, value: Any) -> None:
+        out[name] = value
+        if not args.json:
+            print(json.dumps({name: value}, default=float), flush=True)
+
+    done("load_average", os.getloadavg() if hasattr(os, "getloadavg") else None)
+
     if "phase" in parts:
-        out["phase"] = phase_row()
+        done("phase", phase_row())
     if "swap" in parts:
-        out["swap"] = [swap_row(n) for n in (4, 8)]
+        done("swap", [swap_row(n) for n in (4, 8)])
     if "host" in parts:
         rows = [host_row(n, args.host_frames) for n in (1, 2, 4, 8)]
         one = rows[0]["host_ms"]["p50"]
         for r in rows:
             r["per_robot_over_one"] = r["host_ms"]["p50"] / (r["robots"] * one)
-        out["host"] = rows
+        done("host", rows)
     if "methods" in parts:
-        out["methods"] = [swap_row(4, m) for m in ("gpibot", "robotarium")]
+        done("methods", [swap_row(4, m) for m in ("gpibot", "robotarium")])
     if "realtime" in parts:
-        out["realtime"] = realtime_row(4)
-    print(json.dumps(out, indent=1, default=float))
-
+        done("realtime", realtime_row(4))
+    if args.json:
+        print(json.dumps(out, default=float))
 
 if __name__ == "__main__":
     main()
