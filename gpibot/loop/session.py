@@ -60,7 +60,7 @@ from gpibot.config import to_dict
 from gpibot.control.barrier import SafetyLayer
 from gpibot.control.gain_rule import measure_conditions
 from gpibot.control.group import check_references, check_separation, group_trajectories
-from gpibot.control.trajectory import Feasibility, Trajectory, check_feasible
+from gpibot.control.trajectory import Feasibility, Trajectory, TrajectoryError, check_feasible
 from gpibot.control.unicycle import UnicycleConfig, UnicycleController
 from gpibot.errors import GpibotError
 from gpibot.link.api import RobotLink
@@ -254,7 +254,8 @@ class _Robot:
     """Why this robot of a group was stopped while the others went on (None: it was not)."""
     resets_seen: int = 0
     goal_reached_s: float | None = None
-    """When it first came within `GOAL_TOLERANCE_M` of its reference's end (s since go)."""
+    """Since when it has been within `GOAL_TOLERANCE_M` of its reference's end (s since go;
+    None: it is not there)."""
 
 
 GOAL_TOLERANCE_M = 0.02
@@ -554,7 +555,12 @@ class _Loop:
             robot.controller = UnicycleController(replace(cfg, conditions=measured),
                                                   robot.trajectory)
             robot.processor.controller = robot.controller
-        robot.controller.check_bandwidth()
+        try:
+            robot.controller.check_bandwidth()
+        except TrajectoryError as exc:
+            if not self.group:
+                raise
+            raise TrajectoryError(f"{robot.name}: {exc}") from None
         report = robot.controller.gain_report()
         rule, c = report.get("rule"), report["conditions"]
         self.robot_event(robot, "gains", f"gains: {report['mode']}"
@@ -658,10 +664,12 @@ class _Loop:
             error = math.dist(m.xy_m, ref_now)
         robot.metrics.frame(k, f.t, step.t_ctrl, host_s, m.found, step.late, skipped,
                             cmd.saturated, error)
-        if self.group and self.cfg.group.kind == "swap" and robot.goal_reached_s is None:
+        if self.group and self.cfg.group.kind == "swap":
             end = robot.trajectory.derivatives(robot.trajectory.horizon, 0)[:, 0]
             where = truth[:2] if truth is not None else m.xy_m
-            if where is not None and math.dist(where, end) <= GOAL_TOLERANCE_M:
+            if where is None or math.dist(where, end) > GOAL_TOLERANCE_M:
+                robot.goal_reached_s = None
+            elif robot.goal_reached_s is None:
                 robot.goal_reached_s = t_rel
         self._publish(robot, f, m, step, intervened)
         if self.log is None:
