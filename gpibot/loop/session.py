@@ -677,7 +677,7 @@ class _Loop:
         for topic, t, payload in frame_records(step, skipped,
                                                robot.number if self.group else None):
             self.log.write(topic, t, payload)
-        if self.cfg.log.video and robot.number == 1:
+        if self.cfg.log.video and not self.group:
             self.log.write_image(f.t, k, f.image)
 
     def _record_group(self, g: GroupStep, skipped: int) -> None:
@@ -685,15 +685,18 @@ class _Loop:
         smallest distance between the robots."""
         f = g.frame
         for k, (robot, step) in enumerate(zip(self.robots, g.steps, strict=True)):
-            if step is None:
+            if step is None:  # stopped: still tracked and shown, not driven
                 self._write(self._topic(topics.MEASUREMENT, robot), f.t,
                             measurement_payload(f.index, g.measurements[k]))
+                self._publish(robot, f, g.measurements[k], None, False)
                 continue
             self._record(robot, step, skipped, g.host_s, g.intervened(k))
             if g.intervened(k):
                 self._write(self._topic(topics.ROBOT_SAFETY, robot), step.t_controlled,
                             safety_payload(f.index, step.t_ctrl, g.wanted[k],
                                            (step.command.u1, step.command.u2)))
+        if self.log is not None and self.cfg.log.video:
+            self.log.write_image(f.t, f.index, f.image)
         truths = np.array([t[:2] for t in f.truths]) if f.truths else None
         self.group_figures.frame(g.safety, truths)
         if g.safety is not None:
