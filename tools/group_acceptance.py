@@ -189,8 +189,9 @@ def main(argv: Sequence[str] | None = None) -> None:
         for r in rows:
             r["per_robot_over_one"] = r["host_ms"]["p50"] / (r["robots"] * one)
         done("host", rows)
-    if "methods" in parts:
-        done("methods", [swap_row(4, m) for m in ("gpibot", "robotarium")])
+    if "methods" in parts:  # the 4-robot gpibot swap is the swap part's, if it ran
+        gpibot = out["swap"][0] if "swap" in out else swap_row(4, "gpibot")
+        done("methods", [gpibot, swap_row(4, "robotarium")])
     if "realtime" in parts:
         done("realtime", realtime_row(4))
     if args.json:
