@@ -89,7 +89,8 @@ class ViewHub:
         self.robots: dict[int, ViewFrame] = {}
         """The newest frame of each robot (robot -> frame); `latest` is robot 1's."""
         self.interventions: dict[int, int] = {}
-        """Frames on which the safety layer changed each robot's input (robot -> count)."""
+        """Frames on which the safety layer changed each robot's input (robot -> count),
+        counted as they are published: a frame the view drops still counts."""
         self.points: deque[tuple[int, dict[str, Any]]] = deque()
         self.events: deque[str] = deque(maxlen=20)
         self.summary: dict[str, Any] | None = None
@@ -117,6 +118,8 @@ class ViewHub:
             if item.robot in self._slot:
                 self.dropped += 1
             self._slot[item.robot] = item
+            if item.intervened:
+                self.interventions[item.robot] = self.interventions.get(item.robot, 0) + 1
         self._wake.set()
 
     def event(self, message: str) -> None:
@@ -254,8 +257,6 @@ class ViewHub:
         self._held.pop(vf.robot, None)
         if vf.robot == min(self.robots):
             self.latest = vf
-        if vf.intervened and vf.driving:
-            self.interventions[vf.robot] = self.interventions.get(vf.robot, 0) + 1
 
     def _bump(self, push: bool) -> None:
         """A new state (under _cond); with `push`, one the browsers are sent now."""
@@ -285,8 +286,10 @@ class ViewHub:
                 "link": None}
             group = {}
             if len(self.robots) > 1:
+                with self._slot_lock:
+                    counts = dict(self.interventions)
                 group = {"robots": [{**self.robots[k].state(),
-                                     "interventions": self.interventions.get(k, 0)}
+                                     "interventions": counts.get(k, 0)}
                                     for k in sorted(self.robots)]}
             return {**frame, **group, "state": self.lifecycle, "mode": self.mode,
                     "stop_requested": self.stop_requested,
