@@ -210,6 +210,7 @@ class SafetyLayer:
         rows: list[np.ndarray] = []
         h_list: list[float] = []
         kinds: list[bool] = []  # True: a pair barrier (h in m^2), False: an edge (h in m)
+        pairs: list[tuple[int, int]] = []  # the robots of each pair row
         free = np.zeros(len(poses), bool)
         free[idx] = True
         n = idx.size
@@ -228,6 +229,7 @@ class SafetyLayer:
             rows.append(row)
             h_list.append(dist * dist - self.pair_m ** 2)
             kinds.append(True)
+            pairs.append((int(i), int(j)))
         for k, i in enumerate(idx):
             for row_i, h in self._edge_rows(poses[i], points[i], J[i], c[i], s[i], robotarium):
                 row = np.zeros(2 * n)
@@ -239,27 +241,29 @@ class SafetyLayer:
         G = np.array(rows).reshape(-1, 2 * n)
         h_arr = np.array(h_list)
         pair = np.array(kinds, bool)
-        box = not robotarium
-        keeps = bool(np.all(G @ z_w <= self._alpha(h_arr, pair)))
-        if keeps and (not box or np.all(np.abs(z_w) <= self.w_max)):
+        binds = G @ z_w > self._alpha(h_arr, pair)
+        if not binds.any() and (robotarium or np.all(np.abs(z_w) <= self.w_max)):
             return None
         if robotarium or self.config.pass_on_right == 0:
             return _Problem(z_w, G, h_arr, pair, None if robotarium else self.w_max)
         v_w = np.where(free[:, None], (T @ wanted[:, :, None])[:, :, 0], 0.0)
-        target = np.linalg.solve(J[idx], self._keep_right(points, v_w)[idx][:, :, None])
+        bound = [ij for ij, b in zip(pairs, binds[:len(pairs)], strict=True) if b]
+        target = np.linalg.solve(J[idx], self._keep_right(points, v_w, bound)[idx][:, :, None])
         return _Problem(target.reshape(-1), G, h_arr, pair, self.w_max)
 
-    def _keep_right(self, points: np.ndarray, v_w: np.ndarray) -> np.ndarray:
+    def _keep_right(self, points: np.ndarray, v_w: np.ndarray,
+                    pairs: list[tuple[int, int]]) -> np.ndarray:
         """The wanted point velocities v_w (N, 2) (m/s; 0 for a stopped robot) of robots
-        with barrier points (N, 2), each closing pair adding to both a sideways velocity
-        that passes the other on the right: ``pass_on_right`` x closing speed x proximity (0
-        at the activation distance, 1 at the barrier). Returns (N, 2) m/s."""
+        with barrier points (N, 2), each closing pair (i, j) of `pairs` (those whose
+        certificate binds) adding to both a sideways velocity that passes the other on the
+        right: ``pass_on_right`` x closing speed x proximity (0 at the activation distance,
+        1 at the barrier). Returns (N, 2) m/s."""
         v = v_w.copy()
         span = self.activation_m - self.pair_m
-        for i, j in zip(*np.triu_indices(len(points), 1), strict=True):
+        for i, j in pairs:
             d = points[i] - points[j]
             dist = float(np.hypot(*d))
-            if dist >= self.activation_m or dist == 0:
+            if dist == 0:
                 continue
             u = d / dist  # from j towards i
             closing = -float(u @ (v_w[i] - v_w[j]))
