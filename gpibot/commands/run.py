@@ -4,12 +4,18 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import click
 
 from gpibot.commands.view import FOXGLOVE_HELP, PUBLIC_HELP, VIEW_HELP
 from gpibot.control.trajectory_config import TRAJECTORIES
+
+GROUP_CHOICES = ("phase", "formation", "swap")
+ON_FAULT_CHOICES = ("hold", "stop-all")
+"""--group and --on-fault: `gpibot.control.group`'s GROUP_KINDS (but none) and ON_FAULT,
+spelt out so that `gpibot run --help` does not import scipy (tests/loop/test_group.py
+checks they agree)."""
 
 if TYPE_CHECKING:
     from gpibot.loop.metrics import RunSummary
@@ -27,6 +33,15 @@ if TYPE_CHECKING:
               "socket://host:port or fakebot:// (link.url).")
 @click.option("--trajectory", type=click.Choice(TRAJECTORIES), help="Reference "
               "(trajectory.kind).")
+@click.option("--robots", "robots", type=click.IntRange(min=1), metavar="N",
+              help="Robots under the one camera: on the simulated bench N robots with "
+                   "their own tags and fake robots; a config's robots: list must list N.")
+@click.option("--group", "group_kind", type=click.Choice(GROUP_CHOICES),
+              help="The group's references (group.kind): each robot on its own curve "
+                   "phase-shifted, a formation, or robots swapping places through the centre.")
+@click.option("--on-fault", "on_fault", type=click.Choice(ON_FAULT_CHOICES),
+              help="When one robot of a group faults: hold (it stops, the others keep clear "
+                   "of it) or stop-all (group.on_fault).")
 @click.option("--duration", type=click.FloatRange(min=0), metavar="S",
               help="Seconds to drive after go; 0: the trajectory's horizon (duration_s).")
 @click.option("--log", "log_path", metavar="PATH", help="Session log (.mcap); '' for none "
@@ -51,7 +66,8 @@ if TYPE_CHECKING:
                    "http://localhost:8080 for a self-hosted Foxglove; default: "
                    "https://app.foxglove.dev. Clients that send no Origin always connect.")
 def run_command(config_path: tuple[Path, ...], camera: str | None, port: str | None,
-                trajectory: str | None, duration: float | None, log_path: str | None,
+                trajectory: str | None, robots: int | None, group_kind: str | None,
+                on_fault: str | None, duration: float | None, log_path: str | None,
                 video: bool, overrides: tuple[str, ...], as_json: bool, status: bool | None,
                 quiet: bool, print_config: bool, view_address: str | None = None,
                 view_public: bool = False, foxglove: str | None = None,
@@ -65,15 +81,18 @@ def run_command(config_path: tuple[Path, ...], camera: str | None, port: str | N
     """
     from gpibot.config import overrides_from
     from gpibot.jsonout import dumps
-    from gpibot.loop.config import documented_yaml, load_run_config
+    from gpibot.loop.config import check, documented_yaml, load_run_config, with_robots
     from gpibot.loop.status import StatusLine
     from gpibot.process import prompt_thread_switches, stop_on_signals
     from gpibot.shell import invocation
     from gpibot.view.serve import run_viewed
 
     options = {"camera.source": camera, "link.url": port, "trajectory.kind": trajectory,
-               "duration_s": duration, "log.path": log_path, "log.video": video or None}
+               "duration_s": duration, "log.path": log_path, "log.video": video or None,
+               "group.kind": group_kind, "group.on_fault": on_fault}
     cfg = load_run_config(config_path or None, overrides_from(options) + overrides)
+    if robots is not None:
+        cfg = check(with_robots(cfg, robots), "--robots")
     if print_config:
         names = ", ".join(map(str, config_path)) or "defaults"
         click.echo(documented_yaml(cfg, f"gpibot run configuration ({names})"), nl=False)
@@ -103,6 +122,25 @@ def _ms(value: float | None) -> str:
     return "--" if value is None else f"{value:.1f}"
 
 
+def _robot_line(r: dict[str, Any]) -> str:
+    e = r["tracking_error_mm"]
+    err = "--" if e["mean"] is None else f"mean {e['mean']:.2f} mm, max {e['max']:.2f} mm"
+    fault = f"; stopped: {r['fault']}" if r["fault"] else ""
+    return (f"  robot {r['robot']:<3}     marker {r['marker_id']}: {err}, "
+            f"{r['frames_tracked']} of {r['frames']} frames tracked{fault}")
+
+
+def _group_line(g: dict[str, Any]) -> str:
+    dist = ("--" if g["min_distance_m"] is None else
+            f"{g['min_distance_m']:.3f} m ({g['min_distance_source']})")
+    reached = ("" if g["reached"] is None else
+               f", {g['reached']} of {g['n']} robots at their goal"
+               + ("" if g["time_to_goal_s"] is None else f" by {g['time_to_goal_s']:.1f} s"))
+    return (f"group            {g['kind']}, {g['n']} robots: closest centres {dist}, safety "
+            f"distance {g['safety_distance_m']:g} m ({g['safety_method']}), "
+            f"{g['interventions']} interventions{reached}; on a fault: {g['on_fault']}")
+
+
 def describe(s: RunSummary) -> str:
     """The human-readable summary of a run."""
     e, lat, host, link = s.tracking_error_mm, s.latency_ms, s.host_ms, s.link
@@ -130,6 +168,10 @@ def describe(s: RunSummary) -> str:
         f"{_ms(link.rtt_ms['p50'])} ms",
         f"log              {s.log or 'none'}",
     ]
+    if s.group is not None and s.group["n"] > 1:
+        lines[2:3] = [f"tracking error   worst robot: {err}"] + [_robot_line(r)
+                                                               for r in s.robots]
+        lines.insert(-1, _group_line(s.group))
     if s.log:
         from gpibot.shell import join
 
