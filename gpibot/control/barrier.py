@@ -138,11 +138,14 @@ class SafetyLayer:
     """Barrier certificates for N unicycles in a rectangular arena (see the module doc).
 
     arena_m: (x_min, x_max, y_min, y_max) (m); wheel_radius_m R, wheelbase_m L (m);
-    wheel_limit_rad_s: the largest wheel speed either wheel may be given (rad/s).
+    wheel_limit_rad_s: the largest wheel speed either wheel may be given (rad/s); clock:
+    what `SafetyResult.solve_s` is read from (s), the session clock unless a benchmark wants
+    the thread's CPU time.
     """
 
     def __init__(self, config: BarrierConfig, arena_m: tuple[float, float, float, float],
-                 wheel_radius_m: float, wheelbase_m: float, wheel_limit_rad_s: float) -> None:
+                 wheel_radius_m: float, wheelbase_m: float, wheel_limit_rad_s: float, *,
+                 clock: Callable[[], float] = now) -> None:
         if not (wheel_radius_m > 0 and wheelbase_m > 0 and wheel_limit_rad_s > 0):
             raise DesignError(f"safety layer: wheel radius, wheelbase and wheel limit must be "
                               f"> 0, got {wheel_radius_m}, {wheelbase_m}, {wheel_limit_rad_s}")
@@ -160,6 +163,7 @@ class SafetyLayer:
                              if config.activation_distance_m is not None
                              else self._binding_distance())
         self._solve = _SOLVERS[config.solver]
+        self._clock = clock
 
     # -- public ------------------------------------------------------------------------
 
@@ -181,9 +185,9 @@ class SafetyLayer:
         problem = self._problem(poses, out, idx)
         if problem is None:
             return SafetyResult(out, (out != wanted).any(axis=1), 0.0, min_d)
-        t0 = now()
+        t0 = self._clock()
         z = self._solve_with_fallback(problem)
-        solve_s = now() - t0
+        solve_s = self._clock() - t0
         out[idx] = self._inputs(poses[idx, 2], z, out[idx])
         return SafetyResult(out, (out != wanted).any(axis=1), solve_s, min_d)
 
