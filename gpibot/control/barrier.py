@@ -138,11 +138,14 @@ class SafetyLayer:
     """Barrier certificates for N unicycles in a rectangular arena (see the module doc).
 
     arena_m: (x_min, x_max, y_min, y_max) (m); wheel_radius_m R, wheelbase_m L (m);
-    wheel_limit_rad_s: the largest wheel speed either wheel may be given (rad/s).
+    wheel_limit_rad_s: the largest wheel speed either wheel may be given (rad/s); clock:
+    what `SafetyResult.solve_s` is read from (s), the session clock unless a benchmark wants
+    the thread's CPU time.
     """
 
     def __init__(self, config: BarrierConfig, arena_m: tuple[float, float, float, float],
-                 wheel_radius_m: float, wheelbase_m: float, wheel_limit_rad_s: float) -> None:
+                 wheel_radius_m: float, wheelbase_m: float, wheel_limit_rad_s: float, *,
+                 clock: Callable[[], float] = now) -> None:
         if not (wheel_radius_m > 0 and wheelbase_m > 0 and wheel_limit_rad_s > 0):
             raise DesignError(f"safety layer: wheel radius, wheelbase and wheel limit must be "
                               f"> 0, got {wheel_radius_m}, {wheelbase_m}, {wheel_limit_rad_s}")
@@ -160,6 +163,7 @@ class SafetyLayer:
                              if config.activation_distance_m is not None
                              else self._binding_distance())
         self._solve = _SOLVERS[config.solver]
+        self._clock = clock
 
     # -- public ------------------------------------------------------------------------
 
@@ -181,9 +185,9 @@ class SafetyLayer:
         problem = self._problem(poses, out, idx)
         if problem is None:
             return SafetyResult(out, (out != wanted).any(axis=1), 0.0, min_d)
-        t0 = now()
+        t0 = self._clock()
         z = self._solve_with_fallback(problem)
-        solve_s = now() - t0
+        solve_s = self._clock() - t0
         out[idx] = self._inputs(poses[idx, 2], z, out[idx])
         return SafetyResult(out, (out != wanted).any(axis=1), solve_s, min_d)
 
@@ -210,6 +214,7 @@ class SafetyLayer:
         rows: list[np.ndarray] = []
         h_list: list[float] = []
         kinds: list[bool] = []  # True: a pair barrier (h in m^2), False: an edge (h in m)
+        pairs: list[tuple[int, int]] = []  # the robots of each pair row
         free = np.zeros(len(poses), bool)
         free[idx] = True
         n = idx.size
@@ -228,6 +233,7 @@ class SafetyLayer:
             rows.append(row)
             h_list.append(dist * dist - self.pair_m ** 2)
             kinds.append(True)
+            pairs.append((int(i), int(j)))
         for k, i in enumerate(idx):
             for row_i, h in self._edge_rows(poses[i], points[i], J[i], c[i], s[i], robotarium):
                 row = np.zeros(2 * n)
@@ -239,27 +245,29 @@ class SafetyLayer:
         G = np.array(rows).reshape(-1, 2 * n)
         h_arr = np.array(h_list)
         pair = np.array(kinds, bool)
-        box = not robotarium
-        keeps = bool(np.all(G @ z_w <= self._alpha(h_arr, pair)))
-        if keeps and (not box or np.all(np.abs(z_w) <= self.w_max)):
+        binds = G @ z_w > self._alpha(h_arr, pair)
+        if not binds.any() and (robotarium or np.all(np.abs(z_w) <= self.w_max)):
             return None
         if robotarium or self.config.pass_on_right == 0:
             return _Problem(z_w, G, h_arr, pair, None if robotarium else self.w_max)
         v_w = np.where(free[:, None], (T @ wanted[:, :, None])[:, :, 0], 0.0)
-        target = np.linalg.solve(J[idx], self._keep_right(points, v_w)[idx][:, :, None])
+        bound = [ij for ij, b in zip(pairs, binds[:len(pairs)], strict=True) if b]
+        target = np.linalg.solve(J[idx], self._keep_right(points, v_w, bound)[idx][:, :, None])
         return _Problem(target.reshape(-1), G, h_arr, pair, self.w_max)
 
-    def _keep_right(self, points: np.ndarray, v_w: np.ndarray) -> np.ndarray:
+    def _keep_right(self, points: np.ndarray, v_w: np.ndarray,
+                    pairs: list[tuple[int, int]]) -> np.ndarray:
         """The wanted point velocities v_w (N, 2) (m/s; 0 for a stopped robot) of robots
-        with barrier points (N, 2), each closing pair adding to both a sideways velocity
-        that passes the other on the right: ``pass_on_right`` x closing speed x proximity (0
-        at the activation distance, 1 at the barrier). Returns (N, 2) m/s."""
+        with barrier points (N, 2), each closing pair (i, j) of `pairs` (those whose
+        certificate binds) adding to both a sideways velocity that passes the other on the
+        right: ``pass_on_right`` x closing speed x proximity (0 at the activation distance,
+        1 at the barrier). Returns (N, 2) m/s."""
         v = v_w.copy()
         span = self.activation_m - self.pair_m
-        for i, j in zip(*np.triu_indices(len(points), 1), strict=True):
+        for i, j in pairs:
             d = points[i] - points[j]
             dist = float(np.hypot(*d))
-            if dist >= self.activation_m or dist == 0:
+            if dist == 0:
                 continue
             u = d / dist  # from j towards i
             closing = -float(u @ (v_w[i] - v_w[j]))
