@@ -14,7 +14,7 @@ from gpibot.vision.calibration import FloorCalibration
 from gpibot.vision.camera import Frame, SimSource
 from gpibot.vision.group import GroupMeasurer, Prediction
 from gpibot.vision.marker import MarkerConfig
-from gpibot.vision.render import OUT_OF_VIEW, RenderConfig, SyntheticCamera
+from gpibot.vision.render import OUT_OF_VIEW, RenderConfig, SyntheticCamera, unicycle_path
 from gpibot.vision.tracker import Tracker, TrackerConfig
 
 APRILTAG = MarkerConfig(kind="aruco", dictionary="apriltag_36h11", size_m=0.08)
@@ -147,23 +147,42 @@ def test_a_robot_found_elsewhere_when_its_window_holds_only_a_neighbour(camera):
     assert there.searched == "roi" and _error_mm(there.xy_m, RIGHT) < 2
 
 
-def test_a_moving_group_in_the_hard_camera_is_measured_whole_and_in_windows():
-    """The benchmark's frames (tools/tracker_bench.py --robots): four robots at random
-    poses, moving, under the hard camera preset, each within 3 px of its truth."""
-    config = scene(352, 288, APRILTAG, "hard", seed=2)
+def test_eight_robots_are_each_measured_whole_and_in_windows():
+    """The benchmark's frames (tools/tracker_bench.py --robots): eight robots at random
+    poses, each within 3 px of its truth."""
+    config = RenderConfig(marker=APRILTAG, supersample=2)
     m_per_px = config.field_of_view_m / config.width
-    camera = SyntheticCamera(config)
-    group = _group(camera, [0, 1, 2, 3])
-    for k, shot in enumerate(render_group_block(config, 3, seed=2, ids=[0, 1, 2, 3])):
+    ids = list(range(8))
+    group = _group(SyntheticCamera(config), ids)
+    for k, shot in enumerate(render_group_block(config, 2, seed=1, ids=ids)):
         frame = Frame(shot.image, k / 30, k)
         group.reset()
-        whole = group.measure_all(frame, [None] * 4)
+        whole = group.measure_all(frame, [None] * 8)
         near = [Prediction((x + 2 * m_per_px, y), 0.17, theta) for x, y, theta in shot.poses]
         windows = group.measure_all(frame, near)
-        assert [m.searched for m in windows] == ["roi"] * 4
+        assert [m.marker_id for m in whole] == ids and [m.marker_id for m in windows] == ids
+        assert [m.searched for m in windows] == ["roi"] * 8
         for m in (*whole, *windows):
-            truth = shot.poses[m.marker_id]
-            assert _error_mm(m.xy_m, truth) < 3e3 * m_per_px
+            assert _error_mm(m.xy_m, shot.poses[m.marker_id]) < 3e3 * m_per_px
+
+
+def test_the_whole_frame_pass_looks_on_for_a_tag_after_reading_the_others():
+    """Under the hard camera (test_hard_camera's scene, its floor cached), robot 3's quad
+    is proposed only by OpenCV's full detector, the second round of a whole-frame search:
+    reading the other robots' tags in the first round must not end the search."""
+    config = scene(352, 288, APRILTAG, "hard", seed=5)
+    camera = SyntheticCamera(config)
+    poses = [(0.245, -0.16, 0.326), (0.537, 0.367, 2.676), (-0.348, -0.454, 0.816),
+             (-0.378, 0.372, 0.346)]
+    offsets = np.linspace(-0.5, 0.5, 3) * config.exposure_s  # 3 poses: quicker than 9
+    paths = [unicycle_path(p, 0.17, turn, offsets)
+             for p, turn in zip(poses, (0.2, -1.98, 0.99, 1.99), strict=True)]
+    shot = camera.render(poses[0], path=paths[0], marker_id=0, others=poses[1:],
+                         other_ids=[1, 2, 3], other_paths=paths[1:])
+    measured = _group(camera, [0, 1, 2, 3]).measure_all(Frame(shot.image, 0.0, 0), [None] * 4)
+    assert [m.marker_id for m in measured] == [0, 1, 2, 3]
+    for m, truth in zip(measured, poses, strict=True):
+        assert _error_mm(m.xy_m, truth) < 5
 
 
 def test_an_empty_frame_is_missing_for_every_robot(camera):
