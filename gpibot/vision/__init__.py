@@ -24,6 +24,7 @@ from gpibot.vision.calibration import (
 )
 from gpibot.vision.camera import Frame, FrameSource, FrameStats, SimSource, open_source
 from gpibot.vision.geometry import CameraIntrinsics, Pose3D
+from gpibot.vision.group import GroupMeasurer, Prediction
 from gpibot.vision.marker import MarkerConfig
 from gpibot.vision.pipeline import Measurement, VisionMeasurer, load_tracker
 from gpibot.vision.render import RenderConfig, SyntheticCamera
@@ -39,10 +40,12 @@ __all__ = [
     "FrameError",
     "FrameSource",
     "FrameStats",
+    "GroupMeasurer",
     "MarkerConfig",
     "Measurement",
     "Missing",
     "Pose3D",
+    "Prediction",
     "RenderConfig",
     "SimSource",
     "SyntheticCamera",
