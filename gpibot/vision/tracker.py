@@ -180,7 +180,8 @@ class Missing:
 
 
 class Tracker:
-    """Finds one marker per frame. Holds detectors built once from a `TrackerConfig`."""
+    """Finds the marker in a frame (`track`), or the markers of several ids in one
+    whole-frame pass (`track_frame`). Holds detectors built once from a `TrackerConfig`."""
 
     def __init__(self, config: TrackerConfig | None = None,
                  camera: CameraIntrinsics | None = None) -> None:
@@ -367,9 +368,9 @@ class Tracker:
     def _detect_apriltag3(self, grey: np.ndarray, whole: bool, wanted: Sequence[int]
                           ) -> tuple[list[np.ndarray], list[int]]:
         """Every tag of the family in `grey` (a frame if `whole`, else a search window):
-        quads from one OpenCV pass, each read by AprilTag 3. If that reads nothing, a window
-        is read whole by AprilTag 3, a frame is proposed quads by OpenCV's full detector.
-        `wanted` are the ids followed (-1: any)."""
+        quads from one OpenCV pass, each read by AprilTag 3. If that reads none of the
+        `wanted` ids (-1: any), a window is read whole by AprilTag 3, a frame is proposed
+        quads by OpenCV's full detector."""
         found: list[tuple[np.ndarray, int]] = []
         for one_pass in (True, False):
             corners, _, rejected = self._detector(max(grey.shape), one_pass).detectMarkers(grey)
