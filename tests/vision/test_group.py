@@ -11,10 +11,11 @@ import pytest
 from gpibot.config import ConfigError
 from gpibot.testing.blocks import render_group_block, scene
 from gpibot.vision.calibration import FloorCalibration
-from gpibot.vision.camera import Frame, SimSource
+from gpibot.vision.camera import Frame, SimSource, open_source
 from gpibot.vision.group import GroupMeasurer, Prediction
 from gpibot.vision.marker import MarkerConfig
 from gpibot.vision.render import OUT_OF_VIEW, RenderConfig, SyntheticCamera, unicycle_path
+from gpibot.vision.sim_webcam import SimWebcam
 from gpibot.vision.tracker import Tracker, TrackerConfig
 
 APRILTAG = MarkerConfig(kind="aruco", dictionary="apriltag_36h11", size_m=0.08)
@@ -79,6 +80,23 @@ def test_one_robot_is_filmed_as_before():
     assert single.truths == (single.truth,)
     # The configured marker is id 0: naming it gives the same frame.
     assert np.array_equal(single.image, tagged.image)
+
+
+def test_the_live_simulated_webcam_keeps_every_robots_truth():
+    now = [10.0]
+
+    def wait_until(t: float) -> None:
+        now[0] = max(now[0], t)
+
+    # The scene of the other tests here (its floor rendered once).
+    url = "sim://?frame_delay_s=0.05&supersample=2&marker.dictionary=apriltag_36h11"
+    source = open_source(url, fps=30.0, clock=lambda: now[0], poses=lambda t: THREE)
+    assert isinstance(source, SimWebcam)
+    source._wait = wait_until
+    with source:
+        frame = source.read()
+    assert frame is not None and frame.t_exposure is not None
+    assert frame.truths == tuple(p for _, p in THREE) and frame.truth == THREE[0][1]
 
 
 def test_motion_blur_moves_every_robot():
