@@ -98,8 +98,8 @@ CALIBRATE = {
 COMMANDS = {
     "bench": Lazy("gpibot.commands.bench:bench_command", "Host time per frame by stage "
                   "(decode, track, control, send, log) and replay speed."),
-    "camera": Lazy("gpibot.commands.camera:camera_group", "Cameras: their modes, open time "
-                   "and measured rate."),
+    "camera": Lazy("gpibot.commands.camera:camera_group", "Cameras: their modes, open time, "
+                   "measured rate and latency."),
     "doctor": Lazy("gpibot.commands.doctor:doctor_command", "Walk the first session's "
                    "checklist: port, eb500 status pin, firmware, a receive test, the watchdog "
                    "seen by the camera, resets, camera, floor and servo calibrations."),

@@ -11,6 +11,9 @@
                            there is nothing to stop (camera setup, a replay)
 =========================  =========================================================
 
+A server given a `Flash` (`gpibot camera latency`) also serves its page, ``/flash.html``,
+and its endpoints (`FLASH_PAGES`, `FLASH_GETS`, `FLASH_POSTS`; `gpibot.view.flash`).
+
 Security: loopback by default (`parse_address`). No endpoint takes a path: the page's files
 are a fixed table. On loopback, requests whose Host is not this server's loopback name are
 refused (a DNS-rebinding page would otherwise reach it). In public mode every request must
@@ -51,6 +54,11 @@ PAGES = {"/": ("index.html", "text/html; charset=utf-8"),
          "/view.css": ("view.css", "text/css; charset=utf-8")}
 GETS = {"/api/state", "/api/scene", "/api/events", "/api/frame.jpg", "/api/timeline"}
 POSTS = {"/api/stop"}
+FLASH_PAGES = {"/flash.html": ("flash.html", "text/html; charset=utf-8"),
+               "/flash.js": ("flash.js", "text/javascript; charset=utf-8"),
+               "/flash.css": ("flash.css", "text/css; charset=utf-8")}
+FLASH_GETS = {"/api/flash/clock"}
+FLASH_POSTS = {"/api/flash/start", "/api/flash/painted"}
 SECURITY_HEADERS = {
     "Content-Security-Policy": "default-src 'none'; script-src 'self'; style-src 'self'; "
                                "img-src 'self' blob:; connect-src 'self'; "
@@ -79,6 +87,16 @@ class Replay(Protocol):
         """Frame `frame`'s stored image (JPEG), or None."""
 
 
+class Flash(Protocol):
+    """What `gpibot camera latency` serves: the flashing page's endpoints."""
+
+    def get(self, path: str) -> dict[str, Any]:
+        """The answer to ``GET path`` (one of `FLASH_GETS`)."""
+
+    def post(self, path: str, body: bytes) -> dict[str, Any]:
+        """The answer to ``POST path`` (one of `FLASH_POSTS`); `ValueError` for a bad body."""
+
+
 def parse_address(text: str, *, public: bool, flag: str = "--view") -> tuple[str, int]:
     """``[HOST:]PORT`` -> (host, port) for `flag` (`gpibot.addresses.parse_address`)."""
     return addresses.parse_address(text, public=public, flag=flag)
@@ -92,13 +110,17 @@ def loopback_hosts(host: str, port: int) -> set[str]:
 
 
 class ViewServer:
-    """Serves `hub` (and `replay`, if given) on (host, port) from its own threads.
+    """Serves `hub` (and `replay`, and the flashing page of `flash`, if given) on (host, port)
+    from its own threads.
 
     Public (not loopback) servers require `key` (random unless given) in every request."""
 
     def __init__(self, hub: ViewHub, host: str, port: int, replay: Replay | None = None, *,
-                 key: str | None = None) -> None:
-        self.hub, self.replay = hub, replay
+                 key: str | None = None, flash: Flash | None = None) -> None:
+        self.hub, self.replay, self.flash = hub, replay, flash
+        self.pages = PAGES if flash is None else {**PAGES, **FLASH_PAGES}
+        self.gets = GETS if flash is None else GETS | FLASH_GETS
+        self.posts = POSTS if flash is None else POSTS | FLASH_POSTS
         family = socket.AF_INET6 if ":" in host else socket.AF_INET
         try:
             listener = socket.create_server((host, port), family=family, backlog=128)
@@ -117,8 +139,12 @@ class ViewServer:
     @property
     def url(self) -> str:
         """Where the page is (http://HOST:PORT/, with ``?key=...`` when public)."""
+        return self.url_of("")
+
+    def url_of(self, page: str) -> str:
+        """Where `page` (a name in the page table, e.g. ``flash.html``) is, as `url`."""
         host = f"[{self.host}]" if ":" in self.host else self.host
-        return f"http://{host}:{self.port}/" + (f"?key={self.key}" if self.key else "")
+        return f"http://{host}:{self.port}/{page}" + (f"?key={self.key}" if self.key else "")
 
     def start(self) -> None:
         """Start the hub's thread and serving."""
@@ -216,8 +242,9 @@ class _Handler(BaseHTTPRequestHandler):
         try:
             url = urllib.parse.urlsplit(self.path)
             path = url.path
-            known_get = path in PAGES or path in GETS
-            if not known_get and path not in POSTS:
+            view = self.server
+            known_get = path in view.pages or path in view.gets
+            if not known_get and path not in view.posts:
                 self._error(HTTPStatus.NOT_FOUND, f"no such page: {path[:80]}")
                 return
             allowed = "GET, HEAD" if known_get else "POST"
@@ -283,8 +310,8 @@ class _Handler(BaseHTTPRequestHandler):
 
     def _get(self, path: str, query: dict[str, list[str]], head: bool) -> None:
         view = self.server
-        if path in PAGES:
-            name, kind = PAGES[path]
+        if path in view.pages:
+            name, kind = view.pages[path]
             data = resources.files("gpibot.view").joinpath("static").joinpath(name).read_bytes()
             cookie = {} if view.key is None else {
                 "Set-Cookie": f"{view.cookie}={view.key}; Path=/; HttpOnly; SameSite=Strict"}
@@ -301,6 +328,8 @@ class _Handler(BaseHTTPRequestHandler):
             self._json(view.replay.timeline(), head=head)
         elif path == "/api/frame.jpg":
             self._frame(query, head)
+        elif path in FLASH_GETS and view.flash is not None:
+            self._json(view.flash.get(path), head=head)
         else:
             self._events(head)
 
@@ -354,9 +383,15 @@ class _Handler(BaseHTTPRequestHandler):
                         else HTTPStatus.REQUEST_ENTITY_TOO_LARGE,
                         f"Content-Length must be 0..{MAX_BODY}")
             return
-        self.rfile.read(int(length_text))
+        body = self.rfile.read(int(length_text))
         if not self._same_origin():
             self._error(HTTPStatus.FORBIDDEN, "cross-origin request refused")
+            return
+        if path in FLASH_POSTS and self.server.flash is not None:
+            try:
+                self._json(self.server.flash.post(path, body))
+            except ValueError as exc:
+                self._error(HTTPStatus.BAD_REQUEST, str(exc))
             return
         hub = self.server.hub
         if hub.on_stop is None:

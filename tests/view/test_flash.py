@@ -1,0 +1,117 @@
+"""`gpibot camera latency` in a real browser (headless Chromium): the page flips at the
+host's due times, and the whole measurement finds the delay of a camera that watches it.
+
+The camera here is a `FrameSource` that films the page as the page says it painted: each
+frame is exposed at its time on the session clock and shows the patch white if the last
+flip the page reported before then turned it white; it arrives `DELAY_S` later, stamped on
+arrival as a real camera's frame is. The host's clock is offset by an hour from the
+browser's, so a page that did not synchronise its clock would paint nowhere near the due
+times.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Any
+
+import numpy as np
+import pytest
+from testkit import poll
+
+from gpibot.clock import now
+from gpibot.view.flash import FlashSession, Paints, serve
+from gpibot.view.hub import ViewHub
+from gpibot.view.server import ViewServer
+from gpibot.vision.camera import Frame, FrameSource
+from gpibot.vision.flash_latency import FlashResult
+
+DELAY_S = 0.15
+FPS = 30.0
+
+
+def host_clock() -> float:
+    """The session clock an hour ahead of the browser's, s."""
+    return now() + 3600.0
+
+
+class ScreenCamera(FrameSource):
+    """A live camera filming the page's patch (see the module docstring): 64x48 grey frames,
+    the patch in the middle, seeded noise."""
+
+    live = True
+
+    def __init__(self, session: FlashSession, delay_s: float) -> None:
+        super().__init__("screen://", FPS, None)
+        self.session, self.delay_s = session, delay_s
+        self._clock = session.clock
+        self._rng = np.random.default_rng(5)
+        self._room = self._rng.uniform(60, 140, (48, 64))
+        self._exposed = self._clock()
+
+    @property
+    def size(self) -> tuple[int, int]:
+        return 64, 48
+
+    def _next(self) -> Frame | None:
+        self._exposed += self.period_s
+        while (wait := self._exposed + self.delay_s - self._clock()) > 0:
+            time.sleep(wait)  # the camera's own pace: its frame is not there before
+        paints = self.session.paints()
+        before = paints.painted <= self._exposed
+        white = bool(paints.white[before][-1]) if before.any() else False
+        image = self._room + self._rng.normal(0, 2.0, self._room.shape)
+        image[12:36, 20:44] = (200.0 if white else 30.0) + self._rng.normal(0, 2.0, (24, 24))
+        return Frame(np.clip(image, 0, 255).astype(np.uint8), self._clock(), 0)
+
+    def close(self) -> None:
+        pass
+
+
+def _start(browser: Any, url: str) -> None:
+    browser.get(url)
+    poll("the page's clock", lambda: "ready" in browser.find_element("id", "status").text)
+    browser.find_element("id", "start").click()
+
+
+def test_the_page_flips_at_the_hosts_due_times(browser: Any) -> None:
+    session = FlashSession(12, 0.25, clock=host_clock, seed=1)
+    server = ViewServer(ViewHub("flash"), "127.0.0.1", 0, flash=session)
+    server.start()
+    try:
+        _start(browser, server.url_of("flash.html"))
+        assert session.all_painted.wait(30), session.paints().describe()
+        paints = session.paints()
+        late = paints.painted - paints.due
+        print(paints.describe())
+        assert paints.due.size == 12
+        # A 60 Hz page paints within half a frame of the due time, its clock within half a
+        # round trip; 0.1 s leaves room for a loaded machine, an hour's offset does not.
+        assert np.all(np.abs(late) < 0.1), late
+        assert browser.find_element("id", "patch").get_attribute("data-flip") == "11"
+        assert "done" in browser.find_element("id", "status").text
+    finally:
+        server.close()
+
+
+def test_the_measurement_finds_the_delay_of_a_camera_watching_the_page(browser: Any) -> None:
+    session = FlashSession(20, 0.3, clock=host_clock, seed=2)
+    camera = ScreenCamera(session, DELAY_S)
+    lines: list[str] = []
+    out: list[tuple[FlashResult, Paints]] = []
+    run = threading.Thread(target=lambda: out.append(serve(
+        camera, session, "127.0.0.1:0", False, stop=threading.Event(), say=lines.append,
+        start_timeout_s=60)))
+    run.start()
+    try:
+        url = poll("the page's address", lambda: lines)[0].removeprefix("flash: ")
+        _start(browser, url)
+    finally:
+        run.join(60)
+    result, paints = out[0]
+    print(result.describe(), paints.describe(), sep="\n")
+    assert result.seen == 20
+    # The frames are 33 ms apart: over 20 flips the median errs by 0.11 frames (1 sd),
+    # and a loaded machine only delivers frames later, never earlier.
+    assert result.estimate.latency_s == pytest.approx(DELAY_S, abs=0.3 / FPS)
+    assert result.patch_share == pytest.approx(24 * 24 / (64 * 48))
