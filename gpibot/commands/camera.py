@@ -76,7 +76,8 @@ def latency_command(source: str | None, config_path: tuple[Path, ...], out_path:
     say = functools.partial(click.echo, err=True)
     session = FlashSession(flips, interval_s)
     with stop_on_signals() as stop, open_source(url, width=cam.width, height=cam.height,
-                                                fps=cam.fps, options=cam.options) as camera:
+                                                fps=cam.fps, clock=session.clock,
+                                                options=cam.options) as camera:
         result, paints = serve(camera, session, address, public, stop=stop, say=say)
     if out_path is not None:
         out_path.parent.mkdir(parents=True, exist_ok=True)

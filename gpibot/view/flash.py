@@ -150,7 +150,8 @@ class FlashSession:
 def measure(source: FrameSource, session: FlashSession, *, stop: threading.Event,
             say: Callable[[str], None], start_timeout_s: float = 300.0) -> tuple[FlashResult,
                                                                                   Paints]:
-    """Read `source` while the page flips; the latency it shows, and the page's paints.
+    """Read `source` (its frames stamped by `session.clock`) while the page flips; the
+    latency it shows, and the page's paints.
 
     Frames are read from the start (a live camera's queue must not fill while the page is
     opened) and kept from the first flip due less a second to the last plus
@@ -183,8 +184,9 @@ def measure(source: FrameSource, session: FlashSession, *, stop: threading.Event
         if done >= reported + 10:
             reported = done - done % 10
             say(f"flip {reported} of {due.size}")
-        if frame.t > due[-1] + MAX_LATENCY_S and (session.all_painted.is_set()
-                                                   or frame.t > due[-1] + MAX_SKEW_S):
+        t = clock()  # the frames' stamps are on this clock too (the source's is `clock`)
+        if t > due[-1] + MAX_LATENCY_S and (session.all_painted.is_set()
+                                            or t > due[-1] + MAX_SKEW_S):
             break
     first = session.due[0] - 1.0  # after a restart, only the frames of the last schedule
     kept = [(x, f) for x, f in kept if x >= first]

@@ -132,9 +132,10 @@ def flash_latency(painted: np.ndarray, white: np.ndarray, t: np.ndarray, level: 
     contrast = hi - lo
     if contrast < MIN_CONTRAST or contrast < MIN_SNR * noise:
         raise FlashError(
-            f"no flips seen: the part of the image that changed most changed by only "
-            f"{contrast:.1f} grey levels (noise {noise:.1f}; needs {MIN_CONTRAST:.0f} and "
-            f"{MIN_SNR:.0f} times the noise): point the camera at the flashing square, "
+            f"no flips seen: the part of the image that changed most changed by "
+            f"{contrast:.1f} grey levels against a noise of {noise:.1f} (a flip needs "
+            f"{MIN_CONTRAST:.0f} and {MIN_SNR:.0f} times the noise): point the camera at the "
+            "flashing square, "
             "closer, so that it fills a good part of the image, with the room's lights "
             "dimmer than the screen")
     change = np.flatnonzero(shows_white[1:] != shows_white[:-1]) + 1  # first frames after

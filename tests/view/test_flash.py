@@ -11,8 +11,14 @@ times.
 
 from __future__ import annotations
 
+import http.client
+import json
+import os
+import subprocess
+import sys
 import threading
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -115,3 +121,64 @@ def test_the_measurement_finds_the_delay_of_a_camera_watching_the_page(browser: 
     # and a loaded machine only delivers frames later, never earlier.
     assert result.estimate.latency_s == pytest.approx(DELAY_S, abs=0.3 / FPS)
     assert result.patch_share == pytest.approx(24 * 24 / (64 * 48))
+
+
+def test_a_camera_that_does_not_see_the_screen_gets_one_line_and_no_fragment(
+        browser: Any, tmp_path: Path) -> None:
+    out = tmp_path / "latency.yaml"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "gpibot.cli", "camera", "latency", "sim://", "--flips", "10",
+         "--interval", "0.25", "--out", str(out)], stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    assert proc.stderr is not None
+    line = proc.stderr.readline()
+    assert line.startswith("flash: http://127.0.0.1:"), line
+    _start(browser, line.split()[1])
+    _, err = proc.communicate(timeout=60)
+    print(err)
+    assert proc.returncode == 2
+    last = err.strip().splitlines()[-1]
+    assert last.startswith("Error: no flips seen: ") and "point the camera at" in last
+    assert "Traceback" not in err and not out.exists()
+
+
+def _request(port: int, method: str, path: str, body: bytes | None = None,
+             headers: dict[str, str] | None = None) -> tuple[int, Any]:
+    conn = http.client.HTTPConnection("127.0.0.1", port, timeout=5)
+    try:
+        conn.request(method, path, body=body, headers=headers or {})
+        r = conn.getresponse()
+        return r.status, json.loads(r.read()) if "json" in r.getheader("Content-Type", "") \
+            else None
+    finally:
+        conn.close()
+
+
+def test_the_flash_endpoints_exist_only_for_a_flash_session_and_check_what_they_get() -> None:
+    plain = ViewServer(ViewHub("setup"), "127.0.0.1", 0)
+    session = FlashSession(10, 0.5, clock=host_clock)
+    flash = ViewServer(ViewHub("flash"), "127.0.0.1", 0, flash=session)
+    plain.start()
+    flash.start()
+    try:
+        for path in ("/flash.html", "/api/flash/clock"):
+            assert _request(plain.port, "GET", path)[0] == 404
+        assert _request(flash.port, "GET", "/flash.html")[0] == 200
+        status, clock = _request(flash.port, "GET", "/api/flash/clock")
+        assert status == 200 and abs(clock["t"] - host_clock()) < 5
+        due = _request(flash.port, "POST", "/api/flash/start")[1]["due"]
+        assert len(due) == 10 and due[0] > clock["t"]
+        for body, says in ((b"{", "expected"), (b'{"flip": 10, "t": 1, "rtt": 0}', "no flip"),
+                           (json.dumps({"flip": 0, "t": due[0] + 5, "rtt": 0}).encode(),
+                            "not near its due time")):
+            status, answer = _request(flash.port, "POST", "/api/flash/painted", body)
+            assert status == 400 and says in answer["error"]
+        good = json.dumps({"flip": 0, "t": due[0], "rtt": 0.001}).encode()
+        origin = {"Origin": "http://evil.example"}
+        assert _request(flash.port, "POST", "/api/flash/painted", good, origin)[0] == 403
+        assert session.paints().due.size == 0
+        assert _request(flash.port, "POST", "/api/flash/painted", good)[0] == 200
+        assert session.paints().painted.tolist() == [due[0]]
+    finally:
+        plain.close()
+        flash.close()

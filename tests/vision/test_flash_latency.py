@@ -107,7 +107,7 @@ def test_a_faint_patch_is_too_small_a_change() -> None:
     painted, white = flips(50, rng)
     t, level = stream(painted, white, 0.1, 1 / 30, 0.01, rng, noise=0.5)
     faint = 100 + (level - LOW) * 6 / (HIGH - LOW)  # 6 grey levels between black and white
-    with pytest.raises(FlashError, match="changed by only 6.0 grey levels"):
+    with pytest.raises(FlashError, match="changed by 6.0 grey levels against a noise"):
         flash_latency(painted, white, t, faint)
 
 
