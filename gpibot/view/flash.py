@@ -184,9 +184,8 @@ def measure(source: FrameSource, session: FlashSession, *, stop: threading.Event
         if done >= reported + 10:
             reported = done - done % 10
             say(f"flip {reported} of {due.size}")
-        t = clock()  # the frames' stamps are on this clock too (the source's is `clock`)
-        if t > due[-1] + MAX_LATENCY_S and (session.all_painted.is_set()
-                                            or t > due[-1] + MAX_SKEW_S):
+        late = clock() - due[-1]
+        if late > MAX_LATENCY_S and (session.all_painted.is_set() or late > MAX_SKEW_S):
             break
     first = session.due[0] - 1.0  # after a restart, only the frames of the last schedule
     kept = [(x, f) for x, f in kept if x >= first]
