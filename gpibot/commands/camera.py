@@ -66,7 +66,7 @@ def latency_command(source: str | None, config_path: tuple[Path, ...], out_path:
     from gpibot.outputs import check_writable
     from gpibot.process import stop_on_signals
     from gpibot.view.flash import FlashSession, serve
-    from gpibot.vision.camera import open_source
+    from gpibot.vision.camera import DeviceSource, open_source
     from gpibot.vision.flash_latency import fragment_text
 
     if out_path is not None:
@@ -78,10 +78,12 @@ def latency_command(source: str | None, config_path: tuple[Path, ...], out_path:
     with stop_on_signals() as stop, open_source(url, width=cam.width, height=cam.height,
                                                 fps=cam.fps, clock=session.clock,
                                                 options=cam.options) as camera:
+        stamps = camera.stamp if isinstance(camera, DeviceSource) else "host"
         result, paints = serve(camera, session, address, public, stop=stop, say=say)
     if out_path is not None:
         out_path.parent.mkdir(parents=True, exist_ok=True)
-        out_path.write_text(fragment_text(result, url, out_path.name), encoding="utf-8")
+        out_path.write_text(fragment_text(result, url, out_path.name, stamps),
+                            encoding="utf-8")
     e = result.estimate
     if as_json:
         click.echo(dumps({
@@ -89,11 +91,12 @@ def latency_command(source: str | None, config_path: tuple[Path, ...], out_path:
             "latency_source": e.source, "samples_s": list(e.samples),
             "flips": result.flips, "seen": result.seen, "levels": list(result.levels),
             "noise": result.noise, "patch_share": result.patch_share,
-            "frame_interval_s": result.frame_interval_s,
+            "frame_interval_s": result.frame_interval_s, "stamps": stamps,
             "painted_late_s": (paints.painted - paints.due).tolist(),
             "out": str(out_path) if out_path else None}))
         return
     click.echo(result.describe())
     click.echo(f"  {paints.describe()}")
+    click.echo(f"  the frames' age at their {stamps} stamps, as gpibot run stamps them")
     if out_path is not None:
         click.echo(f"out    {out_path} (gpibot run --config {out_path})")

@@ -23,6 +23,7 @@ from __future__ import annotations
 import json
 import math
 import threading
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -147,6 +148,47 @@ class FlashSession:
                           np.array([self._painted[i][1] for i in order]))
 
 
+class _Reader:
+    """Reads `source` on its own thread, doing nothing else (a reader held up finds the
+    camera's queued frames stale, and they are passed over): each frame's stamp and
+    `shrink` of it go to `frames`. A file or the synthetic camera is read at its rate, as a
+    camera runs."""
+
+    def __init__(self, source: FrameSource, clock: Clock) -> None:
+        self.source, self.clock = source, clock
+        self.frames: deque[tuple[float, np.ndarray]] = deque()
+        self.error: BaseException | None = None
+        self.ended = threading.Event()
+        self._done = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="gpibot-flash-camera",
+                                        daemon=True)
+
+    def __enter__(self) -> _Reader:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._done.set()
+        self._thread.join(timeout=5.0)
+
+    def _run(self) -> None:
+        paced = self.clock()
+        try:
+            while not self._done.is_set():
+                if not self.source.live:
+                    self._done.wait(max(0.0, paced - self.clock()))
+                    paced = max(paced, self.clock() - self.source.period_s)
+                    paced += self.source.period_s
+                frame = self.source.read()
+                if frame is None:
+                    break
+                self.frames.append((frame.t, shrink(frame.image)))
+        except Exception as exc:  # given to the measuring thread, which says it
+            self.error = exc
+        finally:
+            self.ended.set()
+
+
 def measure(source: FrameSource, session: FlashSession, *, stop: threading.Event,
             say: Callable[[str], None], start_timeout_s: float = 300.0) -> tuple[FlashResult,
                                                                                   Paints]:
@@ -156,39 +198,35 @@ def measure(source: FrameSource, session: FlashSession, *, stop: threading.Event
     Frames are read from the start (a live camera's queue must not fill while the page is
     opened) and kept from the first flip due less a second to the last plus
     `MAX_LATENCY_S`. Raises `FlashError` (the page not started within `start_timeout_s`,
-    the flips not seen) or `GpibotError` (the camera ended, `stop` was set)."""
+    the flips not seen) or `GpibotError` (the camera ended or failed, `stop` was set)."""
     clock = session.clock
     deadline = clock() + start_timeout_s
-    kept: list[tuple[float, np.ndarray]] = []
     reported = 0
-    paced = clock()  # a file or the synthetic camera is read at its rate, as a camera runs
-    while True:
-        if stop.is_set():
-            raise GpibotError("stopped before the last flip; nothing written")
-        if not source.live:
-            stop.wait(max(0.0, paced - clock()))
-            paced = max(paced, clock() - source.period_s) + source.period_s
-        frame = source.read()
-        if frame is None:
-            raise GpibotError(f"{source.url}: the camera ended before the last flip")
-        due = session.due
-        if due.size == 0:
-            if clock() > deadline:
-                raise FlashError(f"the page was not started within {start_timeout_s:.0f} s: "
-                                 "open its address on the screen the camera films and press "
-                                 "Start")
-            continue
-        if frame.t >= due[0] - 1.0:
-            kept.append((frame.t, shrink(frame.image)))
-        done = len(session.paints().due)
-        if done >= reported + 10:
-            reported = done - done % 10
-            say(f"flip {reported} of {due.size}")
-        late = clock() - due[-1]
-        if late > MAX_LATENCY_S and (session.all_painted.is_set() or late > MAX_SKEW_S):
-            break
+    with _Reader(source, clock) as reader:
+        while True:
+            if stop.wait(0.05):
+                raise GpibotError("stopped before the last flip; nothing written")
+            if reader.ended.is_set():
+                raise GpibotError(f"{source.url}: the camera ended before the last flip"
+                                  + (f": {reader.error}" if reader.error else ""))
+            due = session.due
+            if due.size == 0:
+                while len(reader.frames) > 1:  # only the flips' frames are kept
+                    reader.frames.popleft()
+                if clock() > deadline:
+                    raise FlashError(f"the page was not started within {start_timeout_s:.0f} "
+                                     "s: open its address on the screen the camera films and "
+                                     "press Start")
+                continue
+            done = len(session.paints().due)
+            if done >= reported + 10:
+                reported = done - done % 10
+                say(f"flip {reported} of {due.size}")
+            late = clock() - due[-1]
+            if late > MAX_LATENCY_S and (session.all_painted.is_set() or late > MAX_SKEW_S):
+                break
     first = session.due[0] - 1.0  # after a restart, only the frames of the last schedule
-    kept = [(x, f) for x, f in kept if x >= first]
+    kept = [(x, f) for x, f in reader.frames if x >= first]
     if not kept:
         raise FlashError(f"{source.url}: no frames came during the flips")
     t = np.array([x for x, _ in kept])

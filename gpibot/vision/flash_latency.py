@@ -164,16 +164,19 @@ def _spread(x: np.ndarray) -> float:
     return float(1.4826 * np.median(np.abs(x - np.median(x))))
 
 
-def fragment_text(result: FlashResult, source: str, use: str) -> str:
+def fragment_text(result: FlashResult, source: str, use: str, stamps: str = "host") -> str:
     """The config fragment setting `camera.latency_s` (YAML, with a header saying how it was
-    measured: `source` names the camera, `use` the file as `gpibot run --config` takes it)."""
+    measured: `source` names the camera, `use` the file as `gpibot run --config` takes it,
+    `stamps` what stamped the frames, ``driver`` or ``host``: the latency is the frames'
+    age at those stamps)."""
     e = result.estimate
     when = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     head = (f"# camera {source}, screen flash, {when}: median {1e3 * e.latency_s:.1f} ms over "
             f"{result.seen} of {result.flips} flips, spread {1e3 * e.spread_s:.1f} ms.\n"
             "# Includes the screen's own delay (typically 10-30 ms on an LCD): an upper "
             "bound.\n"
-            "# Measured at this camera's mode and exposure: measure again if they change.\n"
+            f"# The frames' age at their {stamps} stamps, at this camera's mode and exposure: "
+            "measure again if they change.\n"
             f"# Use: gpibot run --config {use}\n")
     body = yaml.safe_dump({"camera": {"latency_s": round(e.latency_s, 4)}}, sort_keys=False)
     return head + body

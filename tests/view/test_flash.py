@@ -3,8 +3,9 @@ host's due times, and the whole measurement finds the delay of a camera that wat
 
 The camera here is a `FrameSource` that films the page as the page says it painted: each
 frame is exposed at its time on the session clock and shows the patch white if the last
-flip the page reported before then turned it white; it arrives `DELAY_S` later, stamped on
-arrival as a real camera's frame is. The host's clock is offset by an hour from the
+flip the page reported before then turned it white; it arrives `DELAY_S` later (later still
+when its thread wakes up late on a loaded machine: the truth is the age it measured), stamped
+on arrival as a real camera's frame is. The host's clock is offset by an hour from the
 browser's, so a page that did not synchronise its clock would paint nowhere near the due
 times.
 """
@@ -23,6 +24,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+import yaml
 from testkit import poll
 
 from gpibot.clock import now
@@ -30,7 +32,7 @@ from gpibot.view.flash import FlashSession, Paints, serve
 from gpibot.view.hub import ViewHub
 from gpibot.view.server import ViewServer
 from gpibot.vision.camera import Frame, FrameSource
-from gpibot.vision.flash_latency import FlashResult
+from gpibot.vision.flash_latency import FlashResult, fragment_text
 
 DELAY_S = 0.15
 FPS = 30.0
@@ -54,6 +56,13 @@ class ScreenCamera(FrameSource):
         self._rng = np.random.default_rng(5)
         self._room = self._rng.uniform(60, 140, (48, 64))
         self._exposed = self._clock()
+        self._ages: list[float] = []
+
+    @property
+    def true_latency_s(self) -> float | None:
+        """The frames' median age at their stamps (s): `delay_s`, and on a loaded machine
+        the time the camera's own thread took to wake up."""
+        return float(np.median(self._ages)) if self._ages else None
 
     @property
     def size(self) -> tuple[int, int]:
@@ -68,7 +77,9 @@ class ScreenCamera(FrameSource):
         white = bool(paints.white[before][-1]) if before.any() else False
         image = self._room + self._rng.normal(0, 2.0, self._room.shape)
         image[12:36, 20:44] = (200.0 if white else 30.0) + self._rng.normal(0, 2.0, (24, 24))
-        return Frame(np.clip(image, 0, 255).astype(np.uint8), self._clock(), 0)
+        t = self._clock()
+        self._ages.append(t - self._exposed)
+        return Frame(np.clip(image, 0, 255).astype(np.uint8), t, 0)
 
     def close(self) -> None:
         pass
@@ -115,12 +126,18 @@ def test_the_measurement_finds_the_delay_of_a_camera_watching_the_page(browser: 
     finally:
         run.join(60)
     result, paints = out[0]
-    print(result.describe(), paints.describe(), sep="\n")
+    fragment = fragment_text(result, camera.url, "latency.yaml")
+    truth = camera.true_latency_s
+    assert truth is not None
+    print(result.describe(), paints.describe(), f"true age {1e3 * truth:.1f} ms "
+          f"({camera.stats.stale} stale frames passed over)", fragment, sep="\n")
     assert result.seen == 20
-    # The frames are 33 ms apart: over 20 flips the median errs by 0.11 frames (1 sd),
-    # and a loaded machine only delivers frames later, never earlier.
-    assert result.estimate.latency_s == pytest.approx(DELAY_S, abs=0.3 / FPS)
+    # The frames are 33 ms apart: over 20 flips the median errs by 0.11 frames (1 sd).
+    assert result.estimate.latency_s == pytest.approx(truth, abs=0.3 / FPS)
+    assert truth == pytest.approx(DELAY_S, abs=0.05)  # the camera kept near its pace
     assert result.patch_share == pytest.approx(24 * 24 / (64 * 48))
+    assert yaml.safe_load(fragment) == {"camera": {"latency_s": round(
+        result.estimate.latency_s, 4)}}
 
 
 def test_a_camera_that_does_not_see_the_screen_gets_one_line_and_no_fragment(
