@@ -66,9 +66,11 @@ def latency_command(source: str | None, config_path: tuple[Path, ...], out_path:
     from gpibot.outputs import check_writable
     from gpibot.process import stop_on_signals
     from gpibot.view.flash import FlashSession, serve
+    from gpibot.view.server import parse_address
     from gpibot.vision.camera import DeviceSource, open_source
     from gpibot.vision.flash_latency import fragment_text
 
+    parse_address(address, public=public)  # before a camera that takes seconds to open
     if out_path is not None:
         check_writable(out_path, "--out")
     cam = load_run_config(list(config_path) or None).camera

@@ -145,7 +145,7 @@ def flash_latency(painted: np.ndarray, white: np.ndarray, t: np.ndarray, level: 
                        & (shows_white[change] == w)]
         if first.size:
             k = int(first[0])
-            samples.append((t[k - 1] + t[k]) / 2 - p)
+            samples.append(float((t[k - 1] + t[k]) / 2 - p))
     need = max(MIN_FLIPS, (painted.size + 1) // 2)
     if len(samples) < need:
         raise FlashError(

@@ -25,8 +25,10 @@ from typing import Any
 import numpy as np
 import pytest
 import yaml
+from click.testing import CliRunner
 from testkit import poll
 
+from gpibot.cli import cli
 from gpibot.clock import now
 from gpibot.view.flash import FlashSession, Paints, serve
 from gpibot.view.hub import ViewHub
@@ -199,3 +201,19 @@ def test_the_flash_endpoints_exist_only_for_a_flash_session_and_check_what_they_
     finally:
         plain.close()
         flash.close()
+
+
+@pytest.mark.parametrize(("args", "says"), [
+    (["sim://", "--out", "{file}/latency.yaml"], "--out {file}/latency.yaml: {file} is a file"),
+    (["no-such-camera"], "no camera, file or folder called 'no-such-camera'"),
+    (["sim://", "--view", "0.0.0.0:0"], "--view-public"),
+])
+def test_bad_input_is_one_line_before_anything_is_served(tmp_path: Path, args: list[str],
+                                                         says: str) -> None:
+    afile = tmp_path / "a.txt"
+    afile.write_text("")
+    result = CliRunner().invoke(cli, ["camera", "latency", *(a.format(file=afile)
+                                                             for a in args)])
+    assert result.exit_code == 2, result.output
+    assert "Traceback" not in result.output and "flash: http" not in result.output
+    assert says.format(file=afile) in result.output.strip().splitlines()[-1]
