@@ -32,7 +32,10 @@ import cv2
 import numpy as np
 import yaml
 
-from gpibot.vision.latency import SCREEN_FLASH, LatencyError, LatencyEstimate, estimate
+from gpibot.vision.latency import LatencyError, LatencyEstimate
+
+SCREEN_FLASH = "screen flash"
+"""The `LatencyEstimate.source` of a latency measured here."""
 
 SMALL_WIDTH_PX = 96
 """Frames are kept this wide (px) for finding the patch: it needs no detail."""
@@ -153,8 +156,10 @@ def flash_latency(painted: np.ndarray, white: np.ndarray, t: np.ndarray, level: 
             f"{1e3 * MAX_LATENCY_S:.0f} ms (needs {need}): keep the square in view and the "
             "camera still for the whole measurement, and nothing else moving in the image")
     interval = float(np.median(np.diff(t)))
-    return FlashResult(estimate(samples, SCREEN_FLASH), int(painted.size), len(samples),
-                       (lo, hi), noise, float(patch_share), interval)
+    latency = LatencyEstimate(max(float(np.median(samples)), 0.0),
+                              float(np.std(samples, ddof=1)), SCREEN_FLASH, tuple(samples))
+    return FlashResult(latency, int(painted.size), len(samples), (lo, hi), noise,
+                       float(patch_share), interval)
 
 
 def _spread(x: np.ndarray) -> float:

@@ -16,8 +16,7 @@ A pure function of what was recorded:
   stop command, so the frame interval does not quantise it.
 
 The step gives a `LatencyEstimate`: the median over the steps and their spread (the
-standard deviation), and how it was found (`config`, `robot step`, or `screen flash`:
-`gpibot.vision.flash_latency`, a patch flipping on a screen the camera films).
+standard deviation), and how it was found (`config` or `robot step`).
 """
 
 from __future__ import annotations
@@ -36,8 +35,6 @@ SEARCH_S = (-0.05, 0.6)
 MIN_MOTION_M = 0.005
 """A step whose fitted travel at the stop is less than this was not seen (m)."""
 MIN_FRAMES = 6
-SCREEN_FLASH = "screen flash"
-"""The `source` of a latency measured by `gpibot.vision.flash_latency`."""
 
 
 class LatencyError(GpibotError):
@@ -58,8 +55,7 @@ class LatencyEstimate:
         """One line for the user: ``118 ms (robot step, 4 steps, spread 3.1 ms)``."""
         if self.source == "config":
             return f"{1e3 * self.latency_s:.0f} ms (config)"
-        what = "flips" if self.source == SCREEN_FLASH else "steps"
-        return (f"{1e3 * self.latency_s:.0f} ms ({self.source}, {len(self.samples)} {what}, "
+        return (f"{1e3 * self.latency_s:.0f} ms ({self.source}, {len(self.samples)} steps, "
                 f"spread {1e3 * self.spread_s:.1f} ms)")
 
 
@@ -117,7 +113,7 @@ def robot_step_latency(traces: Sequence[StepTrace], servo_lag_s: float) -> Laten
         raise LatencyError(f"the robot's {len(traces)} latency steps were not seen moving "
                            f"(fewer than {MIN_FRAMES} frames found it, or it travelled under "
                            f"{1e3 * MIN_MOTION_M:.0f} mm)")
-    return estimate(samples, "robot step")
+    return _estimate(samples, "robot step")
 
 
 def configured(latency_s: float) -> LatencyEstimate:
@@ -125,9 +121,7 @@ def configured(latency_s: float) -> LatencyEstimate:
     return LatencyEstimate(float(latency_s), 0.0, "config")
 
 
-def estimate(samples: list[float], source: str) -> LatencyEstimate:
-    """The median of the single measurements `samples` (s, at least one; never below 0)
-    and their spread, found by `source`."""
+def _estimate(samples: list[float], source: str) -> LatencyEstimate:
     a = np.asarray(samples)
     spread = float(np.std(a, ddof=1)) if a.size > 1 else 0.0
     return LatencyEstimate(max(float(np.median(a)), 0.0), spread, source, tuple(samples))

@@ -12,6 +12,7 @@ import pytest
 import yaml
 
 from gpibot.vision.flash_latency import (
+    SCREEN_FLASH,
     FlashError,
     changing_region,
     flash_latency,
@@ -19,7 +20,6 @@ from gpibot.vision.flash_latency import (
     patch_levels,
     shrink,
 )
-from gpibot.vision.latency import SCREEN_FLASH
 
 LOW, HIGH = 40.0, 190.0
 
