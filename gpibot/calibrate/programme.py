@@ -77,11 +77,37 @@ def duration(steps: list[Step]) -> float:
     return sum(s.seconds for s in steps)
 
 
+TRIM_LIMIT_UNITS = 15.0
+"""The homing's learnt stop offsets stay within this many PULSOUT units of 750: the servo
+spread (740..760) and a margin, no more, so a robot it cannot bring home ends in a clear
+safety stop rather than in a runaway integral."""
+
+
 class Homing:
     """Drive back to `home` (m) on the nominal servo tables, from camera poses: turn toward
     it on the spot, then go, slowing as it nears. `pulses` returns None once within
-    `done_m`. Nominal tables err by a stop-pulse error or two of speed; the camera closes
-    the loop around that."""
+    `done_m`.
+
+    An untrimmed servo stops up to 10 units away from 750, and the nominal tables do not
+    know it: wheels whose stops are off in opposite directions creep together (the robot
+    drives), off in the same direction they creep against each other (it turns). A
+    proportional law stalls where its command cancels that creep, short of home. So the
+    homing learns the creep with integral action, in the pulse widths themselves, where a
+    stop error is a constant offset at every speed: `forward_units` is added to the left
+    pulse and taken from the right (both wheels forward), `turn_units` taken from both (the
+    robot turns left), integrated from the distance still to go while driving and from the
+    heading error while near the bearing, each clamped at `TRIM_LIMIT_UNITS`. One `Homing`
+    serves a whole calibration: what it learnt stays for the next homing."""
+
+    TURN_GAIN = 40.0
+    """Integral gain of the heading error (units per rad s): a 10-unit offset is learnt in
+    about a second at 0.25 rad."""
+    FORWARD_GAIN = 200.0
+    """Integral gain of the distance to go (units per m s): 8 units/s at 4 cm."""
+    TURN_INTEGRATE_RAD = 0.8
+    """Heading errors beyond this (rad) are turned off by the proportional law alone (at up
+    to 1.5 rad/s, about 20 units, more than any offset in the spread): integrating them
+    would only wind the turn up."""
 
     def __init__(self, home: tuple[float, float], radius_m: float, wheelbase_m: float,
                  speed_m_s: float = 0.12, done_m: float = 0.04) -> None:
@@ -89,19 +115,45 @@ class Homing:
         self.map = ServoMap(ServoMapConfig())
         self.radius_m, self.wheelbase_m = radius_m, wheelbase_m
         self.speed_m_s, self.done_m = speed_m_s, done_m
+        self.forward_units = 0.0
+        self.turn_units = 0.0
+        self._t: float | None = None
 
     def distance(self, x: float, y: float) -> float:
         """How far (m) the point is from home."""
         return math.dist((x, y), self.home)
 
-    def pulses(self, x: float, y: float, theta: float) -> tuple[int, int] | None:
-        """The next (left, right) command from the pose (m, m, rad); None when home."""
+    def pulses(self, t: float, x: float, y: float, theta: float) -> tuple[int, int] | None:
+        """The next (left, right) command from the pose (m, m, rad) seen at time `t` (s);
+        None when home. The integrals advance by the time since the last pose, so a pose
+        seen again (a frame without a position) adds nothing, and a homing that starts
+        resumes from what the last one learnt without integrating the gap between them."""
         d = self.distance(x, y)
+        dt = 0.0 if self._t is None else max(t - self._t, 0.0)
+        self._t = t
         if d < self.done_m:
+            self._t = None
             return None
         bearing = math.atan2(self.home[1] - y, self.home[0] - x)
         e = math.atan2(math.sin(bearing - theta), math.cos(bearing - theta))
-        v = 0.0 if abs(e) > 0.4 else min(self.speed_m_s, 0.8 * d)
+        driving = abs(e) <= 0.4
+        v = min(self.speed_m_s, 0.8 * d) if driving else 0.0
         omega = max(-1.5, min(1.5, 2.5 * e))
+        if driving:
+            self.forward_units = _clamp(self.forward_units
+                                        + self.FORWARD_GAIN * d * math.cos(e) * dt)
+        if abs(e) <= self.TURN_INTEGRATE_RAD:
+            self.turn_units = _clamp(self.turn_units + self.TURN_GAIN * e * dt)
         half = omega * self.wheelbase_m / 2
-        return self.map.pulses((v - half) / self.radius_m, (v + half) / self.radius_m)
+        left, right = self.map.pulses((v - half) / self.radius_m, (v + half) / self.radius_m)
+        return (_pulse(left + self.forward_units - self.turn_units),
+                _pulse(right - self.forward_units - self.turn_units))
+
+
+def _clamp(units: float) -> float:
+    return max(-TRIM_LIMIT_UNITS, min(TRIM_LIMIT_UNITS, units))
+
+
+def _pulse(units: float) -> int:
+    """A whole pulse width inside the programme's range (650..850 units)."""
+    return max(STOP - 100, min(STOP + 100, round(units)))

@@ -20,7 +20,14 @@ from contextlib import ExitStack
 from dataclasses import dataclass, field
 
 from gpibot.calibrate.fit import Observations, PlantFit, fit_plant
-from gpibot.calibrate.programme import STOP, Homing, Step, duration, programme
+from gpibot.calibrate.programme import (
+    STOP,
+    TRIM_LIMIT_UNITS,
+    Homing,
+    Step,
+    duration,
+    programme,
+)
 from gpibot.errors import GpibotError
 from gpibot.link import protocol as p
 from gpibot.link.core import Ack
@@ -173,7 +180,9 @@ class _Session:
         self.watch = SafetyWatch(cfg.safety.lost_link_s)
         self.watch.heard(rig.now())
         self.pose: tuple[float, float, float] | None = None
+        self.pose_t = 0.0  # the pose's frame time (s)
         self.home: tuple[float, float] | None = None  # where the robot was found
+        self.homing: Homing | None = None
         self.turned = 0.0
         self.moved = 0.0
 
@@ -215,7 +224,7 @@ class _Session:
             dth = m.theta_rad - self.pose[2]
             self.turned += abs(math.atan2(math.sin(dth), math.cos(dth)))
             self.moved = max(self.moved, math.dist((x, y), self.home))
-        self.pose = (x, y, m.theta_rad)
+        self.pose, self.pose_t = (x, y, m.theta_rad), m.t
         arena = self.cfg.arena_m
         if not (arena[0] <= x <= arena[1] and arena[2] <= y <= arena[3]):
             raise SafetyStopError(f"safety stop: the robot left the arena at ({x:.3f}, "
@@ -240,7 +249,9 @@ class _Session:
             run = run + 1 if m.xy_m is not None else 0
         assert m.xy_m is not None and m.theta_rad is not None
         self.home = m.xy_m
-        self.pose = (*m.xy_m, m.theta_rad)
+        self.pose, self.pose_t = (*m.xy_m, m.theta_rad), m.t
+        c = self.cfg.controller
+        self.homing = Homing(self.home, c.wheel_radius_m, c.wheelbase_m)
         self.rec.events.append(f"robot found at ({self.home[0]:.3f}, {self.home[1]:.3f}) m")
         self.t_go = self.rig.now()
 
@@ -258,23 +269,26 @@ class _Session:
             raise _OutOfTimeError
 
     def go_home(self) -> None:
-        c = self.cfg.controller
-        assert self.pose is not None and self.home is not None
-        homing = Homing(self.home, c.wheel_radius_m, c.wheelbase_m)
+        assert self.pose is not None and self.homing is not None
+        homing = self.homing
         if homing.distance(*self.pose[:2]) < HOME_AFTER_M:
             return
         self.rec.events.append(f"homing from {1e3 * homing.distance(*self.pose[:2]):.0f} mm")
         until = self.rig.now() + HOMING_MAX_S
         while self.rig.now() < until:
-            cmd = homing.pulses(*self.pose)
+            cmd = homing.pulses(self.pose_t, *self.pose)
             if cmd is None:
                 return
             self.rig.send(*cmd)
             self.frame()
             self.tick()
-        raise SafetyStopError(f"safety stop: homing did not bring the robot back within "
-                              f"{HOMING_MAX_S:g} s ({1e3 * homing.distance(*self.pose[:2]):.0f}"
-                              f" mm away)")
+        raise SafetyStopError(
+            f"safety stop: homing did not bring the robot back within {HOMING_MAX_S:g} s "
+            f"({1e3 * homing.distance(*self.pose[:2]):.0f} mm away, with the stops taken "
+            f"{homing.forward_units:+.0f} units forward and {homing.turn_units:+.0f} units "
+            f"turning, of the {TRIM_LIMIT_UNITS:g} allowed); check that both wheels turn "
+            f"freely and grip the floor, and that each servo stops within 10 units of 750 "
+            f"(centre it, or store trims with gpibot link trim)")
 
     def run(self, steps: list[Step]) -> None:
         self.planned = duration(steps)
@@ -298,11 +312,13 @@ class _OutOfTimeError(Exception):
 
 def record(cfg: RunConfig, rig: Rig, *, step_s: float = 0.8,
            stop: threading.Event | None = None,
-           progress: Callable[[float], None] = lambda f: None) -> Recording:
-    """Drive the programme on `rig` and record it; the robot is stopped however it ends."""
+           progress: Callable[[float], None] = lambda f: None,
+           steps: list[Step] | None = None) -> Recording:
+    """Drive the programme on `rig` and record it; the robot is stopped however it ends.
+    `steps` replaces the programme (`programme(step_s)`), homing between them as usual."""
     session = _Session(cfg, rig, stop or threading.Event(), progress)
     try:
-        session.run(programme(step_s))
+        session.run(programme(step_s) if steps is None else steps)
         session.rec.events.append("programme complete")
     except _OutOfTimeError:
         session.rec.events.append(f"stopped at the {MAX_ROBOT_S:g} s limit")
