@@ -67,10 +67,8 @@ NOMINAL_TOP = 5.03
 GRID = np.arange(650, 851)
 
 
-def hidden_robot(rng: np.random.Generator, skip: int = 0) -> BoeBotParams:
-    """One robot drawn within the servo spread (module docstring), after `skip` others."""
-    for _ in range(skip):
-        hidden_robot(rng)
+def hidden_robot(rng: np.random.Generator) -> BoeBotParams:
+    """One robot drawn within the servo spread (module docstring)."""
     def servo() -> ServoParams:
         return ServoParams(stop_pulse=float(rng.uniform(740, 760)),
                            top_speed_rad_s=NOMINAL_TOP * float(rng.uniform(0.85, 1.15)),
@@ -81,6 +79,27 @@ def hidden_robot(rng: np.random.Generator, skip: int = 0) -> BoeBotParams:
                         wheel_radius_right_m=0.033 * float(rng.uniform(0.97, 1.03)),
                         wheelbase_m=0.105 * float(rng.uniform(0.97, 1.03)),
                         left=servo(), right=servo())
+
+
+EDGE_STOPS = ((740.0, 760.0), (760.0, 740.0), (756.0, 743.5), (743.5, 756.0),
+              (740.0, 740.0), (760.0, 760.0), (745.0, 755.0), (755.0, 745.0))
+"""Stop pulses (left, right) of the untrimmed robots that `--edges` adds: off in opposite
+directions, so that the wheels creep together at 750 (back, then forward, at the spread's
+edges, the pair an untrimmed robot first failed to home with and its mirror, and half-way),
+and in the same direction (the robot creeps round, each way)."""
+
+
+def robots(seed: int, drawn: int, edges: bool) -> list[BoeBotParams]:
+    """The benchmark's hidden robots: `drawn` of them from `seed` (`hidden_robot`), then
+    with `edges` one per `EDGE_STOPS` pair, each drawn likewise after them with its stops
+    set to the pair."""
+    rng = np.random.default_rng(seed)
+    out = [hidden_robot(rng) for _ in range(drawn)]
+    for left, right in EDGE_STOPS if edges else ():
+        r = hidden_robot(rng)
+        out.append(replace(r, left=replace(r.left, stop_pulse=left),
+                           right=replace(r.right, stop_pulse=right)))
+    return out
 
 
 def true_speed(robot: BoeBotParams, side: str, pulses: np.ndarray,
@@ -254,15 +273,21 @@ def main() -> None:
                          "the arms are compared seed by seed (paired)")
     ap.add_argument("--calibration-only", action="store_true",
                     help="calibrate each robot and score it; no runs, no identify")
+    ap.add_argument("--edges", action="store_true",
+                    help="after the --robots drawn ones, the untrimmed robots of EDGE_STOPS "
+                         "(stops at the spread's edges, each way)")
+    ap.add_argument("--only", type=lambda text: [int(k) for k in text.split(",")],
+                    help="run only these robots (comma-separated indices), e.g. to share "
+                         "the robots between processes; their rows merge by index")
     args = ap.parse_args()
     if args.seeds < 1 or args.robots < 1:
         ap.error(f"--seeds and --robots must be at least 1, got {args.seeds} and {args.robots}")
     if args.rescore:
         rows = json.loads(args.json.read_text())
         settle = RunConfig().settle_s
+        hidden = robots(args.seed, args.robots, args.edges)
         for r in rows:
-            robot = replace(hidden_robot(np.random.default_rng(args.seed), skip=r["robot"]),
-                            slip_std=r["truth"]["slip_std"])
+            robot = replace(hidden[r["robot"]], slip_std=r["truth"]["slip_std"])
             cfg = RunConfig()
             rec = json.loads((args.logs / f"recording{r['robot']}.json").read_text())
             obs = Observations.build([tuple(a) for a in rec["acks"]],
@@ -284,15 +309,15 @@ def main() -> None:
         args.json.write_text(json.dumps(rows, indent=1))
         print(table(rows))
         return
-    rng = np.random.default_rng(args.seed)
+    hidden = robots(args.seed, args.robots, args.edges)
     rows = []
     base = load_run_config(None, (f"duration_s={args.run_s}", "safety.max_still_motion_m=0.05"))
     radius = base.controller.wheel_radius_m
     with tempfile.TemporaryDirectory() as scratch:
         tmp = str(args.logs or scratch)
         Path(tmp).mkdir(parents=True, exist_ok=True)
-        for k in range(args.robots):
-            robot = replace(hidden_robot(rng), slip_std=args.slip)
+        for k in args.only or range(len(hidden)):
+            robot = replace(hidden[k], slip_std=args.slip)
             cfg = replace(base, sim=replace(base.sim, robot=robot, seed=k))
             t0 = now()
             with ExitStack() as stack:
