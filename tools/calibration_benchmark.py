@@ -1,11 +1,12 @@
 """Acceptance benchmark of the servo calibration (docs/calibration.md), on hidden robots.
 
-    python tools/calibration_benchmark.py [--robots 8] [--seed 13] [--run-s 60] [--seeds 4]
-        [--json FILE]
+    python tools/calibration_benchmark.py [--robots 8] [--edges] [--seed 13] [--run-s 60]
+        [--seeds 4] [--json FILE] [--only 0,2,...]
 
 For each of N seeded hidden robots, drawn within a real servo spread (stop pulses 740..760,
 top speeds +-15 % with a reverse asymmetry of +-5 %, softness +-30 %, lags 40..100 ms, wheel
-radii and wheelbase +-3 %), on the simulated bench:
+radii and wheelbase +-3 %), and with `--edges` for 8 more drawn likewise but untrimmed at
+the spread's edges (`EDGE_STOPS`), on the simulated bench:
 
 1. `gpibot calibrate servos` (the same code, in simulated time, rendered floor calibration):
    error of each stop pulse (units), of each curve (largest error over 650..850, % of that
@@ -161,6 +162,8 @@ RUN_METRICS = ("error_mm", "table_gain", "jitter_rad_s", "jitter_true_rad_s", "j
                "roughness")
 COMPARED = ("error_mm", "jitter_true_rad_s", "jitter_units", "jitter_rad_s")
 """What the two arms are compared by, seed by seed (`paired`)."""
+ROUGHNESS = ("jitter_true_rad_s", "jitter_units")
+"""How rough the commands sent are: "not rougher" holds when neither is resolved higher."""
 
 
 def run_seed(robot: int, j: int) -> int:
@@ -452,6 +455,10 @@ def summary(rows: list[dict]) -> str:
                      f"share alone rms {np.sqrt(np.mean(slip ** 2)):.2f} % (largest "
                      f"{np.max(np.abs(slip)):.2f} %), within 0.5 % on "
                      f"{int(np.sum(np.abs(slip) <= 0.5))} of {n}")
+        held = (np.abs(ratio) <= 0.5) | (np.abs(ratio - slip) <= 0.2)
+        lines.append(f"radius ratio within 0.5 %, or within 0.2 % of the slip's share: on "
+                     f"{int(held.sum())} of {n} (largest beyond the slip's share "
+                     f"{np.max(np.abs(ratio - slip)):.2f} %)")
     if any("nominal_runs" not in r for r in rows):
         return "\n".join(lines)
     ids = [i for r in rows for i in r["identify"].values() if "refused" not in i]
@@ -469,6 +476,12 @@ def summary(rows: list[dict]) -> str:
         lines.append(f"calibrated against nominal, {key} (paired over {seeds} seeds, 95 %): "
                      f"lower on {lower} of {n}, higher on {higher}, not resolved on "
                      f"{n - lower - higher}")
+    rougher = [r["robot"] for r in rows
+               if any(m - h > 0 for m, h in (paired(r["nominal_runs"], r["calibrated_runs"], key)
+                                             for key in ROUGHNESS))]
+    lines.append(f"with the calibration, commands not rougher (jitter at the servos and in "
+                 f"units, paired over {seeds} seeds, 95 %): on {n - len(rougher)} of {n}"
+                 + (f"; rougher on robots {', '.join(map(str, rougher))}" if rougher else ""))
     return "\n".join(lines)
 
 

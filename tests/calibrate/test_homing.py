@@ -10,6 +10,7 @@ import pytest
 from gpibot.calibrate.programme import Step
 from gpibot.calibrate.servos import Recording, Rig, record
 from gpibot.loop.config import load_run_config
+from gpibot.loop.safety import SafetyStopError
 from gpibot.loop.simulated_bench import SimTimeBench
 
 HOME = (0.75, 0.75)
@@ -36,3 +37,14 @@ def test_an_untrimmed_robot_in_the_spread_comes_home(stops):
     assert homing and int(homing[0].split()[2]) > 200, rec.events
     found, last = rec.poses[0][1:3], rec.poses[-1][1:3]
     assert math.dist(found, last) < 0.05
+
+
+def test_a_robot_beyond_what_homing_may_learn_is_a_safety_stop_saying_what_to_check():
+    """Stops 25 units off, each way: the robot creeps backward faster than the homing's
+    clamped offsets can make up near home, so it stalls short and the session stops."""
+    with pytest.raises(SafetyStopError) as err:
+        _drive(775, 725, OUT)
+    message = str(err.value)
+    assert "homing did not bring the robot back within 8 s" in message
+    assert "+15 units forward" in message
+    assert "each servo stops within 10 units of 750" in message
