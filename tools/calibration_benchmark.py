@@ -162,8 +162,8 @@ RUN_METRICS = ("error_mm", "table_gain", "jitter_rad_s", "jitter_true_rad_s", "j
                "roughness")
 COMPARED = ("error_mm", "jitter_true_rad_s", "jitter_units", "jitter_rad_s")
 """What the two arms are compared by, seed by seed (`paired`)."""
-ROUGHNESS = ("jitter_true_rad_s", "jitter_units")
-"""How rough the commands sent are: "not rougher" holds when neither is resolved higher."""
+ROUGHNESS = {"jitter_true_rad_s": "at the servos", "jitter_units": "in pulse units"}
+"""How rough the commands sent are, each counted for "not rougher": not resolved higher."""
 
 
 def run_seed(robot: int, j: int) -> int:
@@ -476,12 +476,15 @@ def summary(rows: list[dict]) -> str:
         lines.append(f"calibrated against nominal, {key} (paired over {seeds} seeds, 95 %): "
                      f"lower on {lower} of {n}, higher on {higher}, not resolved on "
                      f"{n - lower - higher}")
-    rougher = [r["robot"] for r in rows
-               if any(m - h > 0 for m, h in (paired(r["nominal_runs"], r["calibrated_runs"], key)
-                                             for key in ROUGHNESS))]
-    lines.append(f"with the calibration, commands not rougher (jitter at the servos and in "
-                 f"units, paired over {seeds} seeds, 95 %): on {n - len(rougher)} of {n}"
-                 + (f"; rougher on robots {', '.join(map(str, rougher))}" if rougher else ""))
+    for key, what in ROUGHNESS.items():
+        rougher = []
+        for r in rows:
+            mean, half = paired(r["nominal_runs"], r["calibrated_runs"], key)
+            if mean - half > 0:
+                rougher.append(str(r["robot"]))
+        lines.append(f"with the calibration, commands not rougher {what} (paired over {seeds} "
+                     f"seeds, 95 %): on {n - len(rougher)} of {n}"
+                     + (f"; rougher on robot {', '.join(rougher)}" if rougher else ""))
     return "\n".join(lines)
 
 
