@@ -1,11 +1,12 @@
 """Acceptance benchmark of the servo calibration (docs/calibration.md), on hidden robots.
 
-    python tools/calibration_benchmark.py [--robots 8] [--seed 13] [--run-s 60] [--seeds 4]
-        [--json FILE]
+    python tools/calibration_benchmark.py [--robots 8] [--edges] [--seed 13] [--run-s 60]
+        [--seeds 4] [--json FILE] [--only 0,2,...]
 
 For each of N seeded hidden robots, drawn within a real servo spread (stop pulses 740..760,
 top speeds +-15 % with a reverse asymmetry of +-5 %, softness +-30 %, lags 40..100 ms, wheel
-radii and wheelbase +-3 %), on the simulated bench:
+radii and wheelbase +-3 %), and with `--edges` for 8 more drawn likewise but untrimmed at
+the spread's edges (`EDGE_STOPS`), on the simulated bench:
 
 1. `gpibot calibrate servos` (the same code, in simulated time, rendered floor calibration):
    error of each stop pulse (units), of each curve (largest error over 650..850, % of that
@@ -67,10 +68,8 @@ NOMINAL_TOP = 5.03
 GRID = np.arange(650, 851)
 
 
-def hidden_robot(rng: np.random.Generator, skip: int = 0) -> BoeBotParams:
-    """One robot drawn within the servo spread (module docstring), after `skip` others."""
-    for _ in range(skip):
-        hidden_robot(rng)
+def hidden_robot(rng: np.random.Generator) -> BoeBotParams:
+    """One robot drawn within the servo spread (module docstring)."""
     def servo() -> ServoParams:
         return ServoParams(stop_pulse=float(rng.uniform(740, 760)),
                            top_speed_rad_s=NOMINAL_TOP * float(rng.uniform(0.85, 1.15)),
@@ -81,6 +80,27 @@ def hidden_robot(rng: np.random.Generator, skip: int = 0) -> BoeBotParams:
                         wheel_radius_right_m=0.033 * float(rng.uniform(0.97, 1.03)),
                         wheelbase_m=0.105 * float(rng.uniform(0.97, 1.03)),
                         left=servo(), right=servo())
+
+
+EDGE_STOPS = ((740.0, 760.0), (760.0, 740.0), (756.0, 743.5), (743.5, 756.0),
+              (740.0, 740.0), (760.0, 760.0), (745.0, 755.0), (755.0, 745.0))
+"""Stop pulses (left, right) of the untrimmed robots that `--edges` adds: off in opposite
+directions, so that the wheels creep together at 750 (back, then forward, at the spread's
+edges, the pair an untrimmed robot first failed to home with and its mirror, and half-way),
+and in the same direction (the robot creeps round, each way)."""
+
+
+def robots(seed: int, drawn: int, edges: bool) -> list[BoeBotParams]:
+    """The benchmark's hidden robots: `drawn` of them from `seed` (`hidden_robot`), then
+    with `edges` one per `EDGE_STOPS` pair, each drawn likewise after them with its stops
+    set to the pair."""
+    rng = np.random.default_rng(seed)
+    out = [hidden_robot(rng) for _ in range(drawn)]
+    for left, right in EDGE_STOPS if edges else ():
+        r = hidden_robot(rng)
+        out.append(replace(r, left=replace(r.left, stop_pulse=left),
+                           right=replace(r.right, stop_pulse=right)))
+    return out
 
 
 def true_speed(robot: BoeBotParams, side: str, pulses: np.ndarray,
@@ -142,6 +162,8 @@ RUN_METRICS = ("error_mm", "table_gain", "jitter_rad_s", "jitter_true_rad_s", "j
                "roughness")
 COMPARED = ("error_mm", "jitter_true_rad_s", "jitter_units", "jitter_rad_s")
 """What the two arms are compared by, seed by seed (`paired`)."""
+ROUGHNESS = {"jitter_true_rad_s": "at the servos", "jitter_units": "in pulse units"}
+"""How rough the commands sent are, each counted for "not rougher": not resolved higher."""
 
 
 def run_seed(robot: int, j: int) -> int:
@@ -254,15 +276,21 @@ def main() -> None:
                          "the arms are compared seed by seed (paired)")
     ap.add_argument("--calibration-only", action="store_true",
                     help="calibrate each robot and score it; no runs, no identify")
+    ap.add_argument("--edges", action="store_true",
+                    help="after the --robots drawn ones, the untrimmed robots of EDGE_STOPS "
+                         "(stops at the spread's edges, each way)")
+    ap.add_argument("--only", type=lambda text: [int(k) for k in text.split(",")],
+                    help="run only these robots (comma-separated indices), e.g. to share "
+                         "the robots between processes; their rows merge by index")
     args = ap.parse_args()
     if args.seeds < 1 or args.robots < 1:
         ap.error(f"--seeds and --robots must be at least 1, got {args.seeds} and {args.robots}")
     if args.rescore:
         rows = json.loads(args.json.read_text())
         settle = RunConfig().settle_s
+        hidden = robots(args.seed, args.robots, args.edges)
         for r in rows:
-            robot = replace(hidden_robot(np.random.default_rng(args.seed), skip=r["robot"]),
-                            slip_std=r["truth"]["slip_std"])
+            robot = replace(hidden[r["robot"]], slip_std=r["truth"]["slip_std"])
             cfg = RunConfig()
             rec = json.loads((args.logs / f"recording{r['robot']}.json").read_text())
             obs = Observations.build([tuple(a) for a in rec["acks"]],
@@ -284,15 +312,15 @@ def main() -> None:
         args.json.write_text(json.dumps(rows, indent=1))
         print(table(rows))
         return
-    rng = np.random.default_rng(args.seed)
+    hidden = robots(args.seed, args.robots, args.edges)
     rows = []
     base = load_run_config(None, (f"duration_s={args.run_s}", "safety.max_still_motion_m=0.05"))
     radius = base.controller.wheel_radius_m
     with tempfile.TemporaryDirectory() as scratch:
         tmp = str(args.logs or scratch)
         Path(tmp).mkdir(parents=True, exist_ok=True)
-        for k in range(args.robots):
-            robot = replace(hidden_robot(rng), slip_std=args.slip)
+        for k in args.only or range(len(hidden)):
+            robot = replace(hidden[k], slip_std=args.slip)
             cfg = replace(base, sim=replace(base.sim, robot=robot, seed=k))
             t0 = now()
             with ExitStack() as stack:
@@ -427,6 +455,10 @@ def summary(rows: list[dict]) -> str:
                      f"share alone rms {np.sqrt(np.mean(slip ** 2)):.2f} % (largest "
                      f"{np.max(np.abs(slip)):.2f} %), within 0.5 % on "
                      f"{int(np.sum(np.abs(slip) <= 0.5))} of {n}")
+        held = (np.abs(ratio) <= 0.5) | (np.abs(ratio - slip) <= 0.2)
+        lines.append(f"radius ratio within 0.5 %, or within 0.2 % of the slip's share: on "
+                     f"{int(held.sum())} of {n} (largest beyond the slip's share "
+                     f"{np.max(np.abs(ratio - slip)):.2f} %)")
     if any("nominal_runs" not in r for r in rows):
         return "\n".join(lines)
     ids = [i for r in rows for i in r["identify"].values() if "refused" not in i]
@@ -444,6 +476,15 @@ def summary(rows: list[dict]) -> str:
         lines.append(f"calibrated against nominal, {key} (paired over {seeds} seeds, 95 %): "
                      f"lower on {lower} of {n}, higher on {higher}, not resolved on "
                      f"{n - lower - higher}")
+    for key, what in ROUGHNESS.items():
+        rougher = []
+        for r in rows:
+            mean, half = paired(r["nominal_runs"], r["calibrated_runs"], key)
+            if mean - half > 0:
+                rougher.append(str(r["robot"]))
+        lines.append(f"with the calibration, commands not rougher {what} (paired over {seeds} "
+                     f"seeds, 95 %): on {n - len(rougher)} of {n}"
+                     + (f"; rougher on robot {', '.join(rougher)}" if rougher else ""))
     return "\n".join(lines)
 
 
