@@ -33,7 +33,7 @@ def one_run(delay: float, told: str, duration: float, seed: int) -> dict[str, An
     `told` ("auto" or a number)."""
     cfg = load_run_config(None, (f"sim.frame_delay_s={delay}", f"camera.latency_s={told}",
                                  f"duration_s={duration}", f"sim.seed={seed}", "log.path=''"))
-    return run_session(cfg).summary
+    return run_session(cfg).summary.to_json()
 
 
 def main() -> None:

@@ -1,13 +1,15 @@
 """The robot step of the start sequence: the camera's latency measured with the robot itself.
 
-With ``camera.latency_s: auto``, after the clutch the robot is driven straight at
-`STEP_SPEED` of the servo map's top speed for `STEP_S`, stopped for `REST_S` (both longer
-for a camera slower than 30 fps, so that as many frames see them), then driven back the
-same way, `STEPS` steps in all, so that it ends about where it was put down. The
-frames of each step and the acknowledgement of its commands (when the Stamp applied them,
-less the reply's trip back) go to `gpibot.vision.latency.robot_step_latency`, with the
-servo lag of the configured servo map. The link's part and the servo's are so taken out;
-what is left is the camera's.
+With ``camera.latency_s: auto``, after the clutch the robot is watched at rest for
+`REST_SEEN_S`, driven straight at `STEP_SPEED` of the servo map's top speed for `STEP_S`,
+then back the same way for as long, so that it ends about where it was put down, and
+stopped; the step ends as soon as the frames show it at rest again (`STILL_FRAMES` frames
+each within `STILL_M` of the one before), at most `TAIL_S` after the stop. Every time is
+longer for a camera slower than 30 fps, so that as many frames see it. The frames and the
+acknowledgement of the three commands (when the Stamp applied them, less the reply's trip
+back) go to `gpibot.vision.latency.robot_step_latency`, with the servo lag of the
+configured servo map: the link's part and the servo's are so taken out, what is left is the
+camera's. It takes about 1 s of robot time at 30 fps.
 
 A configured number is used as it is, and the robot is not moved.
 """
@@ -29,12 +31,17 @@ from gpibot.loop.safety import SafetyStopError
 from gpibot.vision.latency import LatencyEstimate, StepTrace, configured, robot_step_latency
 from gpibot.vision.pipeline import Measurement
 
-STEPS = 2
-STEP_S = 0.5
-REST_S = 0.8
-REST_SEEN_S = 0.3
-"""The end of the rest before a step that gives the position at rest (s)."""
+STEP_S = 0.2
+"""How long the robot drives each way (s, at 30 fps)."""
+REST_SEEN_S = 0.1
+"""How long the robot is watched at rest before the step (s, at 30 fps)."""
 STEP_SPEED = 0.5
+STILL_M = 0.0005
+"""Frames closer than this to the one before show the robot at rest again (m)."""
+STILL_FRAMES = 3
+TAIL_S = 0.6 + 0.3
+"""The longest wait after the stop for the robot to be seen at rest (s, at 30 fps): the
+longest latency looked for and five servo lags."""
 MAX_SLOWNESS = 4.0
 """At a frame rate under 30 fps the step and rest last longer, up to this factor (7.5 fps)."""
 
@@ -64,16 +71,17 @@ def camera_latency(latency_s: float | str, link: RobotLink, servo: ServoMapConfi
         return configured(latency_s)
     recorder = _Recorder()
     listen(recorder)
+    servo_map = ServoMap(servo)
+    wheel = STEP_SPEED * servo_map.max_speed_rad_s
+    commands = (servo_map.pulses(wheel, wheel), servo_map.pulses(-wheel, -wheel),
+                servo_map.stop_pulses)
+    frames: list[Measurement] = []
     try:
-        wheel = STEP_SPEED * ServoMap(servo).max_speed_rad_s
-        pulses = ServoMap(servo).pulses(wheel, wheel), ServoMap(servo).pulses(-wheel, -wheel)
-        sent: list[tuple[Any, Any, float, float]] = []
-        frames: list[Measurement] = []
         last_found = clock()
 
-        def watch(until: float) -> None:
+        def watch(until: float, done: Callable[[], bool] = lambda: False) -> None:
             nonlocal last_found
-            while clock() < until:
+            while clock() < until and not done():
                 m = next_measurement()
                 if m is None:
                     continue
@@ -85,30 +93,36 @@ def camera_latency(latency_s: float | str, link: RobotLink, servo: ServoMapConfi
 
         watch(clock() + REST_SEEN_S)
         slow = _slowness([m.t for m in frames])
-        for i in range(STEPS):
-            go, stop = ("latency step", i, "go"), ("latency step", i, "stop")
-            t_go = clock()
-            link.send(*pulses[i % 2], go)
-            watch(t_go + STEP_S * slow)
-            t_stop = clock()
-            link.send(*ServoMap(servo).stop_pulses, stop)
-            watch(t_stop + REST_S * slow)
-            sent.append((go, stop, t_go, t_stop))
+        watch(clock() + REST_SEEN_S * (slow - 1))
+        sent: list[tuple[Any, float]] = []
+        for i, (left, right) in enumerate(commands):
+            sent.append((("latency step", i), clock()))
+            link.send(left, right, sent[-1][0])
+            if i < len(commands) - 1:
+                watch(sent[-1][1] + STEP_S * slow)
+        moved = len(frames)
+        watch(sent[-1][1] + TAIL_S * slow, lambda: _at_rest(frames[moved:]))
         link.stop()
     finally:
         listen(None)
     lead = one_way_latency_s(link.stats.rtt_ms()["p50"], link.loop_period_s) or 0.0
-    t = np.array([m.t for m in frames])
-    xy = np.array([m.xy_m for m in frames], dtype=float).reshape(-1, 2)
 
     def at_wheels(frame_id: Any, t_sent: float) -> float:
         ack = recorder.acks.get(frame_id)
         return t_sent if ack is None else ack.t_ack - lead
 
-    traces = [StepTrace(at_wheels(go, t_go), at_wheels(stop, t_stop), t, xy)
-              for go, stop, t_go, t_stop in sent]
-    lag = (servo.left_lag_s + servo.right_lag_s) / 2
-    return robot_step_latency([_window(tr, REST_SEEN_S * slow) for tr in traces], lag)
+    trace = StepTrace(tuple(at_wheels(*s) for s in sent), np.array([m.t for m in frames]),
+                      np.array([m.xy_m for m in frames], dtype=float).reshape(-1, 2))
+    return robot_step_latency(trace, (servo.left_lag_s + servo.right_lag_s) / 2)
+
+
+def _at_rest(frames: list[Measurement]) -> bool:
+    """Whether the robot was seen moving in `frames` and the last `STILL_FRAMES` of them
+    show it at rest."""
+    xy = np.array([m.xy_m for m in frames], dtype=float).reshape(-1, 2)
+    steps = np.hypot(*np.diff(xy, axis=0).T)
+    return bool(steps.size > STILL_FRAMES and (steps > STILL_M).any()
+                and (steps[-(STILL_FRAMES - 1):] < STILL_M).all())
 
 
 def _slowness(stamps: list[float]) -> float:
@@ -117,9 +131,3 @@ def _slowness(stamps: list[float]) -> float:
     if len(stamps) < 3:
         return 1.0
     return float(np.clip(np.median(np.diff(stamps)) * 30.0, 1.0, MAX_SLOWNESS))
-
-
-def _window(trace: StepTrace, before_s: float) -> StepTrace:
-    """The frames of one step: from `before_s` (s) before its start to its stop."""
-    keep = (trace.t >= trace.t_wheels - before_s) & (trace.t <= trace.t_stop)
-    return StepTrace(trace.t_wheels, trace.t_stop, trace.t[keep], trace.xy[keep])
