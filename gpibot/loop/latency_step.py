@@ -1,10 +1,11 @@
 """The robot step of the start sequence: the camera's latency measured with the robot itself.
 
 With ``camera.latency_s: auto``, after the clutch the robot is watched at rest for
-`REST_SEEN_S`, driven straight at `STEP_SPEED` of the servo map's top speed for `STEP_S`,
+`REST_SEEN_S` (and until `REST_FRAMES` frames have found it), driven straight at `STEP_SPEED` of the servo map's top speed for `STEP_S`,
 then back the same way for as long, so that it ends about where it was put down, and
 stopped; the step ends as soon as the frames show it at rest again (`STILL_FRAMES` frames
-each within `STILL_M` of the one before), at most `TAIL_S` after the stop. Every time is
+in a row, each within `STILL_M` of the one before), at most `TAIL_S` after the stop, and
+once `MIN_FRAMES` frames have seen it since the first command. Every time is
 longer for a camera slower than 30 fps, so that as many frames see it. The frames and the
 acknowledgement of the three commands (when the Stamp applied them, less the reply's trip
 back) go to `gpibot.vision.latency.robot_step_latency`, with the servo lag of the
@@ -28,7 +29,13 @@ from gpibot.link.api import RobotLink
 from gpibot.link.check import one_way_latency_s
 from gpibot.link.core import Ack
 from gpibot.loop.safety import SafetyStopError
-from gpibot.vision.latency import LatencyEstimate, StepTrace, configured, robot_step_latency
+from gpibot.vision.latency import (
+    MIN_FRAMES,
+    LatencyEstimate,
+    StepTrace,
+    configured,
+    robot_step_latency,
+)
 from gpibot.vision.pipeline import Measurement
 
 STEP_S = 0.2
@@ -39,6 +46,8 @@ STEP_SPEED = 0.5
 STILL_M = 0.0005
 """Frames closer than this to the one before show the robot at rest again (m)."""
 STILL_FRAMES = 3
+REST_FRAMES = 3
+"""Frames needed at rest before the step (it waits past `REST_SEEN_S` for them)."""
 TAIL_S = 0.6 + 0.3
 """The longest wait after the stop for the robot to be seen at rest (s, at 30 fps): the
 longest latency looked for and five servo lags."""
@@ -79,29 +88,38 @@ def camera_latency(latency_s: float | str, link: RobotLink, servo: ServoMapConfi
     try:
         last_found = clock()
 
-        def watch(until: float, done: Callable[[], bool] = lambda: False) -> None:
+        def watch(done: Callable[[], bool]) -> None:
+            """Track frames until `done()`; no position for `lost_tracking_s` is a lost
+            robot, as in the loop."""
             nonlocal last_found
-            while clock() < until and not done():
+            while not done():
                 m = next_measurement()
-                if m is None:
-                    continue
-                if m.found:
+                if m is not None and m.found:
                     frames.append(m)
                     last_found = clock()
                 elif clock() - last_found > lost_tracking_s:
-                    raise SafetyStopError(f"lost the robot during the latency step: {m.reason}")
+                    raise SafetyStopError("lost the robot during the latency step: "
+                                          + (m.reason if m is not None else "no frames"))
 
-        watch(clock() + REST_SEEN_S)
+        def until(t: float) -> Callable[[], bool]:
+            return lambda: clock() >= t
+
+        # At rest: long enough, and frames enough to tell where (a loaded machine stalls).
+        t_rest = clock() + REST_SEEN_S
+        watch(lambda: clock() >= t_rest and len(frames) >= REST_FRAMES)
         slow = _slowness([m.t for m in frames])
-        watch(clock() + REST_SEEN_S * (slow - 1))
+        watch(until(t_rest + REST_SEEN_S * (slow - 1)))
         sent: list[tuple[Any, float]] = []
+        moved = len(frames)
         for i, (left, right) in enumerate(commands):
             sent.append((("latency step", i), clock()))
             link.send(left, right, sent[-1][0])
             if i < len(commands) - 1:
-                watch(sent[-1][1] + STEP_S * slow)
-        moved = len(frames)
-        watch(sent[-1][1] + TAIL_S * slow, lambda: _at_rest(frames[moved:]))
+                watch(until(sent[-1][1] + STEP_S * slow))
+        stopped = len(frames)
+        t_tail = sent[-1][1] + TAIL_S * slow
+        watch(lambda: (clock() >= t_tail or _at_rest(frames[stopped:]))
+              and len(frames) - moved >= MIN_FRAMES)
         link.stop()
     finally:
         listen(None)
