@@ -3,6 +3,7 @@ imitates Windows on Linux (tests/imitate_windows) imitates what it says it does.
 
 from __future__ import annotations
 
+import importlib
 import json
 import os
 import re
@@ -14,6 +15,8 @@ import pytest
 from click.testing import CliRunner
 
 from gpibot.cli import cli
+from gpibot.errors import GpibotError
+from gpibot.link.fakebot import FakeBot
 
 ROOT = Path(__file__).resolve().parents[1]
 HARNESS = ROOT / "tests" / "imitate_windows"
@@ -21,12 +24,22 @@ HARNESS = ROOT / "tests" / "imitate_windows"
 
 def test_a_fake_robot_on_a_pty_is_refused_where_there_is_none(
         monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setitem(sys.modules, "gpibot.link.ptyserver", None)  # as without `pty`
+    monkeypatch.setitem(sys.modules, "pty", None)  # `import pty` fails, as on Windows
     result = CliRunner().invoke(cli, ["fake-robot", "--pty"])
     assert result.exit_code == 2
     assert result.output.strip().splitlines() == [
-        "Error: fake-robot --pty needs a POSIX system (Linux, macOS); on Windows use "
-        "--tcp 0 and give the host its socket:// URL"]
+        "Error: a fake robot on a pseudo-terminal needs a POSIX system (Linux, macOS); on "
+        "Windows serve it over TCP (gpibot fake-robot --tcp 0) and give the host its "
+        "socket:// URL"]
+
+
+def test_the_pty_server_imports_where_there_are_no_pseudo_terminals(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setitem(sys.modules, "pty", None)
+    monkeypatch.delitem(sys.modules, "gpibot.link.ptyserver", raising=False)
+    ptyserver = importlib.import_module("gpibot.link.ptyserver")
+    with pytest.raises(GpibotError, match="needs a POSIX system"):
+        ptyserver.PtyServer(FakeBot())
 
 
 PROBE = """

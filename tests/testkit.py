@@ -10,6 +10,9 @@ from typing import TypeVar
 
 import pytest
 
+from gpibot.errors import GpibotError
+from gpibot.link.ptyserver import posix_pty
+
 T = TypeVar("T")
 
 SHORT_RUN = ("safety.clutch_s=0.2", "safety.detect_frames=3", "sim.calibration=exact",
@@ -39,9 +42,29 @@ def poll(what: str, check: Callable[[], T], timeout_s: float = 30.0,
         time.sleep(interval_s)
 
 
+def has_pty() -> bool:
+    """Whether this system has POSIX pseudo-terminals, as the pty server checks it
+    (`gpibot.link.ptyserver.posix_pty`): not on Windows, nor under the harness that
+    imitates it (no ``pty`` module, no ``os.openpty``)."""
+    try:
+        posix_pty()
+    except GpibotError:
+        return False
+    return True
+
+
+needs_pty = pytest.mark.skipif(not has_pty(), reason="needs a POSIX pseudo-terminal")
+"""Mark a test (or a module, as ``pytestmark``) that serves or opens a pty."""
+
+
+def require_pty() -> None:
+    """Skip the calling test where there is no pseudo-terminal (`has_pty`)."""
+    if not has_pty():
+        pytest.skip("needs a POSIX pseudo-terminal")
+
+
 def openpty() -> tuple[int, int]:
     """A POSIX pseudo-terminal: its (controller, device) file descriptors. Skips the test where
-    there is none: on Windows, and under the harness that imitates it (no ``os.openpty``)."""
-    if not hasattr(os, "openpty"):
-        pytest.skip("needs a POSIX pseudo-terminal (os.openpty)")
+    there is none (`require_pty`)."""
+    require_pty()
     return os.openpty()

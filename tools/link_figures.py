@@ -27,6 +27,7 @@ from pathlib import Path
 from gpibot.clock import now
 from gpibot.link import protocol as p
 from gpibot.link.fakebot import FakeBot
+from gpibot.link.ptyserver import PtyServer
 from gpibot.link.sim import SimLink
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -49,8 +50,6 @@ def link_check(count: int, robot_args: list[str]) -> dict:
 
 def silence_once() -> float:
     bot = FakeBot(start=now())
-    from gpibot.link.ptyserver import PtyServer  # POSIX only: not needed for --help
-
     server = PtyServer(bot)
     thread = threading.Thread(target=server.serve, daemon=True)
     thread.start()

@@ -8,7 +8,6 @@ import sys
 import threading
 from dataclasses import asdict
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import click
 
@@ -20,11 +19,9 @@ from gpibot.link import protocol as p
 from gpibot.link.check import describe, run_check
 from gpibot.link.fakebot import FakeBot, Faults, Firmware
 from gpibot.link.ports import list_serial_ports, table
+from gpibot.link.ptyserver import PtyServer
 from gpibot.link.tcpserver import TcpServer
 from gpibot.link.trims import store_trims, trims_from_file
-
-if TYPE_CHECKING:  # imported where used: the pty server needs a POSIX system
-    from gpibot.link.ptyserver import PtyServer
 
 
 @click.group(name="link")
@@ -161,15 +158,8 @@ def _open_server(bot: FakeBot, tcp: str | None, public: bool, link_path: str | N
                  ) -> tuple[PtyServer | TcpServer, str]:
     """The server `bot` answers through (a pty, or TCP at `tcp` = [HOST:]PORT, beyond
     loopback only if `public`) and what the host opens to reach it (a device path or
-    socket:// URL). The pty server is imported only for --pty: it needs a POSIX system."""
+    socket:// URL). A pty needs a POSIX system: elsewhere `PtyServer` says what to use."""
     if tcp is None:
-        try:
-            from gpibot.link.ptyserver import PtyServer
-        except ImportError:  # no pty module (Windows)
-            raise GpibotError("fake-robot --pty needs a POSIX system (Linux, macOS); on "
-                              "Windows use --tcp 0 and give the host its socket:// URL"
-                              ) from None
-
         pty = PtyServer(bot, link=link_path)
         return pty, pty.path
     host, port = parse_address(tcp, public=public, flag="--tcp",

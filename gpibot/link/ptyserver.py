@@ -9,6 +9,9 @@ A simulated disconnect closes the pty and opens a new one after a while; with a 
 path (a symlink, like a stable ``/dev/rfcomm0``) the host can reopen the same name. The
 server replaces nothing at that path but a symlink into the pty folder (``/dev/pts/``, left by
 an earlier server), and on close removes the link only if it is still the one it made.
+
+Pseudo-terminals are POSIX: the module imports everywhere, and opening a server where there
+are none (Windows) raises a `GpibotError` that says what to use instead (`posix_pty`).
 """
 
 from __future__ import annotations
@@ -17,16 +20,31 @@ import contextlib
 import errno
 import math
 import os
-import pty
 import threading
-import tty
 from collections.abc import Callable
 from pathlib import Path
+from types import ModuleType
 
 from gpibot.clock import now
 from gpibot.errors import GpibotError
 from gpibot.link.exchange import exchange
 from gpibot.link.fakebot import FakeBot
+
+NO_PTY = ("a fake robot on a pseudo-terminal needs a POSIX system (Linux, macOS); on Windows "
+          "serve it over TCP (gpibot fake-robot --tcp 0) and give the host its socket:// URL")
+
+
+def posix_pty() -> tuple[ModuleType, ModuleType]:
+    """The standard library's `pty` and `tty` modules; raises `GpibotError` (`NO_PTY`) where
+    the system has no pseudo-terminals (Windows: no such modules, no ``os.openpty``)."""
+    try:
+        import pty
+        import tty
+    except ImportError:
+        raise GpibotError(NO_PTY) from None
+    if not hasattr(os, "openpty"):
+        raise GpibotError(NO_PTY)
+    return pty, tty
 
 
 def _read_master(fd: int) -> Callable[[int], bytes]:
@@ -63,6 +81,7 @@ class PtyServer:
         return str(self.link) if self.link else os.ttyname(self._slave)
 
     def _open(self) -> None:
+        pty, tty = posix_pty()
         self._master, self._slave = pty.openpty()
         # Raw mode on both ends: no echo, no line editing, no CR/LF translation, no 0xFF
         # escaping, whatever the host does or does not configure.

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from testkit import require_pty
 
 from gpibot.errors import GpibotError
 from gpibot.firmware import SHIPPED
@@ -60,8 +61,7 @@ def test_the_eb500_status_pin_follows_the_port() -> None:
 
 
 def test_fake_robot_command_runs_the_given_firmware(tmp_path: Path) -> None:
-    pytest.importorskip("gpibot.link.ptyserver",
-                        reason="needs a pseudo-terminal (POSIX); Windows has none")
+    require_pty()
     gpibot = [sys.executable, "-m", "gpibot.cli"]
     robot = subprocess.Popen([*gpibot, "fake-robot", "--pty", "--firmware", str(SHIPPED),
                               "--con", "Version=4"], cwd=ROOT, text=True,

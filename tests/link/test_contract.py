@@ -18,11 +18,13 @@ import time
 from collections.abc import Iterator
 
 import pytest
+from testkit import require_pty
 
 from gpibot.link import protocol as p
 from gpibot.link.api import RobotLink
 from gpibot.link.fakebot import FakeBot
 from gpibot.link.link import Link
+from gpibot.link.ptyserver import PtyServer
 from gpibot.link.sim import SimLink
 
 PORT = os.environ.get("GPIBOT_TEST_PORT")
@@ -30,9 +32,8 @@ WAIT_S = 5.0  # a generous bound for a loaded machine or Bluetooth; waits end at
 
 
 def _pty_link() -> Iterator[RobotLink]:
-    ptyserver = pytest.importorskip("gpibot.link.ptyserver",
-                                    reason="needs a pseudo-terminal (POSIX); Windows has none")
-    server = ptyserver.PtyServer(FakeBot(start=time.monotonic()))
+    require_pty()
+    server = PtyServer(FakeBot(start=time.monotonic()))
     thread = threading.Thread(target=server.serve, daemon=True)
     thread.start()
     link = Link.open(server.path)

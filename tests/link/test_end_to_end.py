@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
-from testkit import poll
+from testkit import needs_pty, poll
 
 from gpibot.cli import cli
 from gpibot.errors import GpibotError
@@ -25,13 +25,11 @@ from gpibot.link import protocol as p
 from gpibot.link.core import LinkConfig
 from gpibot.link.fakebot import FakeBot, Faults
 from gpibot.link.link import Link
-
-# Most of this file serves the fake robot on a pty (and the TCP server still imports the pty
-# server's exchange): where there is none, it skips whole.
-pytest.importorskip("gpibot.link.ptyserver",
-                    reason="needs a pseudo-terminal (POSIX); Windows has none")
 from gpibot.link.ptyserver import PtyServer
 from gpibot.link.tcpserver import TcpServer
+
+# Nearly every test here serves the fake robot on a pty: where there is none, all skip.
+pytestmark = needs_pty
 
 ROOT = Path(__file__).resolve().parents[2]
 

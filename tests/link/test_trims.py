@@ -11,22 +11,20 @@ import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import pytest
 import yaml
 from click.testing import CliRunner
+from testkit import require_pty
 
 from gpibot.cli import cli
 from gpibot.errors import GpibotError
 from gpibot.firmware import SHIPPED
 from gpibot.link import protocol as p
 from gpibot.link.fakebot import FakeBot, Faults, Firmware
+from gpibot.link.ptyserver import PtyServer
 from gpibot.link.sim import SimLink
 from gpibot.link.versions import ensure_trims
-
-if TYPE_CHECKING:  # the pty server needs a POSIX system
-    from gpibot.link.ptyserver import PtyServer
 
 
 def stored(bot: FakeBot) -> tuple[int, int]:
@@ -152,10 +150,9 @@ def test_link_trim_over_fakebot_sets_and_shows_them() -> None:
 
 @pytest.fixture
 def pty_robot() -> Iterator[tuple[PtyServer, FakeBot]]:
-    ptyserver = pytest.importorskip("gpibot.link.ptyserver",
-                                    reason="needs a pseudo-terminal (POSIX); Windows has none")
+    require_pty()
     bot = FakeBot(start=time.monotonic())
-    server = ptyserver.PtyServer(bot)
+    server = PtyServer(bot)
     thread = threading.Thread(target=server.serve, daemon=True)
     thread.start()
     try:

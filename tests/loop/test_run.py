@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 import scipy.io
 from click.testing import CliRunner
-from testkit import SHORT_RUN, as_options, poll
+from testkit import SHORT_RUN, as_options, poll, require_pty
 
 from gpibot.cli import cli
 from gpibot.log import read_session
@@ -327,8 +327,7 @@ def robot_port(request: pytest.FixtureRequest) -> Iterator[str]:
     if request.param == "fakebot":
         yield "fakebot://"
         return
-    pytest.importorskip("gpibot.link.ptyserver",
-                        reason="needs a pseudo-terminal (POSIX); Windows has none")
+    require_pty()
     robot = subprocess.Popen([sys.executable, "-m", "gpibot.cli", "fake-robot", "--pty"],
                              cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                              text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
