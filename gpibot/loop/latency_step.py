@@ -1,12 +1,13 @@
 """The robot step of the start sequence: the camera's latency measured with the robot itself.
 
 With ``camera.latency_s: auto``, after the clutch the robot is watched at rest for
-`REST_SEEN_S` (and until `REST_FRAMES` frames have found it), driven straight at `STEP_SPEED` of the servo map's top speed for `STEP_S`,
-then back the same way for as long, so that it ends about where it was put down, and
-stopped; the step ends as soon as the frames show it at rest again (`STILL_FRAMES` frames
-in a row, each within `STILL_M` of the one before), at most `TAIL_S` after the stop, and
-once `MIN_FRAMES` frames have seen it since the first command. Every time is
-longer for a camera slower than 30 fps, so that as many frames see it. The frames and the
+`REST_SEEN_S` (and until `REST_FRAMES` frames have found it), driven straight at
+`STEP_SPEED` of the servo map's top speed for `STEP_S`, then back the same way for as long,
+so that it ends about where it was put down, and stopped. The step ends as soon as the
+frames show it at rest again (`STILL_FRAMES` frames in a row, each within `STILL_M` of the
+one before), at most `TAIL_S` after the stop, and once `MIN_FRAMES` frames have seen it
+since the first command. Every time is longer for a camera slower than 30 fps, so that as
+many frames see it. The frames and the
 acknowledgement of the three commands (when the Stamp applied them, less the reply's trip
 back) go to `gpibot.vision.latency.robot_step_latency`, with the servo lag of the
 configured servo map: the link's part and the servo's are so taken out, what is left is the
