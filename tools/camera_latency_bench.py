@@ -2,7 +2,7 @@
 told.
 
     python tools/camera_latency_bench.py [--delays 0.08,0.12,0.16] [--duration 20]
-                                         [--seeds 0] [--json]
+                                         [--seeds 1] [--time real|simulated] [--json]
 
 For each `sim.frame_delay_s` D (the simulated webcam's delay from exposure to arrival, which
 the loop is not told: frames are stamped on arrival), `gpibot run` on the simulated bench is
@@ -10,8 +10,9 @@ run three times on the same seed: with ``camera.latency_s: auto`` (the robot ste
 start sequence measures it), told the true value D, and told 0 (the behaviour before the
 measurement existed). Prints, per D, the latency the step measured with its spread, the
 true median age of the frames at their stamps, and the mean tracking error (mm, truth
-against the reference after `settle_s`) of the three runs. `gpibot run` runs in real time:
-on a loaded machine the figures move with the load.
+against the reference after `settle_s`) of the three runs. With ``--time real`` (the
+default) `gpibot run` runs in real time, and on a loaded machine the figures move with the
+load; with ``--time simulated`` the same session runs in simulated time, where they do not.
 """
 
 from __future__ import annotations
@@ -21,19 +22,21 @@ import json
 from typing import Any
 
 from gpibot.loop.config import load_run_config
-from gpibot.loop.session import run_session
+from gpibot.loop.session import open_bench, run_session
 
 
 def numbers(text: str) -> list[float]:
     return [float(x) for x in text.split(",") if x.strip()]
 
 
-def one_run(delay: float, told: str, duration: float, seed: int) -> dict[str, Any]:
+def one_run(delay: float, told: str, duration: float, seed: int,
+            simulated: bool) -> dict[str, Any]:
     """The summary of one `gpibot run` with frame delay `delay` (s) and camera.latency_s
-    `told` ("auto" or a number)."""
+    `told` ("auto" or a number), in simulated time or real time."""
     cfg = load_run_config(None, (f"sim.frame_delay_s={delay}", f"camera.latency_s={told}",
                                  f"duration_s={duration}", f"sim.seed={seed}", "log.path=''"))
-    return run_session(cfg).summary.to_json()
+    bench = open_bench(cfg, cfg.trajectory.build(), simulated_time=simulated)
+    return run_session(cfg, bench=bench).summary.to_json()
 
 
 def main() -> None:
@@ -41,12 +44,13 @@ def main() -> None:
     parser.add_argument("--delays", type=numbers, default=[0.08, 0.12, 0.16])
     parser.add_argument("--duration", type=float, default=20.0)
     parser.add_argument("--seeds", type=int, default=1)
+    parser.add_argument("--time", choices=("real", "simulated"), default="real")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     rows = []
     for delay in args.delays:
         for seed in range(args.seeds):
-            runs = {told: one_run(delay, told, args.duration, seed)
+            runs = {told: one_run(delay, told, args.duration, seed, args.time == "simulated")
                     for told in ("auto", repr(delay), "0")}
             cam = runs["auto"]["camera"]
             rows.append({
