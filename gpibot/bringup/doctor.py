@@ -19,14 +19,12 @@ the camera steps and the watchdog use the bench `gpibot calibrate servos` uses.
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Callable
 from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import serial
 from serial.tools import list_ports
 
 from gpibot.calibrate.servos import Rig, open_rig
@@ -39,7 +37,7 @@ from gpibot.link.core import LinkConfig
 from gpibot.link.fakebot import FakeBot
 from gpibot.link.link import Link
 from gpibot.link.sim import SimLink
-from gpibot.link.transport import open_port
+from gpibot.link.transport import PortHeldError, open_port
 from gpibot.link.versions import check_constants, describe_constants
 from gpibot.loop.config import RunConfig
 from gpibot.vision.calibration import load_floor
@@ -86,22 +84,6 @@ def listed_ports() -> list[str]:
     return [port.device for port in list_ports.comports()]
 
 
-def open_exclusive(url: str, baud: int) -> serial.SerialBase:
-    """Open `url` the way the link does, refusing a port another program holds: pyserial
-    locks it where the system can (POSIX); Windows never shares a port. GpibotError
-    naming the port if it cannot be opened."""
-    if os.name == "posix" and "://" not in url:
-        try:
-            port = serial.Serial(None, baud, timeout=0.1, exclusive=True)
-            port.port = url
-            port.dtr = port.rts = False
-            port.open()
-            return port
-        except (serial.SerialException, OSError) as exc:
-            raise GpibotError(f"cannot open port {url!r}: {exc}") from None
-    return open_port(url, baud)
-
-
 def port_step(url: str, baud: int = p.BAUD, *,
               listed: Callable[[], list[str]] = listed_ports) -> Step:
     """The port: listed by the system (a device path; a URL is not listed), opened, and
@@ -114,12 +96,12 @@ def port_step(url: str, baud: int = p.BAUD, *,
                     "plug the adapter in or pair and bind the Bluetooth module "
                     "(firmware/README.md), then use one of the listed ports")
     try:
-        open_exclusive(url, baud).close()
+        open_port(url, baud, timeout=0.1).close()  # exclusively, as the link opens it
+    except PortHeldError as exc:
+        return Step("port", False, str(exc), "close the program that holds it (the BASIC "
+                    "Stamp Editor, a terminal, another gpibot)")
     except GpibotError as exc:
-        held = any(w in str(exc).lower() for w in ("busy", "lock", "denied", "in use"))
         return Step("port", False, str(exc),
-                    "close the program that holds it (the BASIC Stamp Editor, a terminal, "
-                    "another gpibot)" if held else
                     "check the name and your permissions (Linux: the dialout group)")
     how = "listed and opened" if is_device else "opened (a URL, not a listed device)"
     return Step("port", True, f"{url}: {how}, not held by another program")

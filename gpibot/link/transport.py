@@ -57,8 +57,13 @@ def open_port(url: str, baud: int = 9600, *, timeout: float | None = 0.002,
     try:
         port.open()
     except (serial.SerialException, OSError, ValueError) as exc:
-        raise GpibotError(open_failure(url, exc)) from None
+        held = "://" not in url and _held(getattr(exc, "errno", None), str(exc), sys.platform)
+        raise (PortHeldError if held else GpibotError)(open_failure(url, exc)) from None
     return port
+
+
+class PortHeldError(GpibotError):
+    """A port did not open because another program holds it."""
 
 
 def open_failure(url: str, exc: BaseException, platform: str = sys.platform) -> str:
@@ -78,6 +83,14 @@ _COM_NAME = re.compile(r"(\\\\\.\\)?com\d+", re.IGNORECASE)
 _HELD = {errno.EBUSY, errno.EAGAIN, errno.EWOULDBLOCK}
 
 
+def _held(code: int | None, text: str, platform: str) -> bool:
+    """Whether an open failed because another program holds the port: the lock refused
+    (POSIX), or access denied (Windows, where it means exactly that for a port)."""
+    if platform == "win32":
+        return "Access is denied" in text or "PermissionError" in text
+    return code in _HELD
+
+
 def _cause(url: str, code: int | None, text: str, platform: str) -> str | None:
     """What is known of why the device `url` did not open, from errno `code` or pyserial's
     `text` (on Windows pyserial gives the Windows error only as text), on `platform`."""
@@ -89,10 +102,10 @@ def _cause(url: str, code: int | None, text: str, platform: str) -> str | None:
     if windows and url.startswith("/dev/"):
         return ("a /dev path names a port on Linux or macOS; on Windows a port is COM3, COM5, "
                 "... (Device Manager, Ports (COM & LPT))")
-    if windows and ("Access is denied" in text or "PermissionError" in text):
-        return ("another program holds the port: close the BASIC Stamp Editor's Debug "
-                "Terminal, or any other program using it")
-    if code in _HELD:
+    if _held(code, text, platform):
+        if windows:
+            return ("another program holds the port: close the BASIC Stamp Editor's Debug "
+                    "Terminal, or any other program using it")
         return ("another program holds the port (a terminal such as screen or minicom, or "
                 "another gpibot): close it")
     if mac and url.startswith("/dev/tty."):

@@ -17,7 +17,7 @@ from testkit import openpty
 from gpibot.cli import cli
 from gpibot.errors import GpibotError
 from gpibot.link import ports
-from gpibot.link.transport import open_failure, open_port
+from gpibot.link.transport import PortHeldError, open_failure, open_port
 
 
 def _info(device: str, description: str = "n/a", hwid: str = "n/a", vid: int | None = None,
@@ -133,8 +133,8 @@ def test_a_port_held_by_another_program_is_refused_with_the_cause() -> None:
         path = os.ttyname(slave)
         first = open_port(path)
         try:
-            with pytest.raises(GpibotError, match=rf"^cannot open port '{path}': another "
-                                                  r"program holds the port \("):
+            with pytest.raises(PortHeldError, match=rf"^cannot open port '{path}': another "
+                                                    r"program holds the port \("):
                 open_port(path)
         finally:
             first.close()
