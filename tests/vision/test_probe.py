@@ -59,3 +59,11 @@ def test_a_missing_source_is_one_line() -> None:
     assert result.exit_code == 2
     assert "no camera, file or folder called 'no-such-clip.avi'" in result.output
     assert "Traceback" not in result.output
+
+
+def test_a_camera_index_that_does_not_exist_is_one_line() -> None:
+    result = CliRunner().invoke(cli, ["camera", "probe", "57", "--seconds", "0.5"])
+    assert result.exit_code == 2, result.output
+    lines = result.output.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("Error: camera '57': "), lines
+    assert result.exception is None or isinstance(result.exception, SystemExit)
