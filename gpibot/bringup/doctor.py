@@ -32,7 +32,12 @@ from gpibot.config import ConfigError
 from gpibot.errors import GpibotError
 from gpibot.link import protocol as p
 from gpibot.link.api import RobotLink
-from gpibot.link.check import one_way_latency_s
+from gpibot.link.check import (
+    SERVO_GAP_LIMIT_MS,
+    largest_serin_ms,
+    one_way_latency_s,
+    worst_servo_gap_ms,
+)
 from gpibot.link.core import LinkConfig
 from gpibot.link.fakebot import FakeBot
 from gpibot.link.link import Link
@@ -143,6 +148,14 @@ def greet_steps(link: RobotLink, config: LinkConfig) -> tuple[Step, Step, int | 
                             "run gpibot firmware flash PORT with this config (PORT: the "
                             "programming cable's port; docs/flash.md)"), None)
     detail = f"gpibot.bs2 answers: protocol version {version}{describe_constants(link.constants)}"
+    serin = None if link.constants is None else link.constants.serin_ms
+    if serin is not None and serin > largest_serin_ms():
+        return (talks, Step("firmware", False, f"{detail}; but SerinMs = {serin} ms lets a "
+                            f"servo go {worst_servo_gap_ms(serin):.0f} ms without a pulse "
+                            f"(the servos want one every {SERVO_GAP_LIMIT_MS:g} ms)",
+                            f"flash it with SerinMs at most {largest_serin_ms()}: gpibot "
+                            f"firmware flash PORT --con SerinMs={largest_serin_ms()} (docs/"
+                            "flash.md)", extra={"version": version}), None)
     return (talks, Step("firmware", True, f"{detail}; {note}" if note else detail,
                         extra={"version": version}), version)
 
