@@ -169,6 +169,12 @@ def receive_step(link: RobotLink, frames: int) -> Step:
     s = link.stats
     loops = max(s.replies, 1)
     rtt = s.rtt_ms()["p95"]
+    if s.reconnects or not link.connected:
+        return Step("receive", False, f"the link dropped {max(s.reconnects, 1)} time(s) "
+                    f"while {frames} frames were sent ({s.frames_acked} applied)",
+                    "keep the PC within the eb500's range and its Bluetooth adapter awake "
+                    "(no power saving); on a cable, check the plug; then run the doctor "
+                    "again", extra={"reconnects": s.reconnects})
     problems = []
     if s.frames_acked < frames:
         problems.append(f"only {s.frames_acked} of {frames} applied")

@@ -133,6 +133,26 @@ class Faults:
                   "weak batteries do when the servos start: the firmware restarts with its "
                   "RAM cleared (0: never)"))
 
+    def disconnects_from(self, epoch: float | None, driven_since: float | None) -> float | None:
+        """When the disconnect schedule starts (s): `epoch` (the first port open) or
+        `driven_since`, as `disconnect_from` says; None while it has not, or never."""
+        if not self.disconnect_every_s:
+            return None
+        return epoch if self.disconnect_from == "open" else driven_since
+
+    def link_up(self, t: float, origin: float | None) -> bool:
+        """Whether the link is up at `t` (s) on the schedule started at `origin`."""
+        if origin is None:
+            return True
+        return (t - origin) % (self.disconnect_every_s + self.disconnect_for_s) < \
+            self.disconnect_every_s
+
+    def link_epoch(self, t: float, origin: float | None) -> int:
+        """How many drops the schedule started at `origin` has had by `t` (s)."""
+        if origin is None:
+            return 0
+        return int((t - origin) // (self.disconnect_every_s + self.disconnect_for_s))
+
 
 @dataclass(frozen=True)
 class Applied:

@@ -31,6 +31,7 @@ class SimLink:
         self.now = start
         self.silent = False  # True: the host writes nothing (to exercise the watchdog)
         self._port_up = True
+        self._opened = start  # the fault schedule's epoch (`Faults.disconnect_every_s`)
         self._inflight: deque[tuple[float, int]] = deque()  # robot -> host: (arrival, byte)
         self._closed = False
 
@@ -45,6 +46,7 @@ class SimLink:
                 candidates.append(self._inflight[0][0])
             t = max(self.now, min(candidates))
             self.now = t
+            self._follow_faults(t)
             for when, b in self.bot.run_until(t):
                 if self._port_up:
                     self._inflight.append((when + self.latency_s, b))
@@ -56,6 +58,18 @@ class SimLink:
             out = self.core.poll(t)
             if out and not self.silent and self._port_up:
                 self.bot.receive(out, t + self.latency_s)
+
+    def _follow_faults(self, t: float) -> None:
+        """Drop and restore the port on the fake robot's disconnect schedule, if it has one."""
+        faults = self.bot.faults
+        origin = faults.disconnects_from(self._opened, self.bot.driven_since)
+        if origin is None:  # no schedule: the port is the caller's (`disconnect`)
+            return
+        up = faults.link_up(t, origin)
+        if up and not self._port_up:
+            self.reconnect()
+        elif not up and self._port_up:
+            self.disconnect()
 
     def disconnect(self) -> None:
         """The port drops (as `Link` sees it): bytes in flight are lost both ways."""

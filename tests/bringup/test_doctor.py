@@ -56,6 +56,7 @@ def test_the_simulated_bench_passes_and_the_json_says_so() -> None:
     ("sim.firmware.overrides=[WatchdogLoops=24]", "watchdog", "expects ~0.32 s"),
     ("sim.firmware.overrides=[Version=9]", "firmware", "version 9"),
     ("sim.firmware.overrides=[SerinMs=12]", "firmware", "SerinMs = 12 ms lets a servo go 26 ms"),
+    ("sim.faults.disconnect_every_s=0.5", "receive", "the link dropped"),
 ])
 def test_each_fault_fails_its_own_step_with_a_fix(override: str, step: str, words: str) -> None:
     steps = doctor(override)

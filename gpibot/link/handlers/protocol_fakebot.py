@@ -65,23 +65,13 @@ class _Robot:
 
     def _origin(self) -> float | None:
         """When the disconnect schedule starts (s), or None while it has not."""
-        f = self.bot.faults
-        if not f.disconnect_every_s:
-            return None
-        return self.epoch if f.disconnect_from == "open" else self.bot.driven_since
+        return self.bot.faults.disconnects_from(self.epoch, self.bot.driven_since)
 
     def link_up(self, t: float) -> bool:
-        f, origin = self.bot.faults, self._origin()
-        if origin is None:
-            return True
-        phase = (t - origin) % (f.disconnect_every_s + f.disconnect_for_s)
-        return phase < f.disconnect_every_s
+        return self.bot.faults.link_up(t, self._origin())
 
     def link_epoch(self, t: float) -> int:
-        f, origin = self.bot.faults, self._origin()
-        if origin is None:
-            return 0
-        return int((t - origin) // (f.disconnect_every_s + f.disconnect_for_s))
+        return self.bot.faults.link_epoch(t, self._origin())
 
 
 _robots: dict[str, _Robot] = {}
