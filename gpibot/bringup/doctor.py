@@ -19,14 +19,12 @@ the camera steps and the watchdog use the bench `gpibot calibrate servos` uses.
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Callable
 from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import serial
 from serial.tools import list_ports
 
 from gpibot.calibrate.servos import Rig, open_rig
@@ -34,12 +32,17 @@ from gpibot.config import ConfigError
 from gpibot.errors import GpibotError
 from gpibot.link import protocol as p
 from gpibot.link.api import RobotLink
-from gpibot.link.check import one_way_latency_s
+from gpibot.link.check import (
+    SERVO_GAP_LIMIT_MS,
+    largest_serin_ms,
+    one_way_latency_s,
+    worst_servo_gap_ms,
+)
 from gpibot.link.core import LinkConfig
 from gpibot.link.fakebot import FakeBot
 from gpibot.link.link import Link
 from gpibot.link.sim import SimLink
-from gpibot.link.transport import open_port
+from gpibot.link.transport import PortHeldError, open_port
 from gpibot.link.versions import check_constants, describe_constants
 from gpibot.loop.config import RunConfig
 from gpibot.vision.calibration import load_floor
@@ -86,22 +89,6 @@ def listed_ports() -> list[str]:
     return [port.device for port in list_ports.comports()]
 
 
-def open_exclusive(url: str, baud: int) -> serial.SerialBase:
-    """Open `url` the way the link does, refusing a port another program holds: pyserial
-    locks it where the system can (POSIX); Windows never shares a port. GpibotError
-    naming the port if it cannot be opened."""
-    if os.name == "posix" and "://" not in url:
-        try:
-            port = serial.Serial(None, baud, timeout=0.1, exclusive=True)
-            port.port = url
-            port.dtr = port.rts = False
-            port.open()
-            return port
-        except (serial.SerialException, OSError) as exc:
-            raise GpibotError(f"cannot open port {url!r}: {exc}") from None
-    return open_port(url, baud)
-
-
 def port_step(url: str, baud: int = p.BAUD, *,
               listed: Callable[[], list[str]] = listed_ports) -> Step:
     """The port: listed by the system (a device path; a URL is not listed), opened, and
@@ -114,12 +101,12 @@ def port_step(url: str, baud: int = p.BAUD, *,
                     "plug the adapter in or pair and bind the Bluetooth module "
                     "(firmware/README.md), then use one of the listed ports")
     try:
-        open_exclusive(url, baud).close()
+        open_port(url, baud, timeout=0.1).close()  # exclusively, as the link opens it
+    except PortHeldError as exc:
+        return Step("port", False, str(exc), "close the program that holds it (the BASIC "
+                    "Stamp Editor, a terminal, another gpibot)")
     except GpibotError as exc:
-        held = any(w in str(exc).lower() for w in ("busy", "lock", "denied", "in use"))
         return Step("port", False, str(exc),
-                    "close the program that holds it (the BASIC Stamp Editor, a terminal, "
-                    "another gpibot)" if held else
                     "check the name and your permissions (Linux: the dialout group)")
     how = "listed and opened" if is_device else "opened (a URL, not a listed device)"
     return Step("port", True, f"{url}: {how}, not held by another program")
@@ -161,6 +148,14 @@ def greet_steps(link: RobotLink, config: LinkConfig) -> tuple[Step, Step, int | 
                             "run gpibot firmware flash PORT with this config (PORT: the "
                             "programming cable's port; docs/flash.md)"), None)
     detail = f"gpibot.bs2 answers: protocol version {version}{describe_constants(link.constants)}"
+    serin = None if link.constants is None else link.constants.serin_ms
+    if serin is not None and serin > largest_serin_ms():
+        return (talks, Step("firmware", False, f"{detail}; but SerinMs = {serin} ms lets a "
+                            f"servo go {worst_servo_gap_ms(serin):.0f} ms without a pulse "
+                            f"(the servos want one every {SERVO_GAP_LIMIT_MS:g} ms)",
+                            f"flash it with SerinMs at most {largest_serin_ms()}: gpibot "
+                            f"firmware flash PORT --con SerinMs={largest_serin_ms()} (docs/"
+                            "flash.md)", extra={"version": version}), None)
     return (talks, Step("firmware", True, f"{detail}; {note}" if note else detail,
                         extra={"version": version}), version)
 
@@ -174,6 +169,12 @@ def receive_step(link: RobotLink, frames: int) -> Step:
     s = link.stats
     loops = max(s.replies, 1)
     rtt = s.rtt_ms()["p95"]
+    if s.reconnects or not link.connected:
+        return Step("receive", False, f"the link dropped {max(s.reconnects, 1)} time(s) "
+                    f"while {frames} frames were sent ({s.frames_acked} applied)",
+                    "keep the PC within the eb500's range and its Bluetooth adapter awake "
+                    "(no power saving); on a cable, check the plug; then run the doctor "
+                    "again", extra={"reconnects": s.reconnects})
     problems = []
     if s.frames_acked < frames:
         problems.append(f"only {s.frames_acked} of {frames} applied")
