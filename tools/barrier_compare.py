@@ -139,23 +139,35 @@ def main(argv: Sequence[str] | None = None) -> None:
     out: dict[str, Any] = {"solver": "quadprog (Goldfarb-Idnani dual active set, exact)",
                            "config": {k: v for k, v in BarrierConfig().__dict__.items()}}
     rows: list[dict[str, Any]] = []
+    if not args.json:
+        print("bench    N  method      min dist (m)  reached  time to goal (s)  solves  "
+              "solve median / p99 (ms)", flush=True)
+
+    def done(row: dict[str, Any]) -> None:
+        rows.append(row)
+        if not args.json:
+            r = row
+            print(f"{r['bench']:8s} {r['robots']:2d}  {r['method']:10s}  "
+                  f"{r['min_distance_m']:12.3f}  {r['reached']:3d}/{r['robots']:<3d}  "
+                  f"{_fmt(r['time_to_goal_s'], '16.1f')}  {r['solves']:6d}  "
+                  f"{_fmt(r['solve_ms']['median'])} / {_fmt(r['solve_ms']['p99'])}",
+                  flush=True)
+
     if "lean" in parts:
-        rows += [lean_row(n, m, s) for n in ns for m in METHODS for s in range(args.seeds)]
+        for n in ns:
+            for m in METHODS:
+                for s in range(args.seeds):
+                    done(lean_row(n, m, s))
     if "swap" in parts:
-        rows += [swap_row(n, m) for n in ns for m in METHODS]
+        for n in ns:
+            for m in METHODS:
+                done(swap_row(n, m))
     out["swaps"] = rows
     if "solvers" in parts:
         out["solvers"] = solver_rows([int(x) for x in args.solver_robots.split(",")])
     if args.json:
         print(json.dumps(out))
         return
-    print("bench    N  method      min dist (m)  reached  time to goal (s)  solves  "
-          "solve median / p99 (ms)")
-    for r in rows:
-        print(f"{r['bench']:8s} {r['robots']:2d}  {r['method']:10s}  "
-              f"{r['min_distance_m']:12.3f}  {r['reached']:3d}/{r['robots']:<3d}  "
-              f"{_fmt(r['time_to_goal_s'], '16.1f')}  {r['solves']:6d}  "
-              f"{_fmt(r['solve_ms']['median'])} / {_fmt(r['solve_ms']['p99'])}")
     for r in out.get("solvers", []):
         print(f"solver {r['solver']:8s} N={r['robots']:2d} {r['method']:10s} "
               f"{r['solves']:4d} solves  median {_fmt(r['solve_ms']['median'])} ms  "
