@@ -213,7 +213,6 @@ class SafetyLayer:
         col[idx] = np.arange(idx.size)
         rows: list[np.ndarray] = []
         h_list: list[float] = []
-        kinds: list[bool] = []  # True: a pair barrier (h in m^2), False: an edge (h in m)
         pairs: list[tuple[int, int]] = []  # the robots of each pair row
         free = np.zeros(len(poses), bool)
         free[idx] = True
@@ -232,7 +231,6 @@ class SafetyLayer:
                 row[2 * col[j]:2 * col[j] + 2] = 2 * d @ J[j]
             rows.append(row)
             h_list.append(dist * dist - self.pair_m ** 2)
-            kinds.append(True)
             pairs.append((int(i), int(j)))
         for k, i in enumerate(idx):
             for row_i, h in self._edge_rows(poses[i], points[i], J[i], c[i], s[i], robotarium):
@@ -240,20 +238,18 @@ class SafetyLayer:
                 row[2 * k:2 * k + 2] = row_i
                 rows.append(row)
                 h_list.append(h)
-                kinds.append(False)
         z_w = z_all[idx].reshape(-1)
         G = np.array(rows).reshape(-1, 2 * n)
         h_arr = np.array(h_list)
-        pair = np.array(kinds, bool)
-        binds = G @ z_w > self._alpha(h_arr, pair)
+        binds = G @ z_w > self._alpha(h_arr)
         if not binds.any() and (robotarium or np.all(np.abs(z_w) <= self.w_max)):
             return None
         if robotarium or self.config.pass_on_right == 0:
-            return _Problem(z_w, G, h_arr, pair, None if robotarium else self.w_max)
+            return _Problem(z_w, G, h_arr, None if robotarium else self.w_max)
         v_w = np.where(free[:, None], (T @ wanted[:, :, None])[:, :, 0], 0.0)
         bound = [ij for ij, b in zip(pairs, binds[:len(pairs)], strict=True) if b]
         target = np.linalg.solve(J[idx], self._keep_right(points, v_w, bound)[idx][:, :, None])
-        return _Problem(target.reshape(-1), G, h_arr, pair, self.w_max)
+        return _Problem(target.reshape(-1), G, h_arr, self.w_max)
 
     def _keep_right(self, points: np.ndarray, v_w: np.ndarray,
                     pairs: list[tuple[int, int]]) -> np.ndarray:
@@ -305,19 +301,18 @@ class SafetyLayer:
             out.append((row, float(h)))
         return out
 
-    def _alpha(self, h: np.ndarray, pair: np.ndarray) -> np.ndarray:
-        """The class-K function of each barrier value h (m^2 pairs, m edges): m^2/s or m/s."""
+    def _alpha(self, h: np.ndarray) -> np.ndarray:
+        """The class-K function of barrier values h (m^2 pairs, m edges): m^2/s or m/s."""
         if self.config.method == "robotarium":
             return self.config.robotarium_gain * h ** 3
         return self.config.gain_per_s * h
 
     def _solve_with_fallback(self, problem: _Problem) -> np.ndarray:
         """The QP's solution; inside a barrier, first at alpha(h), then with h taken as 0."""
-        b = self._alpha(problem.h, problem.pair)
-        z = self._solve(problem.z_w, problem.G, b, problem.box)
+        z = self._solve(problem.z_w, problem.G, self._alpha(problem.h), problem.box)
         if z is None and (problem.h < 0).any():
-            z = self._solve(problem.z_w, problem.G, self._alpha(np.maximum(problem.h, 0.0),
-                                                                 problem.pair), problem.box)
+            z = self._solve(problem.z_w, problem.G, self._alpha(np.maximum(problem.h, 0.0)),
+                            problem.box)
         if z is None:  # only a robotarium point hemmed in on all sides: stop them
             return np.zeros_like(problem.z_w)
         return z
@@ -354,8 +349,7 @@ class SafetyLayer:
         D, s = self.pair_m, self.point_speed
 
         def slack(d: float) -> float:
-            return float(self._alpha(np.array([d * d - D * D]), np.array([True]))[0]) \
-                - 4 * d * s
+            return float(self._alpha(np.array([d * d - D * D]))[0]) - 4 * d * s
 
         hi = D + 1.0
         while slack(hi) < 0:
@@ -392,7 +386,6 @@ class _Problem:
     z_w: np.ndarray
     G: np.ndarray
     h: np.ndarray
-    pair: np.ndarray
     box: float | None
 
 

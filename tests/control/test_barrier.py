@@ -49,7 +49,7 @@ def pair_slack(lay, poses, u):
         for j in range(i + 1, len(p)):
             d = p[i] - p[j]
             h = d @ d - lay.pair_m ** 2
-            out.append((h, float(lay._alpha(np.array([max(h, 0.0)]), np.array([True]))[0]
+            out.append((h, float(lay._alpha(np.array([max(h, 0.0)]))[0]
                                  + 2 * d @ (v[i] - v[j]))))
     return out
 
