@@ -145,9 +145,12 @@ def test_the_measurement_finds_the_delay_of_a_camera_watching_the_page(browser: 
 def test_a_camera_that_does_not_see_the_screen_gets_one_line_and_no_fragment(
         browser: Any, tmp_path: Path) -> None:
     out = tmp_path / "latency.yaml"
+    small = tmp_path / "small.yaml"  # the synthetic camera keeps its rate on a loaded machine
+    small.write_text("camera: {width: 96, height: 72}\n")
     proc = subprocess.Popen(
         [sys.executable, "-m", "gpibot.cli", "camera", "latency", "sim://", "--flips", "10",
-         "--interval", "0.25", "--out", str(out)], stdout=subprocess.PIPE,
+         "--interval", "0.25", "--config", str(small), "--out", str(out)],
+        stdout=subprocess.PIPE,
         stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
     assert proc.stderr is not None
     line = proc.stderr.readline()
