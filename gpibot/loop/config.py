@@ -21,6 +21,7 @@ from typing import Any
 import yaml
 
 from gpibot.config import ConfigError, bounds, build, load_yaml, replace_path, to_dict
+from gpibot.control.barrier import check_config as check_barrier
 from gpibot.control.group import GroupConfig
 from gpibot.control.servo_map import ServoMap, ServoMapConfig, WheelMap
 from gpibot.control.trajectory_config import TrajectoryConfig
@@ -268,6 +269,7 @@ def check(cfg: RunConfig, where: str) -> RunConfig:
         raise ConfigError(f"{where}: sim.marker_dictionary: {exc}") from None
     check_servo_tables(cfg.controller.servo, where)
     check_robots(cfg, where)
+    check_barrier(cfg.group.safety, cfg.arena_m, where)
     return cfg
 
 

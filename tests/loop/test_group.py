@@ -152,6 +152,12 @@ def test_two_robots_with_one_tag_or_one_port_are_one_line(tmp_path: Path) -> Non
         load_run_config(bad_servo)
 
 
+def test_a_safety_layer_setting_that_cannot_work_is_refused_at_load() -> None:
+    with pytest.raises(ConfigError, match=r"command line: group.safety.activation_distance_m: "
+                                          r"expected more than"):
+        load_run_config(None, ("group.safety.activation_distance_m=0.3",))
+
+
 def test_run_robots_option_is_checked_against_the_config(tmp_path: Path) -> None:
     two = tmp_path / "two.yaml"
     two.write_text("robots:\n- {marker_id: 1}\n- {marker_id: 2}\n")
