@@ -29,6 +29,7 @@ from gpibot.log.writer import SessionWriter
 from gpibot.loop.config import RobotSettings, RunConfig, load_run_config, with_robots
 from gpibot.loop.session import open_bench, references, run_session
 from gpibot.replay.rerun import REPLAY_TOPICS, RobotTopics, replay, replay_group
+from gpibot.view.replay import SessionReplay
 
 FPS = 30
 FRAMES = 300
@@ -185,3 +186,15 @@ def test_a_simulated_group_session_replays_bit_for_bit(tmp_path: Path) -> None:
     for r in replayed:
         assert r.frames > 60 and r.safety_overrides > 0
         assert r.max_command_diff == 0.0 and np.array_equal(r.pulses, r.logged_pulses)
+
+
+def test_the_replay_view_plays_every_robot_with_its_interventions(group_log) -> None:
+    path, steered = group_log
+    view = SessionReplay(read_session(path))
+    points = view.timeline()["points"]
+    for k in (1, 2, 3):
+        mine = [p for p in points if p["robot"] == k]
+        assert len(mine) == FRAMES
+        assert sum(p["intervened"] for p in mine) == steered[k]
+    assert [r["interventions"] for r in view.summary()["robots"]] == [steered[k]
+                                                                       for k in (1, 2, 3)]
