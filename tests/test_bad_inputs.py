@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 import shutil
-import struct
 from pathlib import Path
 from typing import Any
 
@@ -16,6 +15,7 @@ from click.testing import CliRunner
 from gpibot.cli import cli
 from gpibot.config import ConfigError, load_yaml, parse_yaml, unknown_key
 from gpibot.log import SessionWriter, read_session
+from gpibot.testing import crafted
 from gpibot.vision.calibration import load_camera, load_floor
 from gpibot.vision.marker import aruco_dictionary
 from gpibot.vision.pipeline import load_tracker
@@ -98,20 +98,13 @@ def test_session_log_under_a_file(afile: Path) -> None:
 
 def test_a_flipped_bit_in_the_stored_config_names_the_byte(sim_session, tmp_path: Path
                                                            ) -> None:
-    log, _ = sim_session
-    data = bytearray(log.read_bytes())
-    at = data.index(b"\nsettle_s: ") + 3  # the 't' of settle_s in the stored config.yaml
-    data[at] ^= 0x80
-    path = tmp_path / "flipped.mcap"
-    path.write_bytes(bytes(data))
+    path = crafted.flipped_config_bit(sim_session[0], tmp_path / "flipped.mcap")
     _fails(["replay", path], str(path), "config.yaml attachment: byte", "(0xf4) is not UTF-8",
            "the log is damaged")
 
 
 def test_a_stored_config_with_a_duplicate_key_is_refused(tmp_path: Path) -> None:
-    path = tmp_path / "dup.mcap"
-    with SessionWriter(path) as w:
-        w.attach("config.yaml", b"settle_s: 1.0\nsettle_s: 2.0\n", "application/yaml")
+    path = crafted.duplicate_key_config(tmp_path / "dup.mcap")
     _fails(["replay", path], f"{path}: config.yaml: line 2", "duplicate key 'settle_s'")
 
 
@@ -210,27 +203,6 @@ def test_a_bad_file_behind_a_sim_key_names_the_item_not_the_bench_scene(tmp_path
 
 # -- crafted logs: bounds, payloads that do not fit their schema, deep nesting ------------
 
-def _copy_with(sim_log: Path, out: Path, replace: dict[tuple[str, int], Any] | None = None,
-               extra: list[tuple[str, Any]] | None = None) -> None:
-    """Rewrite the session at `sim_log` to `out` (no video): message k of topic T replaced
-    by `replace[(T, k)]` (a payload, any JSON), `extra` messages appended at the end."""
-    from gpibot.log.schemas import IMAGE
-
-    session = read_session(sim_log)
-    items = sorted((ns, topic, k, m) for topic, msgs in session.messages.items() if topic != IMAGE
-                   for k, (m, ns) in enumerate(zip(msgs, session.times_ns[topic], strict=True)))
-    ns0 = items[0][0]
-    with SessionWriter(out, clock=lambda: 0.0, flush_s=60) as w:
-        for name, data in session.attachments.items():
-            w.attach(name, data)
-        for j, (ns, topic, k, m) in enumerate(items):
-            w.write(topic, (ns - ns0) / 1e9, (replace or {}).get((topic, k), m))
-            if j % 50 == 49:
-                w.flush()  # a chunk every 50 messages
-        for topic, m in extra or []:
-            w.write(topic, (items[-1][0] - ns0) / 1e9, m)
-
-
 def _replay(path: Path) -> tuple[int, str]:
     result = CliRunner().invoke(cli, ["replay", str(path), "--json"])
     assert result.exception is None or isinstance(result.exception, SystemExit), result.output
@@ -238,19 +210,11 @@ def _replay(path: Path) -> tuple[int, str]:
     return result.exit_code, result.output
 
 
-@pytest.mark.parametrize(("topic", "k", "payload", "says"), [
-    ("/command", 5, {}, "/command does not fit its schema (data must contain"),
-    ("/command", 5, [1, 2], "/command does not fit its schema (data must be object)"),
-    ("/control/input", 5, "frame", "does not fit its schema (data must be object)"),
-    ("/control/input", 5, {"frame": 99, "t_ctrl": "1.2", "xy": None, "age": 0.0,
-                           "late": False}, "/control/input, frame 99 does not fit"),
-    ("/control/input", 5, {"frame": 99, "t_ctrl": 1.2, "xy": ["a", 1.0], "age": 0.0,
-                           "late": False}, "data.xy[0] must be number"),
-])
+@pytest.mark.parametrize(("topic", "k", "payload", "says"), crafted.BAD_PAYLOADS)
 def test_a_payload_that_does_not_fit_its_schema_ends_the_replay_there(
         sim_session, tmp_path: Path, topic: str, k: int, payload: Any, says: str) -> None:
     path = tmp_path / "bad.mcap"
-    _copy_with(sim_session[0], path, replace={(topic, k): payload})
+    crafted.copy_with(sim_session[0], path, replace={(topic, k): payload})
     code, output = _replay(path)
     assert code == 3, output  # replayed, not whole
     warning = next(line for line in output.splitlines() if line.startswith("warning:"))
@@ -260,30 +224,12 @@ def test_a_payload_that_does_not_fit_its_schema_ends_the_replay_there(
 
 
 def test_json_nested_100000_deep_is_a_reason_not_a_traceback(tmp_path: Path) -> None:
-    from mcap.writer import Writer
-
-    path = tmp_path / "deep.mcap"
-    with path.open("wb") as f:
-        w = Writer(f)
-        w.start(profile="gpibot", library="crafted")
-        channel = w.register_channel("/event", "json", w.register_schema("e", "jsonschema", b"{}"))
-        w.add_message(channel, 0, b"[" * 100_000 + b"]" * 100_000, 0)
-        w.finish()
-    s = read_session(path)
+    s = read_session(crafted.deep_json(tmp_path / "deep.mcap"))
     assert s.problem is not None and "on /event is nested too deep to decode" in s.problem
 
 
 def test_a_chunk_claiming_a_tebibyte_is_refused(sim_session, tmp_path: Path) -> None:
-    path = tmp_path / "tib.mcap"
-    _copy_with(sim_session[0], path)
-    data = bytearray(path.read_bytes())
-    pos, chunks = 8, []  # walk the records' framing to the chunks
-    while pos < len(data) - 8:
-        chunks += [pos] if data[pos] == 0x06 else []
-        pos += 9 + struct.unpack_from("<Q", data, pos + 1)[0]
-    assert len(chunks) > 1
-    struct.pack_into("<Q", data, chunks[-1] + 9 + 16, 1 << 40)  # the last one's size
-    path.write_bytes(bytes(data))
+    path = crafted.chunk_claiming(sim_session[0], tmp_path / "tib.mcap", 1 << 40)
     s = read_session(path)
     assert s.problem is not None and "claims 1,099,511,627,776 bytes decompressed" in s.problem
     assert _replay(path)[0] == 3
@@ -292,22 +238,7 @@ def test_a_chunk_claiming_a_tebibyte_is_refused(sim_session, tmp_path: Path) -> 
 def test_a_zstd_bomb_is_read_no_further_than_it_claims(tmp_path: Path) -> None:
     """256 MiB of zeros in a few kB, in a chunk that claims 100 bytes: the stream is read to
     101 bytes and the chunk refused, with no memory spent on the rest."""
-    import zstandard
-
-    path = tmp_path / "bomb.mcap"
-    with SessionWriter(path) as w:
-        w.attach("config.yaml", b"duration_s: 1.0\n")
-    compressor = zstandard.ZstdCompressor(level=1)
-    zeros = bytes(1 << 20)
-    chunked = compressor.compressobj()
-    bomb = b"".join(chunked.compress(zeros) for _ in range(256)) + chunked.flush()
-    body = (struct.pack("<QQQI", 0, 0, 100, 0) + struct.pack("<I", 4) + b"zstd"
-            + struct.pack("<Q", len(bomb)) + bomb)
-    data = bytearray(path.read_bytes())
-    at = len(b"\x89MCAP0\r\n") + 9 + struct.unpack_from("<Q", data, 9)[0]  # after the header
-    data[at:at] = bytes([0x06]) + struct.pack("<Q", len(body)) + body
-    path.write_bytes(bytes(data))
-    s = read_session(path)
+    s = read_session(crafted.zstd_bomb(tmp_path / "bomb.mcap", mib=256, claims=100))
     assert s.damaged_chunks == 1 and "decompresses to more than the 100 bytes" in (s.problem or "")
 
 
@@ -316,9 +247,7 @@ def test_a_log_with_more_messages_than_the_bound_stops_there(sim_session, tmp_pa
                                                              ) -> None:
     from gpibot.log import reader
 
-    path = tmp_path / "many.mcap"
-    event = {"t": 0.0, "kind": "x", "message": "x", "data": {}}
-    _copy_with(sim_session[0], path, extra=[("/event", event)] * 2000)
+    path = crafted.many_messages(sim_session[0], tmp_path / "many.mcap", 2000)
     total = sum(len(v) for v in read_session(path).messages.values())
     monkeypatch.setattr(reader, "MAX_MESSAGES", total - 1000)
     s = reader.read_session(path)
@@ -330,9 +259,7 @@ def test_a_message_larger_than_the_bound_stops_there(sim_session, tmp_path: Path
                                                      monkeypatch: pytest.MonkeyPatch) -> None:
     from gpibot.log import reader
 
-    path = tmp_path / "big.mcap"
-    event = {"t": 0.0, "kind": "x", "message": "x" * 5000, "data": {}}
-    _copy_with(sim_session[0], path, extra=[("/event", event)])
+    path = crafted.large_message(sim_session[0], tmp_path / "big.mcap", 5000)
     monkeypatch.setattr(reader, "MAX_MESSAGE_BYTES", 4096)
     s = reader.read_session(path)
     assert s.problem is not None and "more than the 4,096 of any gpibot message" in s.problem
@@ -341,8 +268,7 @@ def test_a_message_larger_than_the_bound_stops_there(sim_session, tmp_path: Path
 # -- deep nesting in configs --------------------------------------------------------------
 
 def test_a_config_nested_500_deep_is_one_line(tmp_path: Path) -> None:
-    cfg = tmp_path / "deep.yaml"
-    cfg.write_text("camera: " + "[" * 500 + "]" * 500 + "\n")
+    cfg = crafted.deep_config(tmp_path / "deep.yaml", 500)
     _fails(["run", "--config", cfg], f"{cfg}: line 1", "nested deeper than 32 levels")
     with pytest.raises(ConfigError, match="nested deeper than 32"):
         parse_yaml("a:\n" + "".join("  " * i + f"k{i}:\n" for i in range(1, 40)) + "  " * 40
@@ -351,9 +277,7 @@ def test_a_config_nested_500_deep_is_one_line(tmp_path: Path) -> None:
 
 
 def test_a_stored_config_nested_500_deep_is_one_line(tmp_path: Path) -> None:
-    path = tmp_path / "deep.mcap"
-    with SessionWriter(path) as w:
-        w.attach("config.yaml", b"settle_s: " + b"{a: " * 500 + b"1" + b"}" * 500 + b"\n")
+    path = crafted.deep_stored_config(tmp_path / "deep.mcap", 500)
     _fails(["replay", path], f"{path}: config.yaml: line 1", "nested deeper than 32 levels")
 
 
