@@ -54,9 +54,11 @@ MAX_MESSAGE_BYTES = 16 << 20
 MAX_INFLATION = 100
 """The whole log decompresses to at most this many times its file size (plus one chunk);
 gpibot's logs decompress to 2 to 10 times."""
-MAX_MESSAGES = 600_000
-"""Most messages decoded from one log: about 40 minutes at 30 frames/s with every channel
-(the camera's aside), about 400 MB in memory."""
+MAX_MESSAGES = 350_000
+"""Most messages decoded from one log: about 20 minutes at 30 frames/s with every channel
+(the camera's aside, about 9.5 messages a frame); 600,000 took 610 MB and 13 CPU s to read
+(tools/crafted_files_bench.py), this about 360 MB and 8 s, within replay's bounds of 500 MB
+and 10 s."""
 
 _VALIDATORS = {topic: fastjsonschema.compile(schema) for topic, schema in SCHEMAS.items()}
 
