@@ -10,9 +10,8 @@ run three times on the same seed: with ``camera.latency_s: auto`` (the robot ste
 start sequence measures it), told the true value D, and told 0 (the behaviour before the
 measurement existed). Prints, per D, the latency the step measured with its spread, the
 true median age of the frames at their stamps, and the mean tracking error (mm, truth
-against the reference after `settle_s`) of the three runs. With ``--time real`` (the
-default) `gpibot run` runs in real time, and on a loaded machine the figures move with the
-load; with ``--time simulated`` the same session runs in simulated time, where they do not.
+against the reference after `settle_s`) of the three runs. `gpibot run` runs in real time:
+on a loaded machine the figures move with the load.
 """
 
 from __future__ import annotations
@@ -30,13 +29,24 @@ def numbers(text: str) -> list[float]:
 
 
 def one_run(delay: float, told: str, duration: float, seed: int,
-            simulated: bool) -> dict[str, Any]:
-    """The summary of one `gpibot run` with frame delay `delay` (s) and camera.latency_s
-    `told` ("auto" or a number), in simulated time or real time."""
+            simulated_time: bool) -> dict[str, Any]:
+    """The --json summary of one `gpibot run` with frame delay `delay` (s) and camera.latency_s
+    `told` ("auto" or a number), in real or simulated time."""
     cfg = load_run_config(None, (f"sim.frame_delay_s={delay}", f"camera.latency_s={told}",
                                  f"duration_s={duration}", f"sim.seed={seed}", "log.path=''"))
-    bench = open_bench(cfg, cfg.trajectory.build(), simulated_time=simulated)
+    bench = (open_bench(cfg, cfg.trajectory.build(), simulated_time=True)
+             if simulated_time else None)
     return run_session(cfg, bench=bench).summary.to_json()
+
+
+def ms(value: float | None, digits: int = 1) -> str:
+    """`value` (s) in ms, or "--" for a figure the run did not reach."""
+    return "--" if value is None else f"{1e3 * value:.{digits}f} ms"
+
+
+def mm(value: float | None) -> str:
+    """`value` (mm), or "--"."""
+    return "--" if value is None else f"{value:.2f} mm"
 
 
 def main() -> None:
@@ -69,12 +79,15 @@ def main() -> None:
     print("|---|---|---|---|---|---|---|")
     for r in rows:
         e = r["error_mm"]
-        ratio = (e["auto"] / e[repr(r["frame_delay_s"])]
-                 if e["auto"] and e[repr(r["frame_delay_s"])] else float("nan"))
-        print(f"| {1e3 * r['frame_delay_s']:.0f} ms | {1e3 * r['measured_s']:.1f} ms "
-              f"({1e3 * r['spread_s']:.1f}) | {1e3 * r['true_age_s']:.1f} ms | "
-              f"{e['auto']:.2f} mm | {e[repr(r['frame_delay_s'])]:.2f} mm | {e['0']:.2f} mm | "
-              f"{ratio:.3f} |")
+        told = e[repr(r["frame_delay_s"])]
+        ratio = f"{e['auto'] / told:.3f}" if e["auto"] and told else "--"
+        print(f"| {ms(r['frame_delay_s'], 0)} | {ms(r['measured_s'])} "
+              f"({ms(r['spread_s'])}) | {ms(r['true_age_s'])} | {mm(e['auto'])} | "
+              f"{mm(told)} | {mm(e['0'])} | {ratio} |")
+    for r in rows:
+        for told, ended in r["ended"].items():
+            if not ended.startswith("finished"):
+                print(f"note: D {ms(r['frame_delay_s'], 0)}, told {told}: {ended}")
 
 
 if __name__ == "__main__":
