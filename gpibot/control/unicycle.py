@@ -53,8 +53,8 @@ Paper versus this implementation (all selectable in `UnicycleConfig`):
   command) by Hanus' method: it is fed the error that would have produced nu_a. The
   anti-windup dynamics have the compensator's zeros, the roots of ``k2 s^2 + k1 s + k0``,
   stable for any Hurwitz design. The same conditioning keeps the sideways integral from
-  winding up while the regularised inverse cannot turn at rest. Before issue 10 the pair
-  was shifted (``shift``: keep u2, cut u1): noise in u2 became a one-sided cut of u1 that
+  winding up while the regularised inverse cannot turn at rest. Earlier logs shifted the
+  pair (``shift``: keep u2, cut u1): noise in u2 became a one-sided cut of u1 that
   the extension remembered, a ratchet that lost the robot (docs/boebot.md).
 - Gains. ``gains: auto`` scales every observer and compensator pole by one factor chosen
   from the frame period, latency and noise (`gain_rule.py`, docs/math/gains.md); the

@@ -72,7 +72,7 @@ class ReplayResult:
     gains: dict[str, Any] | None = None
     """`UnicycleController.gain_report` of the replayed controller."""
     logged_gains: dict[str, Any] | None = None
-    """The log's `gains` event (None in a log from before issue 10)."""
+    """The log's `gains` event (None in a log from before automatic gains)."""
     robot: int | None = None
     """Which robot of a group (1..N); None for a one-robot session."""
     safety_overrides: int = 0
