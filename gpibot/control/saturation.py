@@ -36,8 +36,8 @@ def limit_wheels(policy: str, u1: float, u2: float, wheel_radius_m: float, wheel
     - ``clip``: each wheel clipped on its own (changes both u1 and u2).
     - ``curvature``: both wheels scaled by one factor (keeps the path curvature u2 / u1).
     - ``shift``: keep u2 and reduce u1 until both fit; u2 scaled only if turning alone
-      exceeds the limit (the earlier design, in logs of 0.1.0 sessions before the Hanus conditioning: noise in u2 becomes a one-sided cut
-      of u1, which the dynamic extension remembers, the ratchet).
+      exceeds the limit (the earlier design, which older logs replay with: noise in u2
+      becomes a one-sided cut of u1, which the dynamic extension remembers, the ratchet).
     """
     half = wheelbase_m * u2 / (2 * wheel_radius_m)  # wheel speed difference / 2, rad/s
     if policy == "shift":
