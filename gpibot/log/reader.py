@@ -38,7 +38,7 @@ from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
 from mcap.records import Attachment, Channel, Chunk, Header, Message, Metadata
-from mcap.stream_reader import breakup_chunk
+from mcap.stream_reader import get_chunk_data_stream
 
 from gpibot.log.schemas import schema_of
 from gpibot.log.writer import CHANNEL_MAP, PROFILE, LogError
@@ -200,14 +200,12 @@ def _read_record(reading: _Reading, pos: int, opcode: int, stream: ReadDataStrea
                            f"(profile {header.profile!r}, written by {header.library!r})")
     elif opcode == Opcode.CHUNK:
         try:
-            inner = _chunk_records(reading, Chunk.read(stream), pos)
+            for r in _chunk_records(reading, Chunk.read(stream), pos):
+                _take(reading, r, f"in the chunk at byte {pos}")
         except (McapError, ValueError, struct.error, zstandard.ZstdError) as exc:
             session.damaged_chunks += 1
             session.problem = session.problem or (
-                f"damaged: the chunk at byte {pos} was skipped ({exc})")
-            return
-        for r in inner:
-            _take(reading, r, f"in the chunk at byte {pos}")
+                f"damaged: the chunk at byte {pos} was skipped from there ({exc})")
     elif opcode == Opcode.CHANNEL:
         _take(reading, Channel.read(stream), f"at byte {pos}")
     elif opcode == Opcode.MESSAGE:
@@ -222,8 +220,11 @@ def _read_record(reading: _Reading, pos: int, opcode: int, stream: ReadDataStrea
         session.complete = True
 
 
-def _chunk_records(reading: _Reading, chunk: Chunk, pos: int) -> list[Any]:
-    """The records in `chunk` (at byte `pos`), decompressed within the bounds."""
+def _chunk_records(reading: _Reading, chunk: Chunk, pos: int) -> Iterator[Any]:
+    """The channels and messages in `chunk` (at byte `pos`), decompressed within the bounds,
+    one at a time: mcap's `breakup_chunk` makes them all first, and a chunk of tiny
+    messages then holds hundreds of megabytes of records before the message bound is
+    reached."""
     claimed = chunk.uncompressed_size
     if claimed > min(MAX_CHUNK_BYTES, reading.inflation_left):
         raise _StopReadingError(f"the chunk at byte {pos} claims {claimed:,} bytes decompressed, "
@@ -244,7 +245,15 @@ def _chunk_records(reading: _Reading, chunk: Chunk, pos: int) -> list[Any]:
     plain = Chunk(message_start_time=chunk.message_start_time,
                   message_end_time=chunk.message_end_time, uncompressed_size=len(data),
                   uncompressed_crc=chunk.uncompressed_crc, compression="", data=data)
-    return breakup_chunk(plain, validate_crc=True)
+    stream, length = get_chunk_data_stream(plain, validate_crc=True)
+    while stream.count < length:
+        opcode, size = stream.read1(), stream.read8()
+        if opcode == Opcode.CHANNEL:
+            yield Channel.read(stream)
+        elif opcode == Opcode.MESSAGE:
+            yield Message.read(stream, size)
+        else:
+            stream.read(size)
 
 
 def _take(reading: _Reading, record: Any, where: str) -> None:
