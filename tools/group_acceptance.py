@@ -80,7 +80,8 @@ def phase_row() -> dict[str, Any]:
 
 
 def swap_row(n: int, method: str = "gpibot") -> dict[str, Any]:
-    s = session(config(n, "swap", "duration_s=0", f"group.safety.method={method}"))
+    # 60 s: the references end at 42 s, and a robot the safety layer held back needs longer.
+    s = session(config(n, "swap", "duration_s=60", f"group.safety.method={method}"))
     g = s["group"]
     return {"robots": n, "method": method, "min_distance_m": g["min_distance_m"],
             "safety_distance_m": g["safety_distance_m"], "reached": g["reached"],
