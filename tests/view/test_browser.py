@@ -197,7 +197,8 @@ def test_camera_setup_shows_the_figures(browser: Any, tmp_path: Path) -> None:
                 s := _get(url + "api/state")) and s)
             assert state["sharpness"] > 0 and 0 < state["brightness"] < 255
             assert 20 < state["frame_interval_ms"] < 1000
-            assert "sharpness" in browser.find_element("id", "figures").text
+            # The page shows the figures from its next push, which may follow the state read.
+            poll("the figures", lambda: "sharpness" in browser.find_element("id", "figures").text)
             assert not browser.find_element("id", "stop").is_displayed()
             assert len(_get(url + "api/scene")["grid"]) > 4
             _screenshot(browser, "view-setup", tmp_path)
