@@ -112,6 +112,8 @@ COMMANDS = {
                      "pulses, lags and wheelbase to logged sessions."),
     "link": Lazy("gpibot.commands.link:link_group", "The serial / Bluetooth link to the "
                  "robot."),
+    "print": Lazy("gpibot.commands.printouts:print_group", "Pages to print for the bench, at "
+                  "true size: the robots' tags, the chessboard."),
     "replay": Lazy("gpibot.commands.replay:replay_command", "Re-run observer and controller "
                    "on the measurements and times logged in LOG."),
     "run": Lazy("gpibot.commands.run:run_command", "Drive the robot along a trajectory with "
