@@ -2,8 +2,9 @@
 
 The Foxglove SDK (`foxglove-sdk`, the optional extra ``gpibot[foxglove]``) serves the
 Foxglove WebSocket protocol; Foxglove's app connects to ``ws://HOST:PORT``. Every channel of
-the MCAP log (`gpibot.log.schemas`) is advertised with the same topic, JSON schema and
-encoding, and gets every message the log writes, the same bytes, from the log's writer
+the MCAP log (`gpibot.log.schemas.session_schemas`: a group's ``/robots/K/...`` topics and
+``/group/safety`` with N robots, the one robot's topics otherwise) is advertised with the
+same topic, JSON schema and encoding, and gets every message the log writes, the same bytes, from the log's writer
 thread (`SessionWriter.tee`): what Foxglove shows live is what the log holds afterwards.
 
 Guarded: the SDK (0.30) cannot inspect or refuse a WebSocket handshake, so it listens on a
@@ -28,7 +29,7 @@ from http.client import HTTPMessage, parse_headers
 from io import BytesIO
 from typing import Any
 
-from gpibot.log.schemas import SCHEMAS
+from gpibot.log.schemas import session_schemas
 from gpibot.view.gate import Gate, http_reply
 from gpibot.view.server import ViewError, is_loopback, loopback_hosts
 
@@ -41,11 +42,11 @@ RELAY_TIMEOUT_S = 10.0
 
 
 class FoxgloveStream:
-    """A Foxglove WebSocket server on (host, port) carrying the log's channels, taking
-    browser connections only from `origins`."""
+    """A Foxglove WebSocket server on (host, port) carrying the channels of a session log
+    with `robots` robots, taking browser connections only from `origins`."""
 
-    def __init__(self, host: str, port: int, origins: Iterable[str] = FOXGLOVE_ORIGINS
-                 ) -> None:
+    def __init__(self, host: str, port: int, origins: Iterable[str] = FOXGLOVE_ORIGINS,
+                 robots: int = 1) -> None:
         try:
             import foxglove
         except ImportError:
@@ -76,7 +77,7 @@ class FoxgloveStream:
             topic: foxglove.Channel(topic, schema=foxglove.Schema(
                 name=schema["title"], encoding="jsonschema", data=json.dumps(schema).encode()),
                 message_encoding="json", context=self._context)
-            for topic, schema in SCHEMAS.items()}
+            for topic, schema in session_schemas(robots).items()}
         self.gate = Gate(listener, self._handle, workers=MAX_CLIENTS, pending=64,
                          socket_timeout_s=RELAY_TIMEOUT_S, name="gpibot-foxglove")
         self.gate.start()

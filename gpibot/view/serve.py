@@ -98,7 +98,7 @@ def _serve_foxglove(cfg: RunConfig, address: str, public: bool,
     if not cfg.log.path:
         raise ViewError("--foxglove streams the session log as it is written, and there is "
                         "no log (log.path is ''); give --log PATH or leave the default")
-    stream = FoxgloveStream(host, port, origins or FOXGLOVE_ORIGINS)
+    stream = FoxgloveStream(host, port, origins or FOXGLOVE_ORIGINS, robots=cfg.n_robots)
     stack.callback(stream.close)
     echo(f"foxglove: {stream.url}")
     if not is_loopback(host):

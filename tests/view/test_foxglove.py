@@ -1,7 +1,8 @@
 """`gpibot run --foxglove`: the log's channels, live, over Foxglove's WebSocket protocol.
 
 A client speaking the protocol (websocket-client) subscribes to every channel during a short
-simulated run; what it is advertised must be the log's channels and schemas, and what it
+simulated run, of one robot and of a group; what it is advertised must be the log's
+channels and schemas, and what it
 receives must be messages the log holds, byte for byte."""
 
 from __future__ import annotations
@@ -18,8 +19,9 @@ from testkit import SHORT_RUN
 
 from gpibot.cli import cli
 from gpibot.log import read_session
-from gpibot.log.schemas import SCHEMAS
-from gpibot.loop.config import load_run_config
+from gpibot.log.schemas import GROUP_SAFETY, SCHEMAS, robot_topic, session_schemas
+from gpibot.loop.config import load_run_config, with_robots
+from gpibot.loop.session import open_bench, references
 from gpibot.view.serve import run_viewed
 
 pytest.importorskip("foxglove", reason="the Foxglove SDK (pip install 'gpibot[foxglove]')")
@@ -56,9 +58,20 @@ def _listen(url: str, got: dict[str, Any], ready: threading.Event, done: threadi
         ws.close()
 
 
-def test_foxglove_streams_the_logs_channels(tmp_path: Path) -> None:
+@pytest.mark.parametrize("robots", [1, 3])
+def test_foxglove_streams_the_logs_channels(tmp_path: Path, robots: int) -> None:
+    """One robot: today's topics, in real time. A group (in simulated time, the loop's
+    messages as fast as it makes them): every robot's ``/robots/K/...`` topics and
+    ``/group/safety``, as the log has them."""
     log = tmp_path / "s.mcap"
     cfg = load_run_config(None, (*SHORT_RUN, "duration_s=3", f"log.path='{log}'"))
+    kwargs: dict[str, Any] = {}
+    if robots > 1:
+        cfg = with_robots(load_run_config(None, (
+            *SHORT_RUN, "duration_s=3", "group.kind=phase", "trajectory.kind=circle",
+            f"log.path='{log}'")), robots)
+        kwargs["bench"] = open_bench(cfg, references(cfg), simulated_time=True)
+    schemas = session_schemas(robots)
     lines: list[str] = []
     got: dict[str, Any] = {}
     ready, done = threading.Event(), threading.Event()
@@ -74,23 +87,29 @@ def test_foxglove_streams_the_logs_channels(tmp_path: Path) -> None:
             ready.wait(10)
 
     result = run_viewed(cfg, None, False, stop=threading.Event(), say=lambda m: None,
-                        echo=echo, foxglove="127.0.0.1:0")
+                        echo=echo, foxglove="127.0.0.1:0", **kwargs)
     done.set()
     listener[0].join(timeout=10)
     assert result.reason.startswith("finished")
     advertised = {c["topic"]: c for c in got["advertised"]}
-    assert set(advertised) == set(SCHEMAS)
-    for topic, schema in SCHEMAS.items():
+    assert set(advertised) == set(schemas)
+    if robots == 1:
+        assert set(schemas) == set(SCHEMAS)
+    for topic, schema in schemas.items():
         c = advertised[topic]
         assert c["encoding"] == "json" and c["schemaEncoding"] == "jsonschema"
         assert c["schemaName"] == schema["title"] and json.loads(c["schema"]) == schema
     session = read_session(log)
-    logged = {(topic, json.dumps(m, separators=(",", ":"))) for topic in SCHEMAS
+    logged = {(topic, json.dumps(m, separators=(",", ":"))) for topic in schemas
               for m in session.topic(topic)}
     received = [(topic, json.dumps(json.loads(data), separators=(",", ":")))
                 for topic, data in got["messages"]]
     topics = {topic for topic, _ in received}
-    assert {"/command", "/measurement", "/estimate", "/reference"} <= topics
+    per_robot = [None] if robots == 1 else range(1, robots + 1)
+    assert {robot_topic(t, k) for t in ("/command", "/measurement", "/estimate", "/reference")
+            for k in per_robot} <= topics
+    if robots > 1:
+        assert GROUP_SAFETY in topics
     assert all(r in logged for r in received)
 
 
