@@ -11,9 +11,11 @@ has none.
 Untrusted input has bounds: a chunk may hold at most `MAX_CHUNK_BYTES` decompressed (and
 must decompress to the size it claims, read through a bounded stream, so a small
 "compression bomb" never expands in memory), a message at most `MAX_MESSAGE_BYTES`, the whole
-log at most `MAX_INFLATION` times the file's size decompressed and `MAX_MESSAGES` decoded
-messages. Every payload must fit its channel's JSON schema (`gpibot.log.schemas`). A breach
-of any of these, like a payload nested too deep to decode or memory running out, ends the
+log at most `MAX_INFLATION` times the file's size decompressed, and `MAX_MESSAGES` decoded
+messages per robot (a group's log: each robot's ``/robots/K/...`` topics, and the topics the
+robots share, each have their own `MAX_MESSAGES`; at most `MAX_LOG_MESSAGES` in all).
+Every payload must fit its channel's JSON schema (`gpibot.log.schemas`). A breach of any
+of these, like a payload nested too deep to decode or memory running out, ends the
 reading there, with the reason (topic, frame, byte) in `Session.problem`: what came before
 is kept, and the caller can tell the log was not read whole.
 
@@ -40,7 +42,7 @@ from mcap.opcode import Opcode
 from mcap.records import Attachment, Channel, Chunk, Header, Message, Metadata
 from mcap.stream_reader import get_chunk_data_stream
 
-from gpibot.log.schemas import schema_of
+from gpibot.log.schemas import robot_of, schema_of
 from gpibot.log.writer import CHANNEL_MAP, PROFILE, LogError
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -55,10 +57,15 @@ MAX_INFLATION = 100
 """The whole log decompresses to at most this many times its file size (plus one chunk);
 gpibot's logs decompress to 2 to 10 times."""
 MAX_MESSAGES = 350_000
-"""Most messages decoded from one log: about 20 minutes at 30 frames/s with every channel
-(the camera's aside, about 9.5 messages a frame); 600,000 took 610 MB and 13 CPU s to read
+"""Most messages decoded for one robot, and for the topics a group's robots share: about 20
+minutes at 30 frames/s with every channel (the camera's aside, about 9.5 messages a frame
+per robot), whatever the number of robots. 600,000 took 610 MB and 13 CPU s to read
 (tools/crafted_files_bench.py), this about 360 MB and 8 s, within replay's bounds of 500 MB
-and 10 s."""
+and 10 s: a crafted file cannot get more by piling messages on one topic. A group's log
+takes that per robot it holds, the price of replaying a long class session."""
+MAX_LOG_MESSAGES = 16 * MAX_MESSAGES
+"""Most messages decoded from one log, whatever robots it claims: 16 robots' worth (the
+largest group measured, docs/vision.md)."""
 
 _VALIDATORS: dict[str, Callable[[Any], Any]] = {}
 """Topic -> compiled schema, as topics are met (a group's log has N copies of each)."""
@@ -169,6 +176,8 @@ class _Reading:
     inflation_left: int  # bytes that chunks may still decompress to
     channels: dict[int, str] = field(default_factory=dict)
     messages: int = 0
+    per_robot: dict[int | None, int] = field(default_factory=lambda: defaultdict(int))
+    """Messages decoded per robot (None: the one robot's log, or a group's shared topics)."""
 
 
 def _read_mcap(path: Path) -> bytes:
@@ -274,9 +283,15 @@ def _take(reading: _Reading, record: Any, where: str) -> None:
             raise _StopReadingError(f"the message {where} on {topic} holds {len(record.data):,} "
                                f"bytes, more than the {MAX_MESSAGE_BYTES:,} of any gpibot "
                                "message")
-        if reading.messages >= MAX_MESSAGES:
-            raise _StopReadingError(f"the log holds more than {MAX_MESSAGES:,} messages, more "
-                               "than gpibot reads from one log")
+        robot = robot_of(topic)[0]
+        if reading.per_robot[robot] >= MAX_MESSAGES:
+            whose = "the log" if robot is None else f"robot {robot}'s topics"
+            raise _StopReadingError(f"{whose} hold{'s' if robot is None else ''} more than "
+                                    f"{MAX_MESSAGES:,} messages, more than gpibot reads for "
+                                    "one robot")
+        if reading.messages >= MAX_LOG_MESSAGES:
+            raise _StopReadingError(f"the log holds more than {MAX_LOG_MESSAGES:,} messages, "
+                                    "more than gpibot reads from one log")
         try:
             payload = json.loads(record.data)
         except (ValueError, UnicodeDecodeError):
@@ -293,6 +308,7 @@ def _take(reading: _Reading, record: Any, where: str) -> None:
             raise _StopReadingError(f"damaged: the message {where} on {topic}{which} does not fit "
                                f"its schema ({exc.message})") from None
         reading.messages += 1
+        reading.per_robot[robot] += 1
         session.messages[topic].append(payload)
         session.times_ns[topic].append(record.log_time)
 

@@ -198,3 +198,32 @@ def test_the_replay_view_plays_every_robot_with_its_interventions(group_log) -> 
         assert sum(p["intervened"] for p in mine) == steered[k]
     assert [r["interventions"] for r in view.summary()["robots"]] == [steered[k]
                                                                        for k in (1, 2, 3)]
+
+
+def test_a_long_group_log_replays_and_the_message_bound_is_per_robot(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Eight robots' log with more messages in all than one robot may have (the bound made
+    small here): each robot's count is what is bounded, so the group replays whole; a
+    robot over the bound, or a log over the bound for all, is one line naming it."""
+    from gpibot.log import reader
+
+    path = tmp_path / "eight.mcap"
+    write_log(path, 8)
+    counts = {k: sum(len(v) for t, v in read_session(path).messages.items()
+                     if topics.robot_of(t)[0] == k) for k in range(1, 9)}
+    monkeypatch.setattr(reader, "MAX_MESSAGES", max(counts.values()) + 1)
+    assert sum(counts.values()) > 4 * reader.MAX_MESSAGES
+    code, out, err = invoke(str(path), "--json")
+    assert code == 0, out + err
+    report = json.loads(out)
+    assert report["reproduces_log"] and [r["robot"] for r in report["robots"]] == list(
+        range(1, 9))
+    assert report["frames"] == 8 * FRAMES
+
+    monkeypatch.setattr(reader, "MAX_MESSAGES", min(counts.values()) - 1)
+    problem = read_session(path).problem or ""
+    assert re.search(rf"robot \d's topics hold more than {reader.MAX_MESSAGES:,} messages",
+                     problem), problem
+    monkeypatch.setattr(reader, "MAX_MESSAGES", max(counts.values()) + 1)
+    monkeypatch.setattr(reader, "MAX_LOG_MESSAGES", 3000)
+    assert "the log holds more than 3,000 messages" in (read_session(path).problem or "")
