@@ -5,7 +5,9 @@ bad inputs are one line naming the robot and the key."""
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -15,6 +17,8 @@ from gpibot.cli import cli
 from gpibot.commands.run import GROUP_CHOICES, ON_FAULT_CHOICES
 from gpibot.config import ConfigError
 from gpibot.control.group import GROUP_KINDS, ON_FAULT
+from gpibot.control.trajectory import TrajectoryError
+from gpibot.control.trajectory_config import CircleConfig
 from gpibot.errors import GpibotError
 from gpibot.log import read_session
 from gpibot.log import schemas as topics
@@ -186,3 +190,18 @@ def test_one_robot_writes_exactly_todays_topics(tmp_path: Path) -> None:
     session = read_session(log)
     assert set(session.messages) == set(topics.SCHEMAS) - {topics.IMAGE}
     assert not any("robot" in e["data"] for e in session.topic(topics.EVENT))
+
+
+def test_a_reference_too_fast_for_one_robots_gains_names_that_robot() -> None:
+    """Robot 2's own circle changes faster than its loop follows: the refusal before go is
+    one line that starts with robot 2's name (its marker and port)."""
+    # Poles a quarter of the paper's follow robot 1's circle (0.15 rad/s), not 0.4 rad/s.
+    cfg = _config(2, "controller.gains=fixed", "controller.compensator.wn1=0.72",
+                  "controller.compensator.wn2=0.76")
+    fast = replace(cfg.trajectory, kind="circle", centre_m=(0.4, 0.4),
+                   circle=CircleConfig(radius_m=0.2, omega_rad_s=0.4))
+    cfg = replace(cfg, robots=(cfg.robots[0], replace(cfg.robots[1], trajectory=fast)))
+    with pytest.raises(TrajectoryError) as err:
+        _run(cfg)
+    assert re.match(r"robot 2 \(marker 1, fakebot://\S+\): trajectory circle: changes at "
+                    r"0.4 rad/s, faster than the loop follows", str(err.value)), err.value
