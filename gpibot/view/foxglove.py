@@ -4,8 +4,9 @@ The Foxglove SDK (`foxglove-sdk`, the optional extra ``gpibot[foxglove]``) serve
 Foxglove WebSocket protocol; Foxglove's app connects to ``ws://HOST:PORT``. Every channel of
 the MCAP log (`gpibot.log.schemas.session_schemas`: a group's ``/robots/K/...`` topics and
 ``/group/safety`` with N robots, the one robot's topics otherwise) is advertised with the
-same topic, JSON schema and encoding, and gets every message the log writes, the same bytes, from the log's writer
-thread (`SessionWriter.tee`): what Foxglove shows live is what the log holds afterwards.
+same topic, JSON schema and encoding, and gets every message the log writes, the same
+bytes, from the log's writer thread (`SessionWriter.tee`): what Foxglove shows live is
+what the log holds afterwards.
 
 Guarded: the SDK (0.30) cannot inspect or refuse a WebSocket handshake, so it listens on a
 loopback port of its own and (HOST, PORT) is a `Gate` in front of it. The gate reads each
