@@ -25,6 +25,7 @@ message saying what the file is.
 
 from __future__ import annotations
 
+import functools
 import json
 import struct
 from collections import defaultdict
@@ -78,6 +79,13 @@ def _validator(topic: str) -> Callable[[Any], Any] | None:
             return None
         _VALIDATORS[topic] = fastjsonschema.compile(schema)
     return _VALIDATORS[topic]
+
+
+@functools.lru_cache(maxsize=4096)
+def _robot(topic: str) -> int | None:
+    """The robot whose budget a message on `topic` counts against (`robot_of`), once per
+    topic: it is asked for every message."""
+    return robot_of(topic)[0]
 
 
 class _StopReadingError(Exception):
@@ -283,7 +291,7 @@ def _take(reading: _Reading, record: Any, where: str) -> None:
             raise _StopReadingError(f"the message {where} on {topic} holds {len(record.data):,} "
                                f"bytes, more than the {MAX_MESSAGE_BYTES:,} of any gpibot "
                                "message")
-        robot = robot_of(topic)[0]
+        robot = _robot(topic)
         if reading.per_robot[robot] >= MAX_MESSAGES:
             whose = "the log" if robot is None else f"robot {robot}'s topics"
             raise _StopReadingError(f"{whose} hold{'s' if robot is None else ''} more than "
