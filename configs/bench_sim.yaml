@@ -81,6 +81,7 @@ camera:                                      # Where frames come from and how ol
   floor: ''                                  # floor calibration file (gpibot calibrate floor); empty only for sim://, which uses the synthetic camera's true calibration
   tracker: ''                                # tracker config file (configs/tracker_*.yaml); empty: the default ArUco marker, or for sim:// the marker the synthetic camera draws
   latency_s: auto                            # age a frame already has when the host receives it (exposure, transfer), added to each measurement's age (s); auto: measured by a short step of the robot in the start sequence
+  latency_source: config                     # how a number in latency_s was found, as the run reports it: config (typed in), screen flash (gpibot camera latency writes it), robot step (a run's measurement copied); with latency_s auto, config
   max_age_s: 0.25                            # a measurement older than this when the controller runs is not used (s)
   backend: auto                              # a live camera's OpenCV backend; auto: v4l2 on Linux, dshow on Windows (msmf can take tens of seconds to open), avfoundation on macOS
   fourcc: ''                                 # a live camera's pixel format, e.g. MJPG (many webcams give 30 fps at 1280x720 only in MJPG); empty: the driver's choice

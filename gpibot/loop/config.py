@@ -31,6 +31,8 @@ from gpibot.link.core import LinkConfig
 from gpibot.link.fakebot import Faults, Firmware
 from gpibot.plants.boebot import BoeBotParams
 from gpibot.vision.backends import BACKENDS, CameraOptions, check_fourcc
+from gpibot.vision.latency import CONFIGURED
+from gpibot.vision.latency import SOURCES as LATENCY_SOURCES
 from gpibot.vision.marker import aruco_dictionary
 from gpibot.vision.tracker import CORNER_REFINEMENTS
 
@@ -65,6 +67,11 @@ class CameraSettings:
         doc="age a frame already has when the host receives it (exposure, transfer), added "
             "to each measurement's age (s); auto: measured by a short step of the robot in "
             "the start sequence"))
+    latency_source: str = field(default=CONFIGURED, metadata=bounds(
+        choices=LATENCY_SOURCES,
+        doc="how a number in latency_s was found, as the run reports it: config (typed in), "
+            "screen flash (gpibot camera latency writes it), robot step (a run's measurement "
+            "copied); with latency_s auto, config"))
     max_age_s: float = field(default=0.25, metadata=bounds(
         gt=0, doc="a measurement older than this when the controller runs is not used (s)"))
     backend: str = field(default="auto", metadata=bounds(
@@ -261,6 +268,11 @@ def check(cfg: RunConfig, where: str) -> RunConfig:
     for key, path in (("camera.floor", cfg.camera.floor), ("camera.tracker", cfg.camera.tracker)):
         if path and not Path(path).is_file():
             raise ConfigError(f"{where}: {key}: no such file {path!r}")
+    if cfg.camera.latency_s == LATENCY_AUTO and cfg.camera.latency_source != CONFIGURED:
+        raise ConfigError(f"{where}: camera.latency_source: {cfg.camera.latency_source!r} says "
+                          f"how a number in camera.latency_s was found, but camera.latency_s "
+                          f"is auto (the run measures it); give the number too, or leave "
+                          f"camera.latency_source out")
     if (why := check_fourcc(cfg.camera.fourcc)) is not None:
         raise ConfigError(f"{where}: camera.fourcc: {why}")
     try:

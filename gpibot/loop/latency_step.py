@@ -31,6 +31,7 @@ from gpibot.link.check import one_way_latency_s
 from gpibot.link.core import Ack
 from gpibot.loop.safety import SafetyStopError
 from gpibot.vision.latency import (
+    CONFIGURED,
     MIN_FRAMES,
     LatencyEstimate,
     StepTrace,
@@ -70,15 +71,17 @@ class _Recorder:
 def camera_latency(latency_s: float | str, link: RobotLink, servo: ServoMapConfig,
                    next_measurement: Callable[[], Measurement | None], clock: Clock,
                    lost_tracking_s: float,
-                   listen: Callable[[Callable[[Ack], None] | None], None]) -> LatencyEstimate:
-    """The camera latency to use: `latency_s` if a number, else measured by the robot step.
+                   listen: Callable[[Callable[[Ack], None] | None], None],
+                   source: str = CONFIGURED) -> LatencyEstimate:
+    """The camera latency to use: `latency_s` if a number (found as `source` says,
+    camera.latency_source), else measured by the robot step.
 
     `next_measurement` tracks the next frame (None if none came; it also collects the
     link's acknowledgements), `listen(f)` has the loop hand each acknowledgement to `f`
     (None: stop). Raises `SafetyStopError` if the robot is lost for `lost_tracking_s`,
     `gpibot.vision.latency.LatencyError` if no step was seen."""
     if not isinstance(latency_s, str):
-        return configured(latency_s)
+        return configured(latency_s, source)
     recorder = _Recorder()
     listen(recorder)
     servo_map = ServoMap(servo)

@@ -529,7 +529,7 @@ class _Loop:
         self.latency = latency = camera_latency(
             self.cfg.camera.latency_s, self.robot.link, self.robot.settings.servo,
             robot_1, self.clock, self.cfg.safety.lost_tracking_s,
-            lambda f: setattr(self, "on_ack", f))
+            lambda f: setattr(self, "on_ack", f), self.cfg.camera.latency_source)
         processor.camera_latency_s = latency.latency_s
         assert self.source is not None
         self.event("camera latency", f"camera latency {latency.describe()}"

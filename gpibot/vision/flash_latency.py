@@ -32,10 +32,7 @@ import cv2
 import numpy as np
 import yaml
 
-from gpibot.vision.latency import LatencyError, LatencyEstimate
-
-SCREEN_FLASH = "screen flash"
-"""The `LatencyEstimate.source` of a latency measured here."""
+from gpibot.vision.latency import SCREEN_FLASH, LatencyError, LatencyEstimate
 
 SMALL_WIDTH_PX = 96
 """Frames are kept this wide (px) for finding the patch: it needs no detail."""
@@ -170,7 +167,8 @@ def _spread(x: np.ndarray) -> float:
 
 
 def fragment_text(result: FlashResult, source: str, use: str, stamps: str = "host") -> str:
-    """The config fragment setting `camera.latency_s` (YAML, with a header saying how it was
+    """The config fragment setting `camera.latency_s`, and `camera.latency_source` so that a
+    run says the value came from here (YAML, with a header saying how it was
     measured: `source` names the camera, `use` the file as `gpibot run --config` takes it,
     `stamps` what stamped the frames, ``driver`` or ``host``: the latency is the frames'
     age at those stamps)."""
@@ -183,5 +181,6 @@ def fragment_text(result: FlashResult, source: str, use: str, stamps: str = "hos
             f"# The frames' age at their {stamps} stamps, at this camera's mode and exposure: "
             "measure again if they change.\n"
             f"# Use: gpibot run --config {use}\n")
-    body = yaml.safe_dump({"camera": {"latency_s": round(e.latency_s, 4)}}, sort_keys=False)
+    body = yaml.safe_dump({"camera": {"latency_s": round(e.latency_s, 4),
+                                      "latency_source": e.source}}, sort_keys=False)
     return head + body

@@ -20,7 +20,8 @@ A pure function of what was recorded:
 
 The step gives a `LatencyEstimate`: the joint fit's L, and as its spread the standard
 deviation of the edges' own estimates (each edge's L fitted with the others held at the
-joint L), and how it was found (`config` or `robot step`).
+joint L), and how it was found (`SOURCES`: `config`, `robot step`, or `screen flash` for a
+number measured by `gpibot camera latency` and configured with that source).
 """
 
 from __future__ import annotations
@@ -41,6 +42,17 @@ MIN_FRAMES = 6
 """Frames needed after the first command (and 2 before it, at rest)."""
 
 
+CONFIGURED = "config"
+"""`LatencyEstimate.source`: a number typed into camera.latency_s."""
+ROBOT_STEP = "robot step"
+"""`LatencyEstimate.source`: measured by the start sequence's robot step."""
+SCREEN_FLASH = "screen flash"
+"""`LatencyEstimate.source`: measured by `gpibot camera latency` (a square flashing on a
+screen)."""
+SOURCES = (CONFIGURED, ROBOT_STEP, SCREEN_FLASH)
+"""Every way a latency is found: the values of camera.latency_source."""
+
+
 class LatencyError(GpibotError):
     """The latency could not be measured (the robot or the flips were not seen)."""
 
@@ -57,9 +69,10 @@ class LatencyEstimate:
     samples: tuple[float, ...] = ()
 
     def describe(self) -> str:
-        """One line for the user: ``118 ms (robot step, 3 edges, spread 3.1 ms)``."""
-        if self.source == "config":
-            return f"{1e3 * self.latency_s:.0f} ms (config)"
+        """One line for the user: ``118 ms (robot step, 3 edges, spread 3.1 ms)``, or for a
+        configured number ``56 ms (screen flash)``."""
+        if not self.samples:
+            return f"{1e3 * self.latency_s:.0f} ms ({self.source})"
         return (f"{1e3 * self.latency_s:.0f} ms ({self.source}, {len(self.samples)} edges, "
                 f"spread {1e3 * self.spread_s:.1f} ms)")
 
@@ -137,9 +150,10 @@ def robot_step_latency(trace: StepTrace, servo_lag_s: float) -> LatencyEstimate:
                            f"{1e3 * MIN_MOTION_M:.0f} mm)")
     joint, own = fit
     spread = float(np.std(own, ddof=1)) if len(own) > 1 else 0.0
-    return LatencyEstimate(max(joint, 0.0), spread, "robot step", own)
+    return LatencyEstimate(max(joint, 0.0), spread, ROBOT_STEP, own)
 
 
-def configured(latency_s: float) -> LatencyEstimate:
-    """A latency the configuration gives (s)."""
-    return LatencyEstimate(float(latency_s), 0.0, "config")
+def configured(latency_s: float, source: str = CONFIGURED) -> LatencyEstimate:
+    """A latency the configuration gives (s), found as `source` says
+    (camera.latency_source)."""
+    return LatencyEstimate(float(latency_s), 0.0, source)

@@ -7,7 +7,9 @@ from pathlib import Path
 
 import pytest
 import yaml
+from click.testing import CliRunner
 
+from gpibot.cli import cli
 from gpibot.config import ConfigError, build, load_yaml
 from gpibot.loop.config import RunConfig, apply_overrides, documented_yaml, load_run_config
 from gpibot.loop.session import log_path_for
@@ -66,3 +68,21 @@ def test_timestamped_log_names_never_overwrite(tmp_path: Path) -> None:
     explicit = tmp_path / "mine.mcap"
     explicit.write_bytes(b"")
     assert log_path_for(str(explicit), started) == explicit
+
+
+@pytest.mark.parametrize(("settings", "says"), [
+    (["camera.latency_s=0.05", "camera.latency_source=flash"],
+     "Error: --set: camera.latency_source: expected one of config, robot step, screen flash, "
+     "got 'flash'"),
+    (["camera.latency_source='screen flash'"],
+     "Error: command line: camera.latency_source: 'screen flash' says how a number in "
+     "camera.latency_s was found, but camera.latency_s is auto"),
+])
+def test_a_latency_source_is_one_of_the_runs_and_needs_a_number(settings: list[str],
+                                                                 says: str) -> None:
+    result = CliRunner().invoke(cli, ["run", "--duration", "1", "--log", "",
+                                      *(a for s in settings for a in ("--set", s))])
+    assert result.exit_code == 2
+    lines = result.output.strip().splitlines()
+    assert lines[-1].startswith(says), lines
+    assert "Traceback" not in result.output

@@ -142,7 +142,7 @@ def test_the_measurement_finds_the_delay_of_a_camera_watching_the_page(browser: 
     assert truth == pytest.approx(DELAY_S, abs=0.05)  # the camera kept near its pace
     assert result.patch_share == pytest.approx(24 * 24 / (64 * 48))
     assert yaml.safe_load(fragment) == {"camera": {"latency_s": round(
-        result.estimate.latency_s, 4)}}
+        result.estimate.latency_s, 4), "latency_source": "screen flash"}}
 
 
 def test_a_camera_that_does_not_see_the_screen_gets_one_line_and_no_fragment(

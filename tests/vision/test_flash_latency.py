@@ -134,6 +134,7 @@ def test_the_fragment_sets_camera_latency_and_says_it_is_an_upper_bound() -> Non
     t, level = stream(painted, white, 0.1, 1 / 30, 0.01, rng)
     got = flash_latency(painted, white, t, level)
     text = fragment_text(got, "0", "latency.yaml")
-    assert yaml.safe_load(text) == {"camera": {"latency_s": round(got.estimate.latency_s, 4)}}
+    assert yaml.safe_load(text) == {"camera": {"latency_s": round(got.estimate.latency_s, 4),
+                                               "latency_source": SCREEN_FLASH}}
     assert "upper bound" in text and "gpibot run --config latency.yaml" in text
     assert "upper bound" in got.describe()
