@@ -22,17 +22,20 @@ import time
 from pathlib import Path
 from typing import Any
 
+import click
 import numpy as np
 import pytest
 import yaml
 from click.testing import CliRunner
-from testkit import poll
+from testkit import SHORT_RUN, as_options, poll
 
 from gpibot.cli import cli
 from gpibot.clock import now
+from gpibot.view import flash as flash_page
 from gpibot.view.flash import FlashSession, Paints, serve
 from gpibot.view.hub import ViewHub
 from gpibot.view.server import ViewServer
+from gpibot.vision import camera as camera_module
 from gpibot.vision.camera import Frame, FrameSource
 from gpibot.vision.flash_latency import FlashResult, fragment_text
 
@@ -143,6 +146,68 @@ def test_the_measurement_finds_the_delay_of_a_camera_watching_the_page(browser: 
     assert result.patch_share == pytest.approx(24 * 24 / (64 * 48))
     assert yaml.safe_load(fragment) == {"camera": {"latency_s": round(
         result.estimate.latency_s, 4), "latency_source": "screen flash"}}
+
+
+def test_the_command_measures_a_camera_watching_the_page_and_the_run_takes_it(
+        browser: Any, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """`gpibot camera latency SOURCE --out F --json` through click, in this process, the
+    camera being `ScreenCamera` (what the command opens as SOURCE: no physical camera), and
+    then `gpibot run --config F`, which reports the flash as its latency's source."""
+    sessions: list[FlashSession] = []
+    cameras: list[ScreenCamera] = []
+    said: list[str] = []
+
+    class ClockedSession(FlashSession):
+        def __init__(self, flips: int, interval_s: float) -> None:
+            super().__init__(flips, interval_s, clock=host_clock, seed=3)
+            sessions.append(self)
+
+    def open_screen(url: str, **_: Any) -> ScreenCamera:
+        assert url == "screen://"
+        cameras.append(ScreenCamera(sessions[0], DELAY_S))
+        return cameras[0]
+
+    echo = click.echo
+
+    def heard(message: Any = None, *args: Any, **kwargs: Any) -> None:
+        said.append(str(message))
+        echo(message, *args, **kwargs)
+
+    monkeypatch.setattr(flash_page, "FlashSession", ClockedSession)
+    monkeypatch.setattr(camera_module, "open_source", open_screen)
+    monkeypatch.setattr(click, "echo", heard)
+    # The command takes the signals, which only the main thread may: the browser is driven
+    # from another.
+    page = threading.Thread(target=lambda: _start(browser, poll(
+        "the page's address", lambda: [m for m in said if m.startswith("flash: ")]
+    )[0].removeprefix("flash: ")))
+    page.start()
+    out = tmp_path / "latency.yaml"
+    try:
+        result = CliRunner().invoke(cli, ["camera", "latency", "screen://", "--flips", "20",
+                                          "--interval", "0.3", "--out", str(out), "--json"])
+    finally:
+        page.join(60)
+    assert result.exit_code == 0, result.output
+    report = json.loads(result.stdout)
+    truth = cameras[0].true_latency_s
+    assert truth is not None
+    assert report["seen"] == 20 and report["latency_source"] == "screen flash"
+    assert report["latency_s"] == pytest.approx(truth, abs=1 / FPS)  # as the test above
+    assert report["stamps"] == "host" and report["out"] == str(out)
+    fragment = yaml.safe_load(out.read_text())
+    assert fragment == {"camera": {"latency_s": round(report["latency_s"], 4),
+                                   "latency_source": "screen flash"}}
+
+    monkeypatch.undo()
+    run = CliRunner().invoke(cli, ["run", "--config", str(out), "--duration", "1", "--log", "",
+                                   "--json", "--quiet",
+                                   *as_options(o for o in SHORT_RUN
+                                               if not o.startswith("camera.latency_s"))])
+    assert run.exit_code == 0, run.output
+    camera = json.loads(run.stdout)["camera"]
+    assert camera["latency_source"] == "screen flash"
+    assert camera["latency_s"] == fragment["camera"]["latency_s"]
 
 
 def test_a_camera_that_does_not_see_the_screen_gets_one_line_and_no_fragment(
