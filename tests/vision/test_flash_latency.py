@@ -7,6 +7,8 @@ about T / (2 sqrt(N)): 0.07 T at N = 50. The tests allow T / 4, 3.5 of those.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import pytest
 import yaml
@@ -94,38 +96,45 @@ def test_shrink_keeps_a_small_grey_image() -> None:
     assert small[:, :47].max() == 0 and small[:, 49:].min() == 200
 
 
-def test_a_camera_not_pointed_at_the_screen_sees_no_flips() -> None:
-    rng = np.random.default_rng(9)
-    painted, white = flips(50, rng)
-    t, _ = stream(painted, white, 0.1, 1 / 30, 0.01, rng)
-    with pytest.raises(FlashError, match="no flips seen: .* point the camera at the flashing"):
-        flash_latency(painted, white, t, 120 + rng.normal(0, 1.0, t.size))
+def _away(t: np.ndarray, level: np.ndarray, painted: np.ndarray,
+          rng: np.random.Generator) -> np.ndarray:
+    """The camera not pointed at the screen: a still grey with noise."""
+    return 120 + rng.normal(0, 1.0, t.size)
 
 
-def test_a_faint_patch_is_too_small_a_change() -> None:
-    rng = np.random.default_rng(10)
-    painted, white = flips(50, rng)
-    t, level = stream(painted, white, 0.1, 1 / 30, 0.01, rng, noise=0.5)
-    faint = 100 + (level - LOW) * 6 / (HIGH - LOW)  # 6 grey levels between black and white
-    with pytest.raises(FlashError, match="changed by 6.0 grey levels against a noise"):
-        flash_latency(painted, white, t, faint)
+def _faint(t: np.ndarray, level: np.ndarray, painted: np.ndarray,
+           rng: np.random.Generator) -> np.ndarray:
+    """6 grey levels between black and white."""
+    return 100 + (level - LOW) * 6 / (HIGH - LOW)
 
 
-def test_flips_missed_while_the_patch_was_out_of_view_are_too_few() -> None:
-    rng = np.random.default_rng(11)
-    painted, white = flips(50, rng)
-    t, level = stream(painted, white, 0.1, 1 / 30, 0.01, rng)
-    level[t > painted[15]] = LOW  # the camera turned away after 15 flips
-    with pytest.raises(FlashError, match="only 16 of 50 flips were seen"):
-        flash_latency(painted, white, t, level)
+def _turned_away(t: np.ndarray, level: np.ndarray, painted: np.ndarray,
+                 rng: np.random.Generator) -> np.ndarray:
+    """The camera turned away after 15 flips."""
+    return np.where(t > painted[15], LOW, level)
 
 
-def test_too_few_flips_painted() -> None:
-    rng = np.random.default_rng(12)
-    painted, white = flips(4, rng)
-    t, level = stream(painted, white, 0.1, 1 / 30, 0.01, rng)
-    with pytest.raises(FlashError, match="only 4 flips were painted"):
-        flash_latency(painted, white, t, level)
+def _as_is(t: np.ndarray, level: np.ndarray, painted: np.ndarray,
+           rng: np.random.Generator) -> np.ndarray:
+    return level
+
+
+@pytest.mark.parametrize(("seed", "n", "noise", "spoil", "says"), [
+    (9, 50, 3.0, _away, "no flips seen: .* point the camera at the flashing"),
+    (10, 50, 0.5, _faint, "changed by 6.0 grey levels against a noise"),
+    (11, 50, 3.0, _turned_away, "only 16 of 50 flips were seen"),
+    (12, 4, 3.0, _as_is, "only 4 flips were painted"),
+])
+def test_what_cannot_give_a_latency_is_one_reason(
+        seed: int, n: int, noise: float, says: str,
+        spoil: Callable[[np.ndarray, np.ndarray, np.ndarray, np.random.Generator], np.ndarray]
+        ) -> None:
+    """A camera away from the screen, a faint patch, flips missed, too few flips."""
+    rng = np.random.default_rng(seed)
+    painted, white = flips(n, rng)
+    t, level = stream(painted, white, 0.1, 1 / 30, 0.01, rng, noise=noise)
+    with pytest.raises(FlashError, match=says):
+        flash_latency(painted, white, t, spoil(t, level, painted, rng))
 
 
 def test_the_fragment_sets_camera_latency_and_says_it_is_an_upper_bound() -> None:
