@@ -16,8 +16,9 @@ the load; with ``--time simulated`` the same session runs in simulated time
 The start sequence measures what it measures in real time: the round trip p50 and the
 Stamp's loop period, hence the command delay (`gpibot.link.check.command_delay_s`).
 ``--unpredicted`` also drives each (D, J) on the same seed without the command delay's
-prediction (``controller.predict_latency: false``) and prints its mean error beside. Prints
-one row per run; exits 1 if any fails.
+prediction (``controller.predict_latency: false``) and prints its mean error beside (or that
+the run refused the reference before go: with no prediction the latency the gains must
+allow can leave no gains that follow it). Prints one row per run; exits 1 if any fails.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from gpibot.control.trajectory import TrajectoryError
 from gpibot.loop.config import load_run_config
 from gpibot.loop.session import open_bench, run_session
 
@@ -81,7 +83,9 @@ def check_once(delay: float) -> dict[str, Any]:
 def _describe(row: dict[str, Any]) -> str:
     text = (f"D {row['delay_s']:5.3f} s  J {row['jitter_s']:5.3f} s  "
             f"{row['frames_per_s']:5.1f} frames/s  mean {row['mean_mm']:4.2f} mm  ")
-    if "unpredicted_mm" in row:
+    if "unpredicted_refused" in row:
+        text += "(unpredicted: refused before go, the reference too fast for its gains)  "
+    elif "unpredicted_mm" in row:
         text += f"(unpredicted {row['unpredicted_mm']:4.2f} mm)  "
     return (text + f"rtt p50 {row['rtt_p50_ms'] or 0:5.1f} ms  command delay "
             f"{row['command_delay_ms']:5.1f} ms  capture-to-ack p50 "
@@ -106,8 +110,11 @@ def main() -> None:
         for delay in args.delays:
             row = run_once(delay, jitter, args.duration, simulated)
             if args.unpredicted:
-                row["unpredicted_mm"] = run_once(delay, jitter, args.duration, simulated,
-                                                 predict=False)["mean_mm"]
+                try:
+                    row["unpredicted_mm"] = run_once(delay, jitter, args.duration, simulated,
+                                                     predict=False)["mean_mm"]
+                except TrajectoryError as exc:  # the gains that fit cannot follow the rose
+                    row["unpredicted_mm"], row["unpredicted_refused"] = None, str(exc)
             rows.append(row)
             if not args.json:
                 print(_describe(row), flush=True)
