@@ -98,6 +98,11 @@ class GroupConfig:
         choices=ON_FAULT,
         doc="hold: a robot that faults stops and the others keep clear of it; stop-all: "
             "every robot stops"))
+    roll_call: bool = field(default=True, metadata=bounds(
+        doc="before go, each port turns its robot a few degrees and back, and the camera "
+            "must see that robot's tag turn and no other: crossed cables or tags are found "
+            "before anything drives (docs/group.md); false: skip it (saves about 0.7 s a "
+            "robot)"))
 
     @property
     def clearance_m(self) -> float:

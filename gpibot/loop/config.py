@@ -176,6 +176,10 @@ class SimBenchConfig:
         choices=("default", "hard"),
         doc="the synthetic camera's conditions: hard is an ordinary indoor webcam (noise, "
             "blur, uneven and changing light, a full 1/30 s exposure; docs/vision.md)"))
+    port_drives: tuple[int, ...] = field(default=(), metadata=bounds(
+        doc="a group's crossed cables: port K (robots[K-1].port) drives the simulated robot "
+            "the K-th entry names (1..N; it wears that robot's tag), e.g. [3, 2, 1]; empty: "
+            "each port its own robot"))
     firmware: Firmware = field(default_factory=Firmware)
     faults: Faults = field(default_factory=Faults)
 
@@ -287,6 +291,12 @@ def check_robots(cfg: RunConfig, where: str) -> None:
                                   f"robots[{first[value]}].{key} (robots {first[value] + 1} "
                                   f"and {i + 1}); each robot needs its own")
             first[value] = i
+    drives = cfg.sim.port_drives
+    if drives and (sorted(drives) != list(range(1, len(drives) + 1))
+                   or (cfg.robots and len(drives) != len(cfg.robots))):
+        raise ConfigError(f"{where}: sim.port_drives: expected each robot's number 1.."
+                          f"{len(cfg.robots) or len(drives)} once, in the order of the ports "
+                          f"that drive them, got {list(drives)}")
     for i, robot in enumerate(cfg.robots):
         if cfg.simulated and robot.port != "fakebot://":
             raise ConfigError(f"{where}: robots[{i}].port: the sim:// camera films simulated "

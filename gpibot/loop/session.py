@@ -83,6 +83,7 @@ from gpibot.loop.group_step import GroupProcessor, GroupStep
 from gpibot.loop.latency_step import camera_latency
 from gpibot.loop.metrics import CameraFigures, GroupFigures, RunSummary, SessionMetrics
 from gpibot.loop.publish import LoopFrame, Publish, link_counters
+from gpibot.loop.roll_call import check_roll_call, roll_call
 from gpibot.loop.safety import SafetyStopError, SafetyWatch, check_sources
 from gpibot.loop.simulated_bench import SimBench, SimTimeBench
 from gpibot.loop.status import StatusLine
@@ -218,6 +219,9 @@ def open_bench(cfg: RunConfig, trajectory: Trajectory | Sequence[Trajectory], *,
     `trajectory`: the robot's reference, or each robot's (`references`), where the
     simulated robots are put down; `start`: where a single simulated robot is put down
     (m, m, rad; default the trajectory's start pose)."""
+    if cfg.simulated and len(cfg.sim.port_drives) not in (0, cfg.n_robots):
+        raise GpibotError(f"sim.port_drives: {list(cfg.sim.port_drives)} names "
+                          f"{len(cfg.sim.port_drives)} robots, the bench has {cfg.n_robots}")
     if simulated_time:
         if not cfg.simulated:
             raise GpibotError(f"camera.source {cfg.camera.source!r}: simulated time needs the "
@@ -350,6 +354,8 @@ class _Loop:
                 processor = self._processor(measurer)
                 first = self._detect(processor, frames)
                 still = self._clutch(processor, frames, first)
+                if self.group and self.cfg.group.roll_call:
+                    self._roll_call(processor, frames)
                 self._measure_latency(processor, frames)
                 for k, robot in enumerate(self.robots):
                     self._choose_gains(robot, processor, [m[k] for m in still])
@@ -513,6 +519,21 @@ class _Loop:
                              + (f", {missed[k]} frames unreadable)" if missed[k] else ")"),
                              moved_m=moved[k], missed=missed[k])
         return still
+
+    def _roll_call(self, processor: FrameProcessor | GroupProcessor, frames: Frames) -> None:
+        """Each port turns its robot a few degrees and back, the others held still: port K
+        must turn robot K's tag and no other (`gpibot.loop.roll_call`); else one line per
+        fault, before anything drives."""
+        assert self.bench is not None
+        t0 = self.clock()
+        moves = roll_call([r.link for r in self.robots if r.link is not None],
+                          [r.settings.servo for r in self.robots],
+                          lambda: self._pre_go_frame(processor, frames), self.clock,
+                          self.cfg.safety.lost_tracking_s)
+        check_roll_call(moves, [r.marker_id or 0 for r in self.robots], self.bench.urls)
+        took = self.clock() - t0
+        self.event("roll call", f"roll call: each port turned its own robot's tag, and no "
+                   f"other ({took:.1f} s)", duration_s=took)
 
     def _measure_latency(self, processor: FrameProcessor | GroupProcessor,
                          frames: Frames) -> None:

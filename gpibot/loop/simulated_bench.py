@@ -139,6 +139,8 @@ class SimBench:
         self.robots = [SimRobot(cfg, pose, cfg.sim.seed + k, clock, self.t0)
                        for k, pose in enumerate(starts)]
         self.marker_ids = tuple(r.marker_id for r in cfg.robots)
+        self.wiring = tuple(k - 1 for k in cfg.sim.port_drives) or tuple(range(len(starts)))
+        """The robot (0-based) each port drives (`sim.port_drives`: crossed cables)."""
         self.hidden: set[int] = set()
         """Robots (0-based) whose tag is covered: the tracker cannot find them."""
         # The webcam's faults first, so that the camera.source's own keys override them.
@@ -165,8 +167,8 @@ class SimBench:
 
     @property
     def urls(self) -> tuple[str, ...]:
-        """Every robot's port, robot 1 first."""
-        return tuple(r.url for r in self.robots)
+        """Every robot's port, robot 1 first (each its own fake robot's, unless crossed)."""
+        return tuple(self.robots[k].url for k in self.wiring)
 
     def now(self) -> float:
         """The bench's clock (s): the session clock it was made with."""
@@ -278,7 +280,7 @@ class SimTimeBench(SimBench):
     def open_link(self, robot: int = 0) -> SimLink:
         """A `SimLink` to robot `robot`'s (0-based) fake robot from now on, moving in step
         with the other robots' links (after a closed one: connect again)."""
-        bot = self.robots[robot].bot
+        bot = self.robots[self.wiring[robot]].bot
         link = SharedTimeLink(bot, self._cfg.link, start=self.now(), peers=self.links)
         self.links[:] = [peer for peer in self.links if peer.bot is not bot] + [link]
         return link
