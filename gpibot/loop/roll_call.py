@@ -46,8 +46,10 @@ TURNED_RAD = math.radians(4.0)
 """A tag whose heading changed by more than this (rad) was moved by the port ..."""
 MOVED_M = 0.01
 """... or whose position changed by more than this (m)."""
-BACK_RAD = math.radians(3.0)
-"""The port's tag must end within this of its heading before the turn (rad) ..."""
+BACK_FRACTION = 0.5
+"""The port's tag must end within this fraction of its largest turn of its heading before
+the turn: each turn's length at the wheels is the Stamp's to round, to a loop (~25 ms), so
+a robot ends a few degrees off; one that did not turn back ends about a whole turn off ..."""
 BACK_M = 0.01
 """... and this of its position (m)."""
 STILL_RAD = math.radians(0.5)
@@ -175,7 +177,8 @@ def _moved(port: int, start: list[Measurement], seen: list[list[Measurement]]) -
         assert end.xy_m is not None
         moved.append(k)
         turned.append(turn)
-        returned.append(_heading_change(m0.theta_rad, end.theta_rad) <= BACK_RAD
+        back = _heading_change(m0.theta_rad, end.theta_rad)
+        returned.append(back <= BACK_FRACTION * max(turn, TURNED_RAD)
                         and math.dist(m0.xy_m, end.xy_m) <= BACK_M)
     return PortMove(port, tuple(moved), tuple(returned), tuple(turned))
 
