@@ -19,9 +19,10 @@ the camera steps and the watchdog use the bench `gpibot calibrate servos` uses.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from contextlib import ExitStack
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -44,8 +45,13 @@ from gpibot.link.link import Link
 from gpibot.link.sim import SimLink
 from gpibot.link.transport import PortHeldError, open_port
 from gpibot.link.versions import check_constants, describe_constants
-from gpibot.loop.config import RunConfig
+from gpibot.loop.bench import Bench
+from gpibot.loop.config import RunConfig, load_run_config, robot_controller
+from gpibot.loop.roll_call import roll_call, verdicts
+from gpibot.loop.safety import SafetyStopError
+from gpibot.loop.session import open_bench, references, robot_names
 from gpibot.vision.calibration import load_floor
+from gpibot.vision.group import GroupMeasurer
 from gpibot.vision.pipeline import Measurement
 
 SILENT_LOOP_S = 0.027
@@ -57,6 +63,8 @@ WATCH_S = 1.5  # seconds the camera watches after that
 STILL_M = 0.003  # a robot that moves less than this from a frame on has stopped there (m)
 # The window around the expected stop (s): the servos' lag and a frame period come on top.
 WATCHDOG_EARLY_S, WATCHDOG_LATE_S = 0.03, 0.15
+RESETS_FIX = ("check the batteries: weak ones brown the Stamp out when the servos start "
+              "(Robotics with the Boe-Bot); fresh cells, or a separate supply for the servos")
 FIRST_SESSION = "docs/run.md, 'A robot: the first session'"
 SHARED_PINS = ("the Boe-Bot book's circuits share the eb500's pins: remove whiskers on P5 "
                "and P7 and test LEDs on P1")
@@ -72,10 +80,22 @@ class Step:
     detail: str
     fix: str = ""
     extra: dict[str, Any] = field(default_factory=dict)
+    robot: int | None = None
+    """In a group's checklist: the robot (1..N) the step is about, None for the group's."""
+    who: str = ""
+    """... and as messages name it: ``robot 2 (marker 1, /dev/ttyUSB1)``."""
+    group: bool = False
+    """A step of a group's checklist: its JSON has a `robot` field."""
+
+    @property
+    def label(self) -> str:
+        """The step as the checklist prints it: its name, after the robot's in a group."""
+        return f"{self.who}: {self.name}" if self.who else self.name
 
     def as_dict(self) -> dict[str, Any]:
+        robot = {"robot": self.robot} if self.group else {}
         return {"name": self.name, "ok": self.ok, "detail": self.detail, "fix": self.fix,
-                **self.extra}
+                **robot, **self.extra}
 
 
 def _not_run(name: str, why: str) -> Step:
@@ -209,6 +229,38 @@ def receive_step(link: RobotLink, frames: int) -> Step:
                 "it)", extra=extra)
 
 
+def link_steps(port: Step, open_link: Callable[[], RobotLink], config: LinkConfig,
+               frames: int, say: Callable[[str], None]) -> tuple[list[Step], RobotLink | None]:
+    """The `port` step, then the status pin, the firmware and the receive test on the link
+    `open_link()` opens (each not run after the step it needs failed), and that link, still
+    open, for the caller to close (None if it did not open)."""
+    steps, link = [port], None
+    if port.ok:
+        say("the link ...")
+        try:
+            link = open_link()
+        except GpibotError as exc:
+            steps[0] = Step("port", False, str(exc), "check the port name")
+        else:
+            try:
+                pin, firmware, version = greet_steps(link, config)
+                steps += [pin, firmware]
+                if version is not None:
+                    say(f"{frames} frames back to back ...")
+                    steps.append(receive_step(link, frames))
+            except BaseException:
+                link.close()
+                raise
+    names = [s.name for s in steps]
+    answered = any(s.name == "firmware" and s.ok is False for s in steps)
+    for name in ("status_pin", "firmware", "receive"):
+        if name not in names:
+            steps.append(_not_run(name, "the port failed" if name == "status_pin" else
+                                  "the firmware step failed" if answered else
+                                  "the robot did not answer"))
+    return steps, link
+
+
 # ---- the bench: the watchdog and the camera ------------------------------------------------
 
 def watchdog_expected_s() -> float:
@@ -286,23 +338,29 @@ def watchdog_step(track: list[Measurement], silent_at: float, latency_s: float =
                 f"(expected ~{expected:.2f} s)", extra=extra)
 
 
-def camera_step(cfg: RunConfig, track: list[Measurement], size: tuple[int, int]) -> Step:
-    """The camera at the configured mode (size) and rate, and the marker seen."""
+def camera_step(cfg: RunConfig, tracks: Mapping[str, list[Measurement]],
+                size: tuple[int, int]) -> Step:
+    """The camera at the configured mode (size) and rate, and every marker seen: `tracks`
+    holds each marker's measurements, one per frame, by how the verdict names it
+    (``marker``; a group's ``marker 1 (robot 2)``)."""
     cam = cfg.camera
     problems = []
     if cam.width and cam.height and size != (cam.width, cam.height):
         problems.append(f"frames are {size[0]}x{size[1]}, configured {cam.width}x{cam.height}")
+    track = next(iter(tracks.values()))
     if len(track) >= 2:
         fps = (len(track) - 1) / max(track[-1].t - track[0].t, 1e-9)
         if fps < 0.8 * cam.fps:
             problems.append(f"{fps:.1f} frames/s, configured {cam.fps:g}")
     else:
         fps = 0.0
-    found = sum(m.found for m in track)
-    if found < 0.8 * max(len(track), 1):
-        problems.append(f"the marker was found in {found} of {len(track)} frames")
-    detail = (f"{size[0]}x{size[1]} at {fps:.1f} frames/s; marker found in {found} of "
-              f"{len(track)} frames")
+    seen = []
+    for name, marker in tracks.items():
+        found = sum(m.found for m in marker)
+        if found < 0.8 * max(len(marker), 1):
+            problems.append(f"the {name} was found in {found} of {len(marker)} frames")
+        seen.append(f"{name} found in {found} of {len(marker)} frames")
+    detail = f"{size[0]}x{size[1]} at {fps:.1f} frames/s; {', '.join(seen)}"
     if problems:
         return Step("camera", False, f"{'; '.join(problems)} ({detail})",
                     "check camera.width, camera.height and camera.fps against what the camera "
@@ -355,34 +413,16 @@ def run_doctor(cfg: RunConfig, *, frames: int = 300, servos: tuple[tuple[int, ..
     """Every step of the checklist on the bench of `cfg` (module docstring). `servos`: the
     servo calibration to check, (its link.trims, where they came from); None: the
     config's own `link.trims` (the simulated bench needs none)."""
-    steps: list[Step] = []
+    if cfg.n_robots > 1:
+        return run_group_doctor(cfg, frames=frames, say=say)
     say("the port ...")
-    steps.append(Step("port", True, "simulated bench: the fake robot, in process")
-                 if cfg.simulated else port_step(cfg.link.url, cfg.link.baud))
+    port = (Step("port", True, "simulated bench: the fake robot, in process")
+            if cfg.simulated else port_step(cfg.link.url, cfg.link.baud))
+    steps, link = link_steps(port, lambda: _link(cfg), cfg.link, frames, say)
     resets = 0
-    if steps[0].ok:
-        say("the link ...")
-        try:
-            link = _link(cfg)
-        except GpibotError as exc:
-            steps[0] = Step("port", False, str(exc), "check the port name")
-        else:
-            try:
-                pin, firmware, version = greet_steps(link, cfg.link)
-                steps += [pin, firmware]
-                if version is not None:
-                    say(f"{frames} frames back to back ...")
-                    steps.append(receive_step(link, frames))
-                resets += link.stats.robot_resets
-            finally:
-                link.close()
-    names = [s.name for s in steps]
-    answered = any(s.name == "firmware" and s.ok is False for s in steps)
-    for name in ("status_pin", "firmware", "receive"):
-        if name not in names:
-            steps.append(_not_run(name, "the port failed" if name == "status_pin" else
-                                  "the firmware step failed" if answered else
-                                  "the robot did not answer"))
+    if link is not None:
+        resets += link.stats.robot_resets
+        link.close()
     linked = any(s.name == "firmware" and s.ok for s in steps)
     bench_steps: list[Step] = []
     held: tuple[int, int] | None = None
@@ -402,7 +442,7 @@ def run_doctor(cfg: RunConfig, *, frames: int = 300, servos: tuple[tuple[int, ..
                 latency = one_way_latency_s(stats.rtt_ms()["p50"], link.loop_period_s)
                 bench_steps.append(watchdog_step(track, silent_at, latency or 0.0))
                 size = bench.source.size
-                bench_steps.append(camera_step(cfg, track, size))
+                bench_steps.append(camera_step(cfg, {"marker": track}, size))
                 held = bench.trims
         except GpibotError as exc:
             bench_steps = [_not_run("watchdog", f"the bench did not open: {exc}"),
@@ -416,9 +456,7 @@ def run_doctor(cfg: RunConfig, *, frames: int = 300, servos: tuple[tuple[int, ..
     steps.append(bench_steps[0])
     steps.append(Step("resets", True, "no reset during the test") if resets == 0 else
                  Step("resets", False, f"the robot reset {resets} time(s) during the test",
-                      "check the batteries: weak ones brown the Stamp out when the servos "
-                      "start (Robotics with the Boe-Bot); fresh cells, or a separate supply "
-                      "for the servos"))
+                      RESETS_FIX))
     steps.append(bench_steps[1])
     if cfg.simulated:
         steps.append(Step("floor", True, "simulated bench: the synthetic camera's calibration "
@@ -435,3 +473,149 @@ def run_doctor(cfg: RunConfig, *, frames: int = 300, servos: tuple[tuple[int, ..
     else:
         steps.append(servos_step(stated, held, source))
     return steps
+
+
+# ---- a group: every robot's steps, the camera and the roll call --------------------------
+
+CAMERA_WATCH_S = 1.0
+"""How long a group's camera step watches the tags (s)."""
+
+
+def run_group_doctor(cfg: RunConfig, *, frames: int = 300,
+                     say: Callable[[str], None] = lambda _: None,
+                     bench: Bench | None = None) -> list[Step]:
+    """The checklist of a group (`robots:`): for each robot its port, status pin, firmware
+    and receive test, each step naming the robot; then with every robot's link up, the
+    camera (every tag seen), the floor calibration, and the roll call (which port moves
+    which tag: `gpibot.loop.roll_call`, as the session's start sequence); then each robot's
+    resets and servo calibration (its `robots[i].servo` fragment's trims, else `link.trims`).
+    The watchdog step is the single robot's (`gpibot doctor --port PORT` robot by robot).
+
+    `bench`: the group's bench (default: the one `cfg` describes; the simulated robots are
+    put down on their group references, on phase curves for `group.kind: none`, and nothing
+    drives them but the roll call); it is closed here."""
+    if bench is None:
+        placed = cfg if cfg.group.kind != "none" or not cfg.simulated else replace(
+            cfg, group=replace(cfg.group, kind="phase"))
+        bench = open_bench(placed, references(placed), simulated_time=cfg.simulated)
+    names = robot_names(cfg, bench.urls)
+    per_robot: list[list[Step]] = []
+    links: list[RobotLink | None] = []
+    held: list[tuple[int, int] | None] = []
+    with ExitStack() as stack:
+        stack.callback(bench.close)
+        for k, url in enumerate(bench.urls):
+            say(f"{names[k]}: the port ...")
+            port = (Step("port", True, "simulated bench: its fake robot, in process")
+                    if cfg.simulated else port_step(url, cfg.link.baud))
+            steps, link = link_steps(port, partial(bench.open_link, k),
+                                     replace(cfg.link, url=url), frames, say)
+            if link is not None:
+                stack.callback(link.close)
+            version = next((s.extra.get("version") for s in steps
+                            if s.name == "firmware" and s.ok), None)
+            links.append(link if version is not None else None)
+            held.append(link.store_trims(None, None).trims
+                        if link is not None and version is not None
+                        and version >= p.TRIMS_SINCE else None)
+            per_robot.append(steps)
+        shared = _group_bench_steps(cfg, bench, links, names, stack, say)
+        resets = [0 if link is None else link.stats.robot_resets for link in links]
+    steps = [_of(s, k, names[k]) for k, mine in enumerate(per_robot) for s in mine] + shared
+    for k in range(len(cfg.robots)):
+        steps.append(_of(Step("resets", True, "no reset during the test") if resets[k] == 0
+                         else Step("resets", False, f"the robot reset {resets[k]} time(s) "
+                                   "during the test", RESETS_FIX), k, names[k]))
+        steps.append(_of(_robot_servos_step(cfg, k, links[k] is not None, held[k]),
+                         k, names[k]))
+    return steps
+
+
+def _of(step: Step, k: int, who: str) -> Step:
+    """`step` as robot `k`'s (0-based) in a group's checklist."""
+    return replace(step, robot=k + 1, who=who, group=True)
+
+
+def _group_bench_steps(cfg: RunConfig, bench: Bench, links: list[RobotLink | None],
+                       names: list[str], stack: ExitStack,
+                       say: Callable[[str], None]) -> list[Step]:
+    """The group's camera, floor and roll-call steps (not run unless every link is up)."""
+    def group(*steps: Step) -> list[Step]:
+        return [replace(s, group=True) for s in steps]
+
+    down = [names[k] for k, link in enumerate(links) if link is None]
+    if down:
+        why = f"{', '.join(down)}: the link failed"
+        return group(_not_run("camera", why), _not_run("floor", why),
+                     _not_run("roll_call", why))
+    up = [link for link in links if link is not None]
+    say("the camera: every tag ...")
+    try:
+        camera = bench.camera(say)
+        stack.callback(camera.source.close)
+        measurer = GroupMeasurer(camera.floor, camera.tracker,
+                                 [r.marker_id for r in cfg.robots])
+        delivered = bench.frames(camera)
+        stack.callback(delivered.stop)
+    except GpibotError as exc:
+        return group(Step("camera", False, str(exc), "check camera.source and that the "
+                          "camera is free"), _not_run("floor", "the camera did not open"),
+                     _not_run("roll_call", "the camera did not open"))
+
+    def next_frame() -> list[Measurement] | None:
+        d = delivered.take(FRAME_WAIT_S)
+        for link in up:
+            link.acks()
+        return None if d is None else measurer.measure_all(d.frame, [None] * len(up))
+
+    seen: list[list[Measurement]] = []
+    until = bench.now() + CAMERA_WATCH_S
+    while bench.now() < until and not delivered.closed:
+        ms = next_frame()
+        if ms is not None:
+            seen.append(ms)
+    tracks = {f"marker {r.marker_id} (robot {k + 1})": [ms[k] for ms in seen]
+              for k, r in enumerate(cfg.robots)}
+    size = camera.source.size
+    steps = [camera_step(cfg, tracks, size)]
+    steps.append(Step("floor", True, "simulated bench: the synthetic camera's calibration "
+                      f"(sim.calibration = {cfg.sim.calibration})") if cfg.simulated else
+                 floor_step(cfg.camera.floor, size))
+    if not steps[0].ok:
+        return group(*steps, _not_run("roll_call", "not every tag is seen"))
+    say("the roll call: each port turns its robot ...")
+    t0 = bench.now()
+    try:
+        moves = roll_call(up, [robot_controller(cfg, k).servo for k in range(len(up))],
+                          next_frame, bench.now, cfg.safety.lost_tracking_s)
+    except SafetyStopError as exc:
+        return group(*steps, Step("roll_call", False, str(exc), "keep every tag in view"))
+    lines = verdicts(moves, [r.marker_id for r in cfg.robots], bench.urls)
+    if lines:
+        steps.append(Step("roll_call", False, "; ".join(lines), "correct the config's "
+                          "robots[].port or marker_id as each verdict says (or the cables and "
+                          "tags), then run the doctor again"))
+    else:
+        steps.append(Step("roll_call", True, "each port turned its own robot's tag, and no "
+                          f"other ({bench.now() - t0:.1f} s)"))
+    return group(*steps)
+
+
+def _robot_servos_step(cfg: RunConfig, k: int, linked: bool,
+                       held: tuple[int, int] | None) -> Step:
+    """Robot `k`'s (0-based) servo calibration: its `robots[k].servo` fragment's trims
+    (else the config's `link.trims`) against those it holds."""
+    path = cfg.robots[k].servo
+    if path:
+        try:
+            stated, source = load_run_config(path).link.trims, path
+        except GpibotError as exc:
+            return Step("servos", False, str(exc), "calibrate again: gpibot calibrate servos "
+                        f"--out {path} (docs/calibration.md)")
+    else:
+        stated, source = cfg.link.trims, "the config"
+    if cfg.simulated and not stated:
+        return Step("servos", True, "simulated bench: no servo calibration needed")
+    if not linked:
+        return _not_run("servos", "the link failed")
+    return servos_step(stated, held, source)

@@ -9,7 +9,7 @@ import click
 
 from gpibot.config import overrides_from
 from gpibot.jsonout import dumps
-from gpibot.loop.config import load_run_config
+from gpibot.loop.config import check, load_run_config, with_robots
 
 
 @click.command("doctor")
@@ -21,6 +21,10 @@ from gpibot.loop.config import load_run_config
 @click.option("--port", metavar="URL", help="Robot port (link.url), as for gpibot run.")
 @click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE",
               help="Override any config value, e.g. --set sim.faults.corrupt=0.01.")
+@click.option("--robots", type=click.IntRange(1, 16), metavar="N",
+              help="A group of N robots on the simulated bench (a config's robots: list "
+                   "says how many on a real one): each robot's steps, every tag, and the "
+                   "roll call (which port moves which tag).")
 @click.option("--servos", "servos_path", type=click.Path(dir_okay=False, path_type=Path),
               help="The servo calibration to check (what gpibot calibrate servos --out "
                    "wrote); default: the configuration's link.trims.")
@@ -29,8 +33,8 @@ from gpibot.loop.config import load_run_config
 @click.option("--json", "as_json", is_flag=True,
               help='Print {"ok": ..., "steps": [{"name", "ok", "detail", "fix"}, ...]}.')
 def doctor_command(config_path: tuple[Path, ...], camera: str | None, port: str | None,
-                   overrides: tuple[str, ...], servos_path: Path | None, frames: int,
-                   as_json: bool) -> None:
+                   overrides: tuple[str, ...], robots: int | None, servos_path: Path | None,
+                   frames: int, as_json: bool) -> None:
     """Walk the first session's checklist: port, eb500 status pin, firmware, a receive test,
     the watchdog seen by the camera, resets, camera, floor and servo calibrations.
 
@@ -40,6 +44,8 @@ def doctor_command(config_path: tuple[Path, ...], camera: str | None, port: str 
 
     given = overrides_from({"camera.source": camera, "link.url": port})
     cfg = load_run_config(config_path or None, given + overrides)
+    if robots is not None:
+        cfg = check(with_robots(cfg, robots), "--robots")
     servos: tuple[tuple[int, ...], str] | None = None
     if servos_path is not None:
         servos = ((), str(servos_path))
@@ -51,11 +57,12 @@ def doctor_command(config_path: tuple[Path, ...], camera: str | None, port: str 
     if as_json:
         click.echo(dumps({"ok": ok, "steps": [s.as_dict() for s in steps]}))
     else:
+        width = max(11, *(len(s.label) for s in steps))
         for s in steps:
             mark = {True: "ok  ", False: "FAIL", None: "--  "}[s.ok]
-            click.echo(f"{mark} {s.name:<11} {s.detail}")
+            click.echo(f"{mark} {s.label:<{width}} {s.detail}")
             if s.ok is False and s.fix:
-                click.echo(f"     {'':<11} fix: {s.fix}")
+                click.echo(f"     {'':<{width}} fix: {s.fix}")
         click.echo("all steps passed" if ok else "some steps failed")
     if not ok:
         sys.exit(1)
