@@ -7,15 +7,26 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
 from testkit import openpty
 
-from gpibot.bringup.doctor import Step, floor_step, port_step, run_doctor, servos_step
+from gpibot.bringup.doctor import (
+    Step,
+    floor_step,
+    port_step,
+    run_doctor,
+    run_group_doctor,
+    servos_step,
+)
 from gpibot.cli import cli
-from gpibot.loop.config import load_run_config
+from gpibot.link.fakebot import FakeBot, Faults
+from gpibot.loop.config import load_run_config, with_robots
+from gpibot.loop.session import open_bench, references
+from gpibot.loop.simulated_bench import SimTimeBench
 from gpibot.vision.calibration import FloorCalibration, save_floor
 from gpibot.vision.render import RenderConfig, SyntheticCamera
 
@@ -147,3 +158,46 @@ def test_a_step_as_json() -> None:
     assert step.as_dict() == {"name": "watchdog", "ok": True, "detail": "fine", "fix": "",
                               "stop_after_s": 0.3}
     assert dataclasses.replace(step, ok=None).as_dict()["ok"] is None
+
+
+GROUP = ("sim.calibration=exact", "group.kind=phase")
+
+
+def test_a_group_on_the_simulated_bench_passes_each_step_named_with_its_robot() -> None:
+    run = CliRunner().invoke(cli, ["doctor", "--json", "--frames", "50", "--robots", "3",
+                                   *(a for s in GROUP for a in ("--set", s))])
+    assert run.exit_code == 0, run.output
+    out = json.loads(run.output)
+    assert out["ok"] is True and all(s["ok"] is True for s in out["steps"])
+    link_steps = ["port", "status_pin", "firmware", "receive"]
+    assert [(s["robot"], s["name"]) for s in out["steps"]] == [
+        *((k, name) for k in (1, 2, 3) for name in link_steps),
+        (None, "camera"), (None, "floor"), (None, "roll_call"),
+        *((k, name) for k in (1, 2, 3) for name in ("resets", "servos"))]
+    camera = next(s for s in out["steps"] if s["name"] == "camera")
+    assert "marker 2 (robot 3) found in" in camera["detail"]
+
+
+def _group_doctor(prepare: Callable[[SimTimeBench], None], *settings: str
+                  ) -> list[Step]:
+    cfg = with_robots(load_run_config(None, GROUP + settings), 3)
+    bench = open_bench(cfg, references(cfg), simulated_time=True)
+    assert isinstance(bench, SimTimeBench)
+    prepare(bench)
+    return run_group_doctor(cfg, frames=50, bench=bench)
+
+
+def test_a_group_fails_the_step_of_the_robot_at_fault() -> None:
+    def noisy_robot_2(bench: SimTimeBench) -> None:
+        robot = bench.robots[1]
+        robot.bot = FakeBot(firmware=robot.bot.firmware, faults=Faults(corrupt=0.02),
+                            plant=robot, start=robot.t0)
+
+    steps = _group_doctor(noisy_robot_2)
+    assert [(s.robot, s.name) for s in steps if s.ok is False] == [(2, "receive")]
+    (bad,) = [s for s in steps if s.ok is False]
+    assert bad.label.startswith("robot 2 (marker 1, fakebot://") and bad.fix
+    crossed = _group_doctor(lambda bench: None, "sim.port_drives=[1, 3, 2]")
+    assert [(s.robot, s.name) for s in crossed if s.ok is False] == [(None, "roll_call")]
+    (roll,) = [s for s in crossed if s.name == "roll_call"]
+    assert "robots[1].port and robots[2].port are crossed" in roll.detail
