@@ -14,6 +14,10 @@ A step that cannot run because one before it failed is reported as not run (``ok
 so that each fault fails its own step only. The link steps use their own link first (on
 the simulated bench: a fake robot with the bench's firmware and faults, in simulated time);
 the camera steps and the watchdog use the bench `gpibot calibrate servos` uses.
+
+A group (`robots:`) has its own checklist (`run_group_doctor`): each robot's link steps,
+resets and servos, named with the robot; the camera seeing every tag, the floor, and the
+roll call of the session's start sequence (`gpibot.loop.roll_call`).
 """
 
 from __future__ import annotations

@@ -36,7 +36,9 @@ def doctor_command(config_path: tuple[Path, ...], camera: str | None, port: str 
                    overrides: tuple[str, ...], robots: int | None, servos_path: Path | None,
                    frames: int, as_json: bool) -> None:
     """Walk the first session's checklist: port, eb500 status pin, firmware, a receive test,
-    the watchdog seen by the camera, resets, camera, floor and servo calibrations.
+    the watchdog seen by the camera, resets, camera, floor and servo calibrations. A group
+    (a robots: list, or --robots N): each robot's steps, every tag seen, and a roll call
+    (each port turns its robot: which port moves which tag).
 
     Prints a verdict per step and the fix for each failure; exits 1 if a step fails. With
     no hardware options: the simulated bench, in simulated time."""

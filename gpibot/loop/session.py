@@ -32,8 +32,10 @@ A group (`robots:`, docs/group.md) is the same session over a list of robots: on
 and one tracker pass per frame (`gpibot.loop.group_step.GroupProcessor`), a controller and
 a link (each on its own thread) per robot, and the safety layer between the controllers and
 the links. The start sequence finds every robot, checks every link and holds every robot
-still; robot 1's latency step measures the camera's latency for all (it is the camera's);
-each robot's gains are chosen from its own clutch and link; then all go together. Lost
+still; the roll call (`gpibot.loop.roll_call`, `group.roll_call`) has each port turn its
+robot and back, and refuses a port that turned any tag but its robot's; robot 1's
+latency step measures the camera's latency for all (it is the camera's); each robot's gains
+are chosen from its own clutch and link; then all go together. Lost
 tracking or a lost link stops that robot only (`group.on_fault: hold`: the others keep clear
 of where it stopped) or every robot (`stop-all`); camera, log, Ctrl-C and errors stop all.
 """
