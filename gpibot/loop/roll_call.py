@@ -52,8 +52,10 @@ the turn: each turn's length at the wheels is the Stamp's to round, to a loop (~
 a robot ends a few degrees off; one that did not turn back ends about a whole turn off ..."""
 BACK_M = 0.01
 """... and this of its position (m)."""
-STILL_RAD = math.radians(0.5)
-"""Consecutive frames closer than this in heading (rad) show a tag at rest."""
+STILL_RAD = math.radians(1.0)
+"""Consecutive frames closer than this in heading (rad), and than `STILL_M` in position,
+show a tag at rest (a noisy webcam's headings jitter by about half of it)."""
+STILL_M = 0.003
 STILL_FRAMES = 3
 
 
@@ -101,7 +103,7 @@ def roll_call(links: Sequence[RobotLink], servos: Sequence[ServoMapConfig],
             if m is not None and m.found:
                 last_seen[k] = now
             elif now - last_seen[k] > lost_tracking_s:
-                raise SafetyStopError(f"lost tag {k + 1} during the roll call: "
+                raise SafetyStopError(f"lost robot {k + 1}'s tag during the roll call: "
                                       f"{m.reason if m is not None else 'no frames'}")
         return ms
 
@@ -155,7 +157,7 @@ def _at_rest(frames: list[list[Measurement]]) -> bool:
             return False
         heading = [f[k].theta_rad for f in last]
         xy = np.array([f[k].xy_m for f in last], dtype=float)
-        if np.hypot(*np.diff(xy, axis=0).T).max() > BACK_M / 4 or max(
+        if np.hypot(*np.diff(xy, axis=0).T).max() > STILL_M or max(
                 _heading_change(a, b) for a, b in itertools.pairwise(heading)) > STILL_RAD:
             return False
     return True
