@@ -30,17 +30,25 @@ def exchange(bot: FakeBot, stream: Any, read: Callable[[int], bytes],
     readable, _, _ = select.select([stream], [], [], timeout)
     now = clock()
     alive = True
+    data = b""
     if readable:
         try:
             data = read(4096)
             alive = bool(data)
-        except BlockingIOError:
-            data = b""
-        if data:
-            bot.receive(data, now)
+        except BlockingIOError:  # nothing after all
+            pass
+    hand_over(bot, data, now, write)
+    return alive
+
+
+def hand_over(bot: FakeBot, data: bytes, now: float,
+              write: Callable[[bytes], object] | None) -> None:
+    """Give `bot` the bytes `data` read at `now` (s), run it to `now`, and `write` what it
+    has sent by then (None: nobody is connected, and it is lost)."""
+    if data:
+        bot.receive(data, now)
     out = bytes(b for _, b in bot.run_until(now))
-    if out:
+    if out and write is not None:
         # Like a serial line with nobody listening: what does not fit is lost.
         with contextlib.suppress(BlockingIOError, OSError):
             write(out)
-    return alive

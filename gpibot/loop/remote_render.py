@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import multiprocessing as mp
+import signal
 from collections.abc import Sequence
 from multiprocessing.connection import Connection
 
@@ -21,6 +22,8 @@ from gpibot.vision.render import Pose, RenderConfig, Rendered, Renderer, Synthet
 
 
 def _serve(conn: Connection, config: RenderConfig) -> None:
+    # Ctrl-C reaches the whole process group: the parent closes this when it is done.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     camera = SyntheticCamera(config)
     conn.send("ready")
     while True:

@@ -2,8 +2,15 @@
 protocol, filmed by the synthetic overhead camera; in real time (`SimBench`) or in simulated
 time (`SimTimeBench`), both `gpibot.loop.bench.Bench`.
 
-    Link --bytes--> fakebot://NAME (pyserial) --> FakeBot (the firmware) --pulses--> BoeBot
+    Link --bytes--> socket:// or fakebot://NAME (pyserial) --> FakeBot (the firmware)
+         --pulses--> BoeBot
     SimSource (sim://) <--pose at the frame's time-- BoeBot
+
+In real time the robots (`gpibot.loop.sim_robots.SimRobot`: each fake robot and the plant
+it drives) run in one child process (`sim.robot_process`, `gpibot.loop.remote_robots`), each
+reached through a loopback socket, and the camera renders in another
+(`sim.render_process`, `gpibot.loop.remote_render`), so that neither the firmware
+interpreters nor the renderer hold the loop's interpreter lock.
 
 Everything runs on one clock (the bench's): the fake robot's times, the plant's time and
 the frames' timestamps. The plant is advanced lazily to whatever time is asked of it: to
@@ -24,9 +31,6 @@ do not depend on the machine's load.
 from __future__ import annotations
 
 import dataclasses
-import itertools
-import os
-import threading
 from collections.abc import Callable, Sequence
 from contextlib import AbstractContextManager, nullcontext
 from typing import ClassVar
@@ -35,7 +39,6 @@ from gpibot.control.trajectory import Trajectory
 from gpibot.link.api import RobotLink
 from gpibot.link.core import LinkConfig
 from gpibot.link.fakebot import FakeBot
-from gpibot.link.handlers.protocol_fakebot import attach, detach
 from gpibot.link.link import Link
 from gpibot.link.sim import SimLink
 from gpibot.loop.bench import BenchCamera, Frames
@@ -43,6 +46,8 @@ from gpibot.loop.capture import CapturedFrames, Delivered
 from gpibot.loop.config import RunConfig
 from gpibot.loop.priority import realtime
 from gpibot.loop.remote_render import RemoteCamera
+from gpibot.loop.remote_robots import RemoteRobots
+from gpibot.loop.sim_robots import LocalRobots, SimRobot
 from gpibot.plants.boebot import BoeBot
 from gpibot.vision.calibration import FloorCalibration
 from gpibot.vision.camera import FrameSource, SimSource
@@ -52,9 +57,6 @@ from gpibot.vision.render import CAMERA_PRESETS, Pose
 from gpibot.vision.sim_webcam import SimWebcam, split_faults
 from gpibot.vision.synthetic_calibration import rendered_floor_calibration
 from gpibot.vision.tracker import TrackerConfig, fiducial_settings
-
-_names = itertools.count()
-SERVO_HOLD_S = 0.025  # the servos relax after a gap this long between pulses (s)
 
 
 def scene_url(cfg: RunConfig) -> str:
@@ -68,51 +70,6 @@ def scene_url(cfg: RunConfig) -> str:
     scene += "".join(f"&{k}={v!r}" for k, v in CAMERA_PRESETS[cfg.sim.camera_preset].items())
     _, _, query = cfg.camera.source.partition("?")
     return f"sim://?{scene}" + (f"&{query}" if query else "")
-
-
-class SimRobot:
-    """One simulated robot: the true Boe-Bot (`plant`), the fake robot running the firmware
-    that drives it (`bot`, with this as its `PulseSink`), and the fakebot:// port it is
-    reached through (`url`). The plant is advanced lazily, to each servo pulse and to each
-    pose asked of it."""
-
-    def __init__(self, cfg: RunConfig, start: Pose, seed: int, clock: Callable[[], float],
-                 t0: float) -> None:
-        """`start`: where the robot is meant to be put down (m, m, rad);
-        `cfg.sim.placement_error` is added to it; `seed` seeds its slip noise."""
-        self._lock = threading.Lock()
-        x0, y0, th0 = start
-        dx, dy, dth = cfg.sim.placement_error
-        self.plant = BoeBot(cfg.sim.robot, seed, (x0 + dx, y0 + dy, th0 + dth),
-                            pulse_hold_s=SERVO_HOLD_S)
-        self.t0 = t0
-        self.bot = FakeBot(firmware=cfg.sim.firmware, faults=cfg.sim.faults, plant=self,
-                           start=t0, record=1000)
-        self.name = f"gpibot-bench-{os.getpid()}-{next(_names)}"
-        attach(self.name, self.bot, clock=clock)
-        self.url = f"fakebot://{self.name}"
-
-    def _advance_to(self, t: float) -> None:
-        dt = t - self.t0 - self.plant.t
-        if dt > 0:
-            self.plant.advance(dt)
-
-    def apply_pulses(self, left: int, right: int) -> None:
-        """The firmware's servo pulses (`PulseSink`), applied at the time it emitted them."""
-        with self._lock:
-            self._advance_to(self.bot.pulses[-1].t)
-            self.plant.apply_pulses(left, right)
-
-    def pose(self, t: float) -> Pose:
-        """The true pose (m, m, rad) at session time `t` (s); never moves the plant back."""
-        with self._lock:
-            self._advance_to(t)
-            x, y, th = self.plant.pose
-            return (float(x), float(y), float(th))
-
-    def close(self) -> None:
-        """Unregister the fake robot's port."""
-        detach(self.name)
 
 
 class SimBench:
@@ -136,8 +93,7 @@ class SimBench:
         starts = ([start or references[0].start_pose()] if len(references) == 1 else
                   [r.start_pose() for r in references])
         self.t0 = clock()
-        self.robots = [SimRobot(cfg, pose, cfg.sim.seed + k, clock, self.t0)
-                       for k, pose in enumerate(starts)]
+        self._robots = self._place(starts)
         self.marker_ids = tuple(r.marker_id for r in cfg.robots)
         self.hidden: set[int] = set()
         """Robots (0-based) whose tag is covered: the tracker cannot find them."""
@@ -148,25 +104,23 @@ class SimBench:
                            f"&low_light_fps={cfg.sim.low_light_fps!r}&{scene}")
         self._remote: RemoteCamera | None = None
 
-    @property
-    def plant(self) -> BoeBot:
-        """Robot 1's true Boe-Bot."""
-        return self.robots[0].plant
-
-    @property
-    def bot(self) -> FakeBot:
-        """Robot 1's fake robot."""
-        return self.robots[0].bot
+    def _place(self, starts: list[Pose]) -> RemoteRobots | LocalRobots:
+        """The robots, put down at `starts`: in a child process with `sim.robot_process`
+        (started now, while the camera is opened), else in this one."""
+        cfg = self._cfg
+        if cfg.sim.robot_process:
+            return RemoteRobots(cfg, starts, self.t0)
+        return LocalRobots(cfg, starts, self._clock, self.t0)
 
     @property
     def url(self) -> str:
         """Robot 1's port."""
-        return self.robots[0].url
+        return self._robots.urls[0]
 
     @property
     def urls(self) -> tuple[str, ...]:
         """Every robot's port, robot 1 first."""
-        return tuple(r.url for r in self.robots)
+        return self._robots.urls
 
     def now(self) -> float:
         """The bench's clock (s): the session clock it was made with."""
@@ -178,7 +132,9 @@ class SimBench:
 
     def open_link(self, robot: int = 0) -> RobotLink:
         """`Link.open` on robot `robot`'s (0-based) fake robot's port, through pyserial and
-        the byte protocol."""
+        the byte protocol (once the robots are served)."""
+        if isinstance(self._robots, RemoteRobots):
+            self._robots.wait_ready()
         return Link.open(self.urls[robot], self._cfg.link, clock=self._clock)
 
     def frames(self, camera: BenchCamera) -> Frames:
@@ -190,7 +146,7 @@ class SimBench:
         ids), stamped by the session clock; with `sim.render_process`, its frames are
         rendered in a child process. The webcam's faults (`camera`) are left out."""
         plain, _ = split_faults(self.camera_url)
-        poses = self.pose if len(self.robots) == 1 else self.poses
+        poses = self.pose if len(self.urls) == 1 else self.poses
         source = SimSource.from_url(plain, width=cfg.camera.width,
                                     height=cfg.camera.height, fps=cfg.camera.fps,
                                     clock=self._clock, poses=poses)
@@ -232,21 +188,21 @@ class SimBench:
 
     def pose(self, t: float) -> Pose:
         """Robot 1's true pose (m, m, rad) at session time `t` (s)."""
-        return self.robots[0].pose(t)
+        return self._robots.poses(t)[0]
 
     def poses(self, t: float) -> list[tuple[int, Pose]]:
         """(marker id, true pose) of every robot at session time `t` (s), robot 1 first; a
         robot in `hidden` wears a tag no robot is looked for by (its own is covered), so
         the tracker cannot find it, while its truth is still filmed."""
         spare = max(self.marker_ids) + 1
-        return [(spare + k if k in self.hidden else marker, robot.pose(t))
-                for k, (marker, robot) in enumerate(zip(self.marker_ids, self.robots,
-                                                        strict=True))]
+        return [(spare + k if k in self.hidden else marker, pose)
+                for k, (marker, pose) in enumerate(zip(self.marker_ids, self._robots.poses(t),
+                                                       strict=True))]
 
     def close(self) -> None:
-        """Unregister the fake robots' ports; stop the render process."""
-        for robot in self.robots:
-            robot.close()
+        """Stop the robots (their process, or unregister their ports); stop the render
+        process."""
+        self._robots.close()
         if self._remote is not None:
             self._remote.close()
             self._remote = None
@@ -266,6 +222,26 @@ class SimTimeBench(SimBench):
         """The open links, robot by robot in the order opened."""
         cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, render_process=False))
         super().__init__(cfg, trajectory, self.now, start=start)
+
+    def _place(self, starts: list[Pose]) -> LocalRobots:
+        """The robots, in this process: their links are advanced from here."""
+        return LocalRobots(self._cfg, starts, self._clock, self.t0)
+
+    @property
+    def robots(self) -> list[SimRobot]:
+        """Every robot (its plant and fake robot), robot 1 first."""
+        assert isinstance(self._robots, LocalRobots)
+        return self._robots.robots
+
+    @property
+    def plant(self) -> BoeBot:
+        """Robot 1's true Boe-Bot."""
+        return self.robots[0].plant
+
+    @property
+    def bot(self) -> FakeBot:
+        """Robot 1's fake robot."""
+        return self.robots[0].bot
 
     def now(self) -> float:
         """Simulated time (s): the links', 0 before the first link is opened."""

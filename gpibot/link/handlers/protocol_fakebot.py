@@ -50,14 +50,13 @@ _FAULT_KEYS = {"seed", "corrupt", "drop", "delay_ms", "jitter_ms", "burst_ms", "
                "disconnect_every", "disconnect_for", "brownout_at"}
 
 
-class _Robot:
-    """A robot and its link schedule, shared by every port opened on its name."""
+class LinkSchedule:
+    """The disconnect schedule of `bot`'s link (`Faults.disconnect_every_s`), in the times
+    of `clock` (s), shared by every connection made to the robot."""
 
-    def __init__(self, bot: FakeBot, options: dict[str, Any], clock: Callable[[], float]):
+    def __init__(self, bot: FakeBot, clock: Callable[[], float]) -> None:
         self.bot = bot
-        self.options = options
         self.clock = clock
-        self.lock = threading.Lock()
         # The disconnect schedule runs from the first time a port opens the robot, so that
         # "drop every N s" counts from the connection (a robot attached early, while the
         # bench calibrates its camera, does not lose its link before the first use).
@@ -68,10 +67,22 @@ class _Robot:
         return self.bot.faults.disconnects_from(self.epoch, self.bot.driven_since)
 
     def link_up(self, t: float) -> bool:
+        """Whether the link is up at `t` (s)."""
         return self.bot.faults.link_up(t, self._origin())
 
     def link_epoch(self, t: float) -> int:
+        """How many drops the link has had by `t` (s): a connection made in an earlier
+        epoch is gone."""
         return self.bot.faults.link_epoch(t, self._origin())
+
+
+class _Robot(LinkSchedule):
+    """A robot and its link schedule, shared by every port opened on its name."""
+
+    def __init__(self, bot: FakeBot, options: dict[str, Any], clock: Callable[[], float]):
+        super().__init__(bot, clock)
+        self.options = options
+        self.lock = threading.Lock()
 
 
 _robots: dict[str, _Robot] = {}
