@@ -45,6 +45,7 @@ from gpibot.link.exchange import hand_over
 from gpibot.link.fakebot import FakeBot
 from gpibot.link.handlers.protocol_fakebot import LinkSchedule
 from gpibot.loop.config import RunConfig
+from gpibot.loop.priority import realtime
 from gpibot.loop.sim_robots import SimRobot
 from gpibot.vision.render import Pose
 
@@ -126,7 +127,9 @@ def _serve(control: socket.socket, listeners: list[socket.socket], cfg: RunConfi
     robots = [SimRobot(cfg, pose, cfg.sim.seed + k, now, t0) for k, pose in enumerate(starts)]
     ports = [_Port(robot.bot, listener) for robot, listener in zip(robots, listeners,
                                                                     strict=True)]
-    with contextlib.suppress(OSError):  # the host is gone, or closed the bench
+    # The robots stand in for hardware, which the host's load does not slow: they run at
+    # the loop's own priority (`realtime_priority`), as the link threads they replace did.
+    with realtime(cfg.realtime_priority), contextlib.suppress(OSError):
         _serve_robots(control, robots, ports)
 
 
