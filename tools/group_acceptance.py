@@ -3,6 +3,7 @@ simulated bench in SIMULATED time (`SimTimeBench`), so that every figure but the
 is independent of the machine's load:
 
     python tools/group_acceptance.py [--only phase,swap,host,methods,realtime] [--json]
+        [--realtime-robots 1,4,8] [--realtime-s 20] [--set KEY=VALUE ...]
 
 - phase: 4 robots on phase-shifted curves (`group.kind: phase`, the `circle` base curve):
   each robot's mean tracking error (truth, after settle_s) and the safety layer's
@@ -19,9 +20,14 @@ is independent of the machine's load:
   Median and p99 (ms), and the cost per robot over N = 1's;
 - methods: the 4-robot swap side by side with `group.safety.method` gpibot and robotarium
   (minimum distance, time to finish, the QP solver's time per solve);
-- realtime: one 4-robot phase run on the real-time simulated bench (`SimBench`: N fake robots
-  running the firmware in the interpreter, threads, the render process), frames processed
-  and skipped against the 30 fps the camera offers.
+- realtime: N = 1, 4, 8 robots (`--realtime-robots`) for 20 s each (`--realtime-s`) on the
+  real-time simulated bench (`SimBench`: the N fake robots running the firmware in the
+  interpreter in one child process, the renderer in another, the loop's threads): frames
+  processed against the 30 fps the camera offers, skipped by the loop, dropped by the
+  camera, the host's time per frame (wall time: it is the loop's, load included) and its
+  p50 per robot over N = 1's, the CPU time of the loop's process and of its children, and
+  the load average before and after each run (the figures scale with it). 1 and 4 robots
+  drive the phase-shifted circles, 8 swap places (the circles do not fit 8 in the arena).
 """
 
 from __future__ import annotations
@@ -154,12 +160,41 @@ def host_row(n: int, n_frames: int) -> dict[str, Any]:
             "interventions": interventions, "found": found / (n * len(frames))}
 
 
-def realtime_row(n: int) -> dict[str, Any]:
-    s = session(config(n, "phase", "trajectory.kind=circle", "duration_s=10",
-                       "camera.latency_s=0.04"), simulated_time=False)
-    return {"robots": n, "frames": s["frames"], "expected_frames": 10 * 30,
+REALTIME_KINDS = {1: ("phase", "trajectory.kind=circle"), 4: ("phase", "trajectory.kind=circle"),
+                  8: ("swap",)}
+"""The group each real-time row drives: the phase-shifted circles fit 1 and 4 robots in the
+arena, not 8, which swap places instead."""
+
+
+def realtime_row(n: int, duration_s: float = 20.0, settings: Sequence[str] = ()
+                 ) -> dict[str, Any]:
+    """One `n`-robot session of `duration_s` on the real-time simulated bench (`SimBench`),
+    `settings` as --set items after the row's own: frames processed against those the
+    camera offers, skipped by the loop, dropped by the camera, the host's time per frame
+    (p50/p95/p99, ms), the CPU time (s) of the loop's process and of its children (the
+    robots' and the renderer's processes), and the load average before and after."""
+    kind, *own = REALTIME_KINDS.get(n, ("swap",))
+    cfg = config(n, kind, *own, f"duration_s={duration_s:g}", "camera.latency_s=0.04",
+                 *settings)
+    load_before = _load()
+    before = os.times()
+    s = session(cfg, simulated_time=False)
+    after = os.times()
+    return {"robots": n, "group": kind, "duration_s": duration_s, "frames": s["frames"],
+            "expected_frames": round(duration_s * cfg.camera.fps),
             "skipped_by_loop": s["skipped_by_loop"], "dropped_by_camera": s["dropped_by_camera"],
-            "measured_fps": s["camera"]["measured_fps"], "host_ms": s["host_ms"]}
+            "measured_fps": s["camera"]["measured_fps"], "host_ms": s["host_ms"],
+            "robot_process": cfg.sim.robot_process, "render_process": cfg.sim.render_process,
+            "loop_cpu_s": (after.user - before.user) + (after.system - before.system),
+            "children_cpu_s": (after.children_user - before.children_user)
+            + (after.children_system - before.children_system),
+            "faults": [r["fault"] for r in s["robots"] if r["fault"]], "ended": s["ended"],
+            "wall_s": s["wall_s"], "load_before": load_before, "load_after": _load()}
+
+
+def _load() -> tuple[float, float, float] | None:
+    """The load average (1, 5, 15 min), where the platform has one."""
+    return os.getloadavg() if hasattr(os, "getloadavg") else None
 
 
 def main(argv: Sequence[str] | None = None) -> None:
@@ -167,6 +202,12 @@ def main(argv: Sequence[str] | None = None) -> None:
     ap.add_argument("--only", default="phase,swap,host,methods,realtime",
                     help="comma-separated parts to run")
     ap.add_argument("--host-frames", type=int, default=60, help="frames per N for host")
+    ap.add_argument("--realtime-robots", default="1,4,8",
+                    help="comma-separated robot counts for realtime")
+    ap.add_argument("--realtime-s", type=float, default=20.0,
+                    help="seconds each realtime run drives")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a setting for every realtime run (e.g. sim.robot_process=false)")
     ap.add_argument("--json", action="store_true",
                     help="print one JSON object at the end (default: one line per part)")
     args = ap.parse_args(argv)
@@ -178,7 +219,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         if not args.json:
             print(json.dumps({name: value}, default=float), flush=True)
 
-    done("load_average", os.getloadavg() if hasattr(os, "getloadavg") else None)
+    done("load_average", _load())
 
     if "phase" in parts:
         done("phase", phase_row())
@@ -194,7 +235,13 @@ def main(argv: Sequence[str] | None = None) -> None:
         gpibot = out["swap"][0] if "swap" in out else swap_row(4, "gpibot")
         done("methods", [gpibot, swap_row(4, "robotarium")])
     if "realtime" in parts:
-        done("realtime", realtime_row(4))
+        rows = [realtime_row(int(n), args.realtime_s, args.set)
+                for n in args.realtime_robots.split(",")]
+        one = next((r["host_ms"]["p50"] for r in rows if r["robots"] == 1), None)
+        for r in rows:
+            r["per_robot_over_one"] = None if one is None else \
+                r["host_ms"]["p50"] / (r["robots"] * one)
+        done("realtime", rows)
     if args.json:
         print(json.dumps(out, default=float))
 

@@ -93,20 +93,18 @@ def test_a_real_time_group_session_runs_and_its_children_end_with_it() -> None:
     assert poll("the bench's children gone", lambda: not _ours(), 10)
 
 
-def test_the_children_end_when_the_parent_is_killed(tmp_path: Path) -> None:
-    script = tmp_path / "parent.py"
-    script.write_text(
-        "import sys\n"
-        "from gpibot.clock import now\n"
-        "from gpibot.loop.config import RunConfig\n"
-        "from gpibot.loop.remote_robots import RemoteRobots\n"
-        "if __name__ == '__main__':\n"
-        "    robots = RemoteRobots(RunConfig(), [(0.5, 0.5, 0.0)], now())\n"
-        "    robots.wait_ready()\n"
-        "    print(robots.pid, flush=True)\n"
-        "    sys.stdin.read()\n")
-    parent = subprocess.Popen([sys.executable, str(script)], stdin=subprocess.PIPE,
-                              stdout=subprocess.PIPE, text=True, cwd=REPO)
+def test_the_children_end_when_the_parent_is_killed() -> None:
+    parent = subprocess.Popen(
+        [sys.executable, "-c",
+         "import sys\n"
+         "from gpibot.clock import now\n"
+         "from gpibot.loop.config import RunConfig\n"
+         "from gpibot.loop.remote_robots import RemoteRobots\n"
+         "robots = RemoteRobots(RunConfig(), [(0.5, 0.5, 0.0)], now())\n"
+         "robots.wait_ready()\n"
+         "print(robots.pid, flush=True)\n"
+         "sys.stdin.read()\n"],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=REPO)
     try:
         assert parent.stdout is not None
         child = psutil.Process(int(parent.stdout.readline()))
