@@ -44,10 +44,8 @@ from gpibot.clock import now
 from gpibot.link.exchange import hand_over
 from gpibot.link.fakebot import FakeBot
 from gpibot.link.handlers.protocol_fakebot import LinkSchedule
-from gpibot.loop.config import RunConfig
 from gpibot.loop.priority import realtime
-from gpibot.loop.sim_robots import SimRobot
-from gpibot.vision.render import Pose
+from gpibot.loop.sim_robots import Pose, RobotSpec, SimRobot
 
 _TIME = struct.Struct("<d")
 _READY = b"R"
@@ -118,18 +116,18 @@ class _Port:
         hand_over(self.bot, data, t, client.send if client is not None else None)
 
 
-def _serve(control: socket.socket, listeners: list[socket.socket], cfg: RunConfig,
-           starts: list[Pose], t0: float) -> None:
+def _serve(control: socket.socket, listeners: list[socket.socket], specs: list[RobotSpec],
+           priority: int, t0: float) -> None:
     """The child: build the robots, then serve their sockets and the pose requests until
     the control socket closes."""
     # Ctrl-C reaches the whole process group: the host stops the robots, then closes this.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    robots = [SimRobot(cfg, pose, cfg.sim.seed + k, now, t0) for k, pose in enumerate(starts)]
+    robots = [SimRobot(spec, now, t0) for spec in specs]
     ports = [_Port(robot.bot, listener) for robot, listener in zip(robots, listeners,
                                                                     strict=True)]
     # The robots stand in for hardware, which the host's load does not slow: they run at
     # the loop's own priority (`realtime_priority`), as the link threads they replace did.
-    with realtime(cfg.realtime_priority), contextlib.suppress(OSError):
+    with realtime(priority), contextlib.suppress(OSError):
         _serve_robots(control, robots, ports)
 
 
@@ -158,24 +156,23 @@ def _serve_robots(control: socket.socket, robots: list[SimRobot], ports: list[_P
 
 
 class RemoteRobots:
-    """The simulated robots, put down at `starts` (m, m, rad; `cfg.sim.placement_error` is
-    added, robot k's slip seeded `cfg.sim.seed + k`), in a child process (module
-    docstring). Their clocks start at `t0` (s, session clock). The child starts at once;
-    `urls` are known at once, `wait_ready` waits for the robots to be served. Call `close`
-    when done."""
+    """The simulated robots `specs` in a child process (module docstring), at scheduling
+    `priority` (`realtime_priority`: SCHED_FIFO where permitted, 0: normal). Their clocks
+    start at `t0` (s, session clock). The child starts at once; `urls` are known at once,
+    `wait_ready` waits for the robots to be served. Call `close` when done."""
 
-    def __init__(self, cfg: RunConfig, starts: Sequence[Pose], t0: float,
+    def __init__(self, specs: Sequence[RobotSpec], priority: int, t0: float,
                  timeout_s: float = 60.0) -> None:
-        self.n = len(starts)
+        self.n = len(specs)
         self._timeout_s = timeout_s
         self._lock = threading.Lock()
-        listeners = [socket.create_server(("127.0.0.1", 0)) for _ in starts]
+        listeners = [socket.create_server(("127.0.0.1", 0)) for _ in specs]
         self.urls = tuple(f"socket://127.0.0.1:{s.getsockname()[1]}" for s in listeners)
         """Every robot's port, robot 1 first."""
         self._control, child = socket.socketpair()
         context = mp.get_context("spawn")  # no fork of a process that has threads
         self._process = context.Process(target=_serve, name="gpibot-robots", daemon=True,
-                                        args=(child, listeners, cfg, list(starts), t0))
+                                        args=(child, listeners, list(specs), priority, t0))
         try:
             self._process.start()
         finally:  # the child has its own copies now

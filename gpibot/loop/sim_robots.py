@@ -9,36 +9,59 @@ import itertools
 import os
 import threading
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-from gpibot.link.fakebot import FakeBot
+from gpibot.link.fakebot import FakeBot, Faults, Firmware
 from gpibot.link.handlers.protocol_fakebot import attach, detach
-from gpibot.loop.config import RunConfig
-from gpibot.plants.boebot import BoeBot
-from gpibot.vision.render import Pose
+from gpibot.plants.boebot import BoeBot, BoeBotParams
+
+if TYPE_CHECKING:  # the robots' child process imports this module, not the session's
+    from gpibot.loop.config import RunConfig
+
+Pose = tuple[float, float, float]
+"""x, y (m), heading (rad): `gpibot.vision.render.Pose`, which the child need not import."""
 
 _names = itertools.count()
 SERVO_HOLD_S = 0.025  # the servos relax after a gap this long between pulses (s)
 
 
-class SimRobot:
-    """One simulated robot: the true Boe-Bot (`plant`), the fake robot running the firmware
-    that drives it (`bot`, with this as its `PulseSink`), and the fakebot:// port it is
-    reached through in this process (`url`). The plant is advanced lazily, to each servo
-    pulse and to each pose asked of it."""
+@dataclass(frozen=True)
+class RobotSpec:
+    """What one simulated robot is built from: the true Boe-Bot's parameters, where it is
+    put down (m, m, rad; the placement error included), the seed of its slip noise, and its
+    fake robot's firmware and faults. Small and picklable: the robots' child process is
+    built from these without importing the session's configuration."""
 
-    def __init__(self, cfg: RunConfig, start: Pose, seed: int, clock: Callable[[], float],
-                 t0: float) -> None:
-        """`start`: where the robot is meant to be put down (m, m, rad);
-        `cfg.sim.placement_error` is added to it; `seed` seeds its slip noise; `t0` (s, on
-        `clock`) is the plant's time 0."""
+    plant: BoeBotParams
+    start: Pose
+    seed: int
+    firmware: Firmware
+    faults: Faults
+
+
+def robot_specs(cfg: RunConfig, starts: Sequence[Pose]) -> list[RobotSpec]:
+    """The robots of `cfg.sim` meant to be put down at `starts` (m, m, rad):
+    `cfg.sim.placement_error` added to each, robot k's slip seeded `cfg.sim.seed + k`."""
+    dx, dy, dth = cfg.sim.placement_error
+    return [RobotSpec(cfg.sim.robot, (x + dx, y + dy, th + dth), cfg.sim.seed + k,
+                      cfg.sim.firmware, cfg.sim.faults)
+            for k, (x, y, th) in enumerate(starts)]
+
+
+class SimRobot:
+    """One simulated robot (`spec`): the true Boe-Bot (`plant`), the fake robot running the
+    firmware that drives it (`bot`, with this as its `PulseSink`), and the fakebot:// port
+    it is reached through in this process (`url`). The plant is advanced lazily, to each
+    servo pulse and to each pose asked of it."""
+
+    def __init__(self, spec: RobotSpec, clock: Callable[[], float], t0: float) -> None:
+        """`t0` (s, on `clock`) is the plant's time 0."""
         self._lock = threading.Lock()
-        x0, y0, th0 = start
-        dx, dy, dth = cfg.sim.placement_error
-        self.plant = BoeBot(cfg.sim.robot, seed, (x0 + dx, y0 + dy, th0 + dth),
-                            pulse_hold_s=SERVO_HOLD_S)
+        self.plant = BoeBot(spec.plant, spec.seed, spec.start, pulse_hold_s=SERVO_HOLD_S)
         self.t0 = t0
-        self.bot = FakeBot(firmware=cfg.sim.firmware, faults=cfg.sim.faults, plant=self,
-                           start=t0, record=1000)
+        self.bot = FakeBot(firmware=spec.firmware, faults=spec.faults, plant=self, start=t0,
+                           record=1000)
         self.name = f"gpibot-bench-{os.getpid()}-{next(_names)}"
         attach(self.name, self.bot, clock=clock)
         self.url = f"fakebot://{self.name}"
@@ -67,14 +90,12 @@ class SimRobot:
 
 
 class LocalRobots:
-    """The simulated robots in this process (`robots`), put down at `starts` (m, m, rad;
-    `cfg.sim.placement_error` is added, robot k's slip seeded `cfg.sim.seed + k`), their
-    times on `clock` from `t0` (s), each served as a fakebot:// port (`urls`)."""
+    """The simulated robots `specs` in this process (`robots`), their times on `clock` from
+    `t0` (s), each served as a fakebot:// port (`urls`)."""
 
-    def __init__(self, cfg: RunConfig, starts: Sequence[Pose], clock: Callable[[], float],
+    def __init__(self, specs: Sequence[RobotSpec], clock: Callable[[], float],
                  t0: float) -> None:
-        self.robots = [SimRobot(cfg, pose, cfg.sim.seed + k, clock, t0)
-                       for k, pose in enumerate(starts)]
+        self.robots = [SimRobot(spec, clock, t0) for spec in specs]
         self.urls = tuple(r.url for r in self.robots)
         """Every robot's port, robot 1 first."""
 

@@ -47,7 +47,7 @@ from gpibot.loop.config import RunConfig
 from gpibot.loop.priority import realtime
 from gpibot.loop.remote_render import RemoteCamera
 from gpibot.loop.remote_robots import RemoteRobots
-from gpibot.loop.sim_robots import LocalRobots, SimRobot
+from gpibot.loop.sim_robots import LocalRobots, SimRobot, robot_specs
 from gpibot.plants.boebot import BoeBot
 from gpibot.vision.calibration import FloorCalibration
 from gpibot.vision.camera import FrameSource, SimSource
@@ -108,9 +108,10 @@ class SimBench:
         """The robots, put down at `starts`: in a child process with `sim.robot_process`
         (started now, while the camera is opened), else in this one."""
         cfg = self._cfg
+        specs = robot_specs(cfg, starts)
         if cfg.sim.robot_process:
-            return RemoteRobots(cfg, starts, self.t0)
-        return LocalRobots(cfg, starts, self._clock, self.t0)
+            return RemoteRobots(specs, cfg.realtime_priority, self.t0)
+        return LocalRobots(specs, self._clock, self.t0)
 
     @property
     def url(self) -> str:
@@ -225,7 +226,7 @@ class SimTimeBench(SimBench):
 
     def _place(self, starts: list[Pose]) -> LocalRobots:
         """The robots, in this process: their links are advanced from here."""
-        return LocalRobots(self._cfg, starts, self._clock, self.t0)
+        return LocalRobots(robot_specs(self._cfg, starts), self._clock, self.t0)
 
     @property
     def robots(self) -> list[SimRobot]:

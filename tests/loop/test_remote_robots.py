@@ -18,7 +18,7 @@ from gpibot.link.link import Link
 from gpibot.loop.config import RunConfig, load_run_config, with_robots
 from gpibot.loop.remote_robots import RemoteRobots
 from gpibot.loop.session import open_bench, references, run_session
-from gpibot.loop.sim_robots import LocalRobots
+from gpibot.loop.sim_robots import LocalRobots, robot_specs
 from gpibot.loop.simulated_bench import SimBench
 
 REPO = Path(__file__).resolve().parents[2]
@@ -34,7 +34,7 @@ def _ours() -> list[str]:
 def test_each_robot_speaks_the_firmware_protocol_on_its_socket() -> None:
     cfg = RunConfig()
     t0 = now()
-    robots = RemoteRobots(cfg, STARTS, t0)
+    robots = RemoteRobots(robot_specs(cfg, STARTS), 0, t0)
     try:
         assert all(u.startswith("socket://127.0.0.1:") for u in robots.urls)
         assert len(set(robots.urls)) == 2
@@ -43,11 +43,11 @@ def test_each_robot_speaks_the_firmware_protocol_on_its_socket() -> None:
         # alone (the servos creep at the stop pulse): the same robots here agree.
         t = now()
         remote = robots.poses(t)
-        local = LocalRobots(cfg, STARTS, now, t0)
+        local = LocalRobots(robot_specs(cfg, STARTS), now, t0)
         for robot in local.robots:
             robot.bot.run_until(t)
         assert np.allclose(remote, local.poses(t), rtol=0, atol=1e-9)
-        assert remote != [(x + 0.005, y - 0.004, th + 0.03) for x, y, th in STARTS]
+        assert remote != [spec.start for spec in robot_specs(cfg, STARTS)]  # it crept
         local.close()
         link = Link.open(robots.urls[1], cfg.link, clock=now)
         try:
@@ -64,7 +64,7 @@ def test_each_robot_speaks_the_firmware_protocol_on_its_socket() -> None:
 def test_a_simulated_disconnect_drops_the_connection() -> None:
     cfg = load_run_config(None, ("sim.faults.disconnect_every_s=0.3",
                                  "sim.faults.disconnect_for_s=0.3"))
-    robots = RemoteRobots(cfg, STARTS[:1], now())
+    robots = RemoteRobots(robot_specs(cfg, STARTS[:1]), 0, now())
     try:
         robots.wait_ready()
         port = int(robots.urls[0].rsplit(":", 1)[1])
@@ -100,7 +100,8 @@ def test_the_children_end_when_the_parent_is_killed() -> None:
          "from gpibot.clock import now\n"
          "from gpibot.loop.config import RunConfig\n"
          "from gpibot.loop.remote_robots import RemoteRobots\n"
-         "robots = RemoteRobots(RunConfig(), [(0.5, 0.5, 0.0)], now())\n"
+         "from gpibot.loop.sim_robots import robot_specs\n"
+         "robots = RemoteRobots(robot_specs(RunConfig(), [(0.5, 0.5, 0)]), 0, now())\n"
          "robots.wait_ready()\n"
          "print(robots.pid, flush=True)\n"
          "sys.stdin.read()\n"],
