@@ -135,11 +135,13 @@ def _turn(link: RobotLink, servo_map: ServoMap, port: int,
             if ms is not None:
                 seen.append(ms)
 
-    link.send(*servo_map.pulses(wheel, -wheel), ("roll call", port, 0))
-    watch(clock() + TURN_S)
-    link.send(*servo_map.pulses(-wheel, wheel), ("roll call", port, 1))
-    watch(clock() + TURN_S)
-    link.stop()
+    try:
+        link.send(*servo_map.pulses(wheel, -wheel), ("roll call", port, 0))
+        watch(clock() + TURN_S)
+        link.send(*servo_map.pulses(-wheel, wheel), ("roll call", port, 1))
+        watch(clock() + TURN_S)
+    finally:
+        link.stop()  # a lost tag, too, leaves no robot turning
     stopped, t_stop = len(seen), clock()
     while clock() < t_stop + TAIL_MAX_S and not (
             clock() >= t_stop + TAIL_MIN_S and _at_rest(seen[stopped:])):
