@@ -49,6 +49,9 @@ def doctor_command(config_path: tuple[Path, ...], camera: str | None, port: str 
     if robots is not None:
         cfg = check(with_robots(cfg, robots), "--robots")
     servos: tuple[tuple[int, ...], str] | None = None
+    if servos_path is not None and cfg.n_robots > 1:
+        raise click.BadParameter("a group's robots each name their servo calibration "
+                                 "(robots[i].servo)", param_hint="--servos")
     if servos_path is not None:
         servos = ((), str(servos_path))
         if servos_path.is_file():
