@@ -11,6 +11,7 @@ from __future__ import annotations
 import errno
 import os
 import re
+import socket
 import sys
 import urllib.parse
 
@@ -59,6 +60,11 @@ def open_port(url: str, baud: int = 9600, *, timeout: float | None = 0.002,
     except (serial.SerialException, OSError, ValueError) as exc:
         held = "://" not in url and _held(getattr(exc, "errno", None), str(exc), sys.platform)
         raise (PortHeldError if held else GpibotError)(open_failure(url, exc)) from None
+    stream = getattr(port, "_socket", None)  # pyserial's socket:// handler keeps it there
+    if isinstance(stream, socket.socket) and stream.family in (socket.AF_INET, socket.AF_INET6):
+        # A command frame goes out at once, as on a serial line: without this, Nagle's rule
+        # holds it back while the previous one is unacknowledged (up to a delayed ack).
+        stream.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
     return port
 
 

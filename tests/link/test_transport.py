@@ -190,3 +190,13 @@ def test_close_while_the_thread_reopens_leaves_no_port_open(monkeypatch) -> None
     (port,) = late
     assert port.closed, "the port opened after close() was left open"
     assert link._port is None and not link.connected
+
+
+def test_a_socket_port_sends_each_write_at_once() -> None:
+    with socket.create_server(("127.0.0.1", 0)) as listener:
+        port = open_port(f"socket://127.0.0.1:{listener.getsockname()[1]}")
+        try:
+            stream = port._socket  # pyserial's socket:// handler's own
+            assert stream.getsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY)
+        finally:
+            port.close()
