@@ -42,11 +42,12 @@ def exchange(bot: FakeBot, stream: Any, read: Callable[[int], bytes],
 
 
 def hand_over(bot: FakeBot, data: bytes, now: float,
-              write: Callable[[bytes], object] | None) -> None:
-    """Give `bot` the bytes `data` read at `now` (s), run it to `now`, and `write` what it
-    has sent by then (None: nobody is connected, and it is lost)."""
+              write: Callable[[bytes], object] | None, arrived: float | None = None) -> None:
+    """Give `bot` the bytes `data` that arrived at `arrived` (s; default `now`), run it to
+    `now` (s), and `write` what it has sent by then (None: nobody is connected, and it is
+    lost)."""
     if data:
-        bot.receive(data, now)
+        bot.receive(data, now if arrived is None else arrived)
     out = bytes(b for _, b in bot.run_until(now))
     if out and write is not None:
         # Like a serial line with nobody listening: what does not fit is lost.

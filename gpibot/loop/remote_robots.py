@@ -19,7 +19,8 @@ child drops the connection when the link goes down and refuses one while it is d
 
 The child serves everything from one thread: it waits (at most 5 ms, less when a robot has
 a byte due) on the sockets, hands each robot the bytes read, stamped with the time they
-were read, runs it to now and writes what it sent. The poses are asked over a control
+arrived (the kernel's receive timestamp on Linux and macOS, else the time they were read),
+runs it to now and writes what it sent. The poses are asked over a control
 socket (a socket pair) as a time (s) and answered as 3 doubles per robot. When this
 process ends, however it ends, the control socket closes and the child exits: the robots
 stop as a real robot's watchdog stops it when its host dies.
@@ -37,7 +38,9 @@ import select
 import signal
 import socket
 import struct
+import sys
 import threading
+import time
 from collections.abc import Sequence
 
 from gpibot.clock import now
@@ -88,6 +91,7 @@ class _Port:
             return
         conn.setblocking(False)
         conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        _stamp_arrivals(conn)
         self.client = conn
         self._epoch = self.schedule.link_epoch(t)
         self.bot.set_link(True, t)
@@ -101,10 +105,10 @@ class _Port:
                                    or self.schedule.link_epoch(t) != self._epoch):
             self._drop(t)  # the eb500 reports the drop
             client = None
-        data = b""
+        data, arrived = b"", t
         if client is not None and client in readable:
             try:
-                data = client.recv(4096)
+                data, arrived = _recv_stamped(client, t)
                 gone = not data
             except BlockingIOError:  # nothing after all
                 gone = False
@@ -113,7 +117,35 @@ class _Port:
             if gone:
                 self._drop(t)
                 client = None
-        hand_over(self.bot, data, t, client.send if client is not None else None)
+        hand_over(self.bot, data, t, client.send if client is not None else None, arrived)
+
+
+# The kernel's receive timestamp (struct timeval, wall clock), where the platform has one:
+# (SOL_SOCKET option and control message type) on Linux and macOS.
+_RX_STAMP = {"linux": (29, 29), "darwin": (0x400, 0x02)}.get(sys.platform)
+
+
+def _stamp_arrivals(conn: socket.socket) -> None:
+    """Have the kernel stamp what `conn` receives, where it can (`_recv_stamped`)."""
+    if _RX_STAMP is not None:
+        with contextlib.suppress(OSError):
+            conn.setsockopt(socket.SOL_SOCKET, _RX_STAMP[0], 1)
+
+
+def _recv_stamped(conn: socket.socket, t: float) -> tuple[bytes, float]:
+    """What `conn` has received, and when it arrived on the session clock (s): the kernel's
+    receive timestamp where there is one, else `t` (now). On loopback a byte arrives as the
+    host writes it, so a robot whose process was not scheduled for a while still sees the
+    host's bytes at the times they were sent, as a robot on a cable would; stamped when
+    read, they would miss the firmware's short SERIN window after each reply."""
+    if _RX_STAMP is None:
+        return conn.recv(4096), t
+    data, ancillary, _, _ = conn.recvmsg(4096, socket.CMSG_SPACE(16))
+    for level, kind, raw in ancillary:
+        if level == socket.SOL_SOCKET and kind == _RX_STAMP[1] and len(raw) >= 12:
+            sec, usec = struct.unpack_from("<qi", raw)  # tv_sec, low half of tv_usec
+            return data, min(t, sec + usec * 1e-6 - (time.time() - now()))
+    return data, t
 
 
 def _serve(control: socket.socket, listeners: list[socket.socket], specs: list[RobotSpec],

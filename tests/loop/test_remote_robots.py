@@ -4,6 +4,7 @@ poses asked in one round trip, and a child that ends with the bench or its paren
 from __future__ import annotations
 
 import multiprocessing as mp
+import select
 import socket
 import subprocess
 import sys
@@ -11,10 +12,12 @@ from pathlib import Path
 
 import numpy as np
 import psutil
+import pytest
 from testkit import SHORT_RUN, poll
 
 from gpibot.clock import now
 from gpibot.link.link import Link
+from gpibot.loop import remote_robots
 from gpibot.loop.config import RunConfig, load_run_config, with_robots
 from gpibot.loop.remote_robots import RemoteRobots
 from gpibot.loop.session import open_bench, references, run_session
@@ -121,3 +124,20 @@ def test_the_children_end_when_the_parent_is_killed() -> None:
             parent.stdin.close()
         if parent.stdout is not None:
             parent.stdout.close()
+
+
+@pytest.mark.skipif(remote_robots._RX_STAMP is None, reason="no kernel receive timestamps")
+def test_the_hosts_bytes_are_stamped_when_they_arrived_not_when_read() -> None:
+    with socket.create_server(("127.0.0.1", 0)) as listener, \
+            socket.create_connection(listener.getsockname()) as host:
+        robot, _ = listener.accept()
+        with robot:
+            remote_robots._stamp_arrivals(robot)
+            sent = now()
+            host.sendall(b"\xa5frame")
+            select.select([robot], [], [], 10)
+            readable = now()
+            # Read as if the robots' process had been held up for a second.
+            data, arrived = remote_robots._recv_stamped(robot, readable + 1.0)
+    assert data == b"\xa5frame"
+    assert sent - 0.005 <= arrived <= readable + 0.005
