@@ -207,7 +207,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     ap.add_argument("--realtime-s", type=float, default=20.0,
                     help="seconds each realtime run drives")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                    help="a setting for every realtime run (e.g. sim.robot_process=false)")
+                    help="a setting for every realtime run (e.g. sim.robot_process=never)")
     ap.add_argument("--json", action="store_true",
                     help="print one JSON object at the end (default: one line per part)")
     args = ap.parse_args(argv)

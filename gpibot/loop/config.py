@@ -160,10 +160,13 @@ class SimBenchConfig:
     render_process: bool = field(default=True, metadata=bounds(
         doc="render the synthetic camera in a child process, off the loop's interpreter "
             "lock (same frames; false: in the capture thread)"))
-    robot_process: bool = field(default=True, metadata=bounds(
-        doc="run the fake robots (firmware interpreters and plants) in one child process, "
-            "off the loop's interpreter lock, each reached through a loopback socket "
-            "(false: in this process, through fakebot:// ports); real time only"))
+    robot_process: str = field(default="auto", metadata=bounds(
+        choices=("auto", "always", "never"),
+        doc="where the fake robots (firmware interpreters and plants) run in real time: "
+            "always: in one child process, off the loop's interpreter lock, each reached "
+            "through a loopback socket; never: in this process, through fakebot:// ports; "
+            "auto: the child process for two robots or more (one robot starts faster in "
+            "this process, and does not need it)"))
     calibration: str = field(default="rendered", metadata=bounds(
         choices=("rendered", "exact"),
         doc="rendered: calibrate camera and floor from rendered board views, as a user "

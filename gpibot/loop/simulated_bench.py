@@ -6,9 +6,10 @@ time (`SimTimeBench`), both `gpibot.loop.bench.Bench`.
          --pulses--> BoeBot
     SimSource (sim://) <--pose at the frame's time-- BoeBot
 
-In real time the robots (`gpibot.loop.sim_robots.SimRobot`: each fake robot and the plant
-it drives) run in one child process (`sim.robot_process`, `gpibot.loop.remote_robots`), each
-reached through a loopback socket, and the camera renders in another
+In real time, with two robots or more, the robots (`gpibot.loop.sim_robots.SimRobot`: each
+fake robot and the plant it drives) run in one child process (`sim.robot_process`,
+`gpibot.loop.remote_robots`), each reached through a loopback socket, and the camera
+renders in another
 (`sim.render_process`, `gpibot.loop.remote_render`), so that neither the firmware
 interpreters nor the renderer hold the loop's interpreter lock.
 
@@ -105,11 +106,12 @@ class SimBench:
         self._remote: RemoteCamera | None = None
 
     def _place(self, starts: list[Pose]) -> RemoteRobots | LocalRobots:
-        """The robots, put down at `starts`: in a child process with `sim.robot_process`
-        (started now, while the camera is opened), else in this one."""
+        """The robots, put down at `starts`: in a child process as `sim.robot_process`
+        says (started now, while the camera is opened), else in this one."""
         cfg = self._cfg
         specs = robot_specs(cfg, starts)
-        if cfg.sim.robot_process:
+        where = cfg.sim.robot_process
+        if where == "always" or (where == "auto" and len(specs) > 1):
             return RemoteRobots(specs, cfg.realtime_priority, self.t0)
         return LocalRobots(specs, self._clock, self.t0)
 

@@ -52,7 +52,7 @@ def test_the_simulated_bench_films_its_own_robot() -> None:
     try:
         said: list[str] = []
         got = bench.camera(said.append)
-        assert bench.url.startswith("socket://127.0.0.1:")  # the robots' child process
+        assert bench.url.startswith("fakebot://gpibot-bench-")  # one robot: in this process
         # A live webcam that holds each frame back itself, and stamps it on arrival.
         assert isinstance(got.source, SimWebcam) and got.source.live and not got.paced
         assert not said
