@@ -101,8 +101,8 @@ class GroupConfig:
     roll_call: bool = field(default=True, metadata=bounds(
         doc="before go, each port turns its robot a few degrees and back, and the camera "
             "must see that robot's tag turn and no other: crossed cables or tags are found "
-            "before anything drives (docs/group.md); false: skip it (saves about 0.7 s a "
-            "robot)"))
+            "before anything drives (docs/group.md); false: skip it (saves about 0.75 s "
+            "a robot)"))
 
     @property
     def clearance_m(self) -> float:
