@@ -3,7 +3,7 @@
 On the real-time simulated bench each robot's fake robot runs the PBASIC firmware through
 the interpreter (`gpibot.link.fakebot.FakeBot`), statement by statement. In the loop's own
 process that work holds the interpreter lock in short bursts from the link threads, and
-with several robots the control thread waits for it (docs/sim.md gives the figures).
+with several robots the control thread waits for it (docs/group.md gives the figures).
 `RemoteRobots` holds every robot (`SimRobot`: the fake robot and the true Boe-Bot it drives)
 in one child process instead:
 
