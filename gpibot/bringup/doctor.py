@@ -235,9 +235,11 @@ FRAME_WAIT_S = 0.1
 """How long (s) the watchdog step waits for each frame before driving on."""
 
 
-def watch_silence(bench: Rig, link: RobotLink) -> tuple[list[Measurement], float]:
-    """Drive slowly for `DRIVE_S`, fall silent, watch for `WATCH_S`: the camera's track and
-    the time (s, bench clock) the host fell silent."""
+def watch_silence(bench: Rig, link: RobotLink) -> tuple[list[Measurement], float, float | None]:
+    """Drive slowly for `DRIVE_S`, fall silent, watch for `WATCH_S`: the camera's track, the
+    time (s, bench clock) the host fell silent, and when the last acknowledgement came (s;
+    None if none did): frames still on their way when the host falls silent reach the robot
+    after it, and a jittery link holds them back longest."""
     track: list[Measurement] = []
     end = bench.now() + DRIVE_S
     while bench.now() < end:
@@ -254,13 +256,14 @@ def watch_silence(bench: Rig, link: RobotLink) -> tuple[list[Measurement], float
                 track.append(m)
     finally:
         link.silent = False
+        acked = [a.t_ack for a in bench.acks() if a.t_sent <= silent_at]
         bench.send(p.PULSE_STOP, p.PULSE_STOP)
-    return track, silent_at
+    return track, silent_at, max(acked, default=None)
 
 
-def watchdog_step(track: list[Measurement], silent_at: float, latency_s: float = 0.0) -> Step:
-    """The robot stopped, as the camera saw, within the firmware's watchdog time after the
-    host's silence reached it (`latency_s`, the link's one-way latency, after `silent_at`)."""
+def watchdog_step(track: list[Measurement], silent_at: float, heard_at: float) -> Step:
+    """The robot stopped, as the camera saw, within the firmware's watchdog time after it
+    last heard the host (`heard_at`, s, bench clock; the host fell silent at `silent_at`)."""
     expected = watchdog_expected_s()
     stop = stop_time(track, silent_at)
     moved = [m for m in track if m.xy_m is not None and m.t < silent_at]
@@ -273,7 +276,7 @@ def watchdog_step(track: list[Measurement], silent_at: float, latency_s: float =
                     "host went silent: the watchdog did not stop it",
                     "flash firmware/gpibot.bs2 unchanged (its WatchdogLoops stops the wheels)",
                     extra={"stop_after_s": None})
-    after = stop - silent_at - latency_s
+    after = stop - heard_at
     extra = {"stop_after_s": after, "expected_s": expected}
     if not expected - WATCHDOG_EARLY_S <= after <= expected + WATCHDOG_LATE_S:
         return Step("watchdog", False, f"the robot stopped {after:.2f} s after the host went "
@@ -394,13 +397,16 @@ def run_doctor(cfg: RunConfig, *, frames: int = 300, servos: tuple[tuple[int, ..
                 stack.callback(bench.close)
                 link = bench.link
                 before = link.stats.robot_resets
-                track, silent_at = watch_silence(bench, link)
+                track, silent_at, last_ack = watch_silence(bench, link)
                 if link.stats.robot_resets > before:  # a reset mid-test: measure once more
-                    track, silent_at = watch_silence(bench, link)
+                    track, silent_at, last_ack = watch_silence(bench, link)
                 stats = link.stats
                 resets += stats.robot_resets
-                latency = one_way_latency_s(stats.rtt_ms()["p50"], link.loop_period_s)
-                bench_steps.append(watchdog_step(track, silent_at, latency or 0.0))
+                latency = one_way_latency_s(stats.rtt_ms()["p50"], link.loop_period_s) or 0.0
+                # The robot heard the host last when it sent the last acknowledgement, one
+                # one-way latency before it came; with none, as the host fell silent.
+                heard_at = silent_at + latency if last_ack is None else last_ack - latency
+                bench_steps.append(watchdog_step(track, silent_at, heard_at))
                 size = bench.source.size
                 bench_steps.append(camera_step(cfg, track, size))
                 held = bench.trims

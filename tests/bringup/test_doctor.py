@@ -50,6 +50,8 @@ def test_the_simulated_bench_passes_and_the_json_says_so() -> None:
 
 @pytest.mark.parametrize(("override", "step", "words"), [
     ("sim.faults.corrupt=0.02", "receive", "does NOT keep up"),
+    ("sim.faults.drop=0.02", "receive", "does NOT keep up"),
+    ("sim.low_light_fps=10", "camera", "frames/s, configured 30"),
     ("sim.faults.delay_s=0.2", "receive", "the link is slow"),
     ("sim.faults.connect_after_s=5", "status_pin", "sent nothing"),
     ("sim.faults.brownout_at_s=0.3", "resets", "reset 1 time"),
@@ -62,6 +64,14 @@ def test_each_fault_fails_its_own_step_with_a_fix(override: str, step: str, word
     steps = doctor(override)
     assert failed(steps) == [step]
     assert words in steps[step].detail and steps[step].fix
+
+
+def test_a_jittery_link_does_not_fail_the_watchdog() -> None:
+    """Frames still on their way when the host falls silent reach the robot after it; the
+    watchdog's time counts from the last one the robot acknowledged."""
+    steps = doctor("sim.faults.jitter_s=0.03")
+    assert not failed(steps)
+    assert steps["watchdog"].extra["stop_after_s"] < 0.45
 
 
 def test_firmware_flashed_for_the_other_wiring_fails_the_firmware_step() -> None:
