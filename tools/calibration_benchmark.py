@@ -61,7 +61,7 @@ from gpibot.log.reader import read_session
 from gpibot.loop.config import RunConfig, load_run_config
 from gpibot.loop.session import open_bench, run_session
 from gpibot.loop.simulated_bench import SimTimeBench
-from gpibot.plants.boebot import BoeBotParams, ServoParams
+from gpibot.plants.boebot import BoeBot, BoeBotParams, ServoParams
 from gpibot.replay.rerun import session_config
 
 NOMINAL_TOP = 5.03
@@ -188,10 +188,36 @@ def paired(nominal: list[dict], calibrated: list[dict], key: str) -> tuple[float
 
 
 def slip_ratio_pct(mean_slip: tuple[float, float]) -> float:
-    """The radius ratio's error (%) that the slip alone made over a calibration: each
-    wheel's ground speed off its servo's by its mean slip (`BoeBot.mean_slip`, left and
-    right), which no camera can tell from the servo's own speed."""
+    """The radius ratio's error (%) that a mean slip (left, right) makes: each wheel's ground
+    speed off its servo's by it, which no camera can tell from the servo's own speed."""
     return 100 * ((1 + mean_slip[1]) / (1 + mean_slip[0]) - 1)
+
+
+class SlipLog:
+    """The true plant's slip totals (`BoeBot.slip_totals`) sampled through a drive: the
+    progress callback of `record`, called once per frame."""
+
+    def __init__(self, plant: BoeBot) -> None:
+        self.plant = plant
+        self.times: list[float] = []  # the plant's time (s)
+        self.totals: list[np.ndarray] = []  # left, right slipped ground; left, right ground (m)
+
+    def __call__(self, _fraction: float) -> None:
+        self.times.append(self.plant.t)
+        self.totals.append(np.concatenate(self.plant.slip_totals))
+
+    def mean_slip(self, spans: list[tuple[str, float, float]]) -> tuple[float, float]:
+        """(left, right) slip averaged over the ground each wheel covered inside `spans`
+        ((label, start, end), s: `Recording.steps`), interpolated between the samples. The
+        calibration's speeds, and so its radius ratio, come from the programme's steps; the
+        homing between them drives the robot too, on its own pulses, and what those tell the
+        fit goes mostly into the stop pulses."""
+        t, totals = np.array(self.times), np.array(self.totals).reshape(-1, 4)
+        inside = np.zeros(4)
+        for _, start, end in spans:
+            inside += [np.interp(end, t, c) - np.interp(start, t, c) for c in totals.T]
+        mean = np.divide(inside[:2], inside[2:], out=np.zeros(2), where=inside[2:] > 0)
+        return float(mean[0]), float(mean[1])
 
 
 def run(cfg: RunConfig, log: Path, robot: BoeBotParams) -> dict[str, float | None]:
@@ -326,16 +352,19 @@ def main() -> None:
             with ExitStack() as stack:
                 rig, _ = open_rig(cfg, stack)
                 assert isinstance(rig.bench, SimTimeBench)
-                rec = record(cfg, rig, step_s=args.step_s)
+                slips = SlipLog(rig.bench.plant)
+                rec = record(cfg, rig, step_s=args.step_s, progress=slips)
             cal = fit_recording(cfg, rec)
             wall = now() - t0
-            slip = slip_ratio_pct(rig.bench.plant.mean_slip)
+            slip = slip_ratio_pct(slips.mean_slip(rec.steps))
+            drive = slip_ratio_pct(slips.plant.mean_slip)
             (Path(tmp) / f"recording{k}.json").write_text(json.dumps(
                 {"acks": rec.acks, "poses": rec.poses, "robot_s": rec.robot_s,
-                 "camera_latency_s": rec.camera_latency_s, "slip_ratio_pct": slip}))
+                 "camera_latency_s": rec.camera_latency_s, "steps": rec.steps,
+                 "slip_ratio_pct": slip, "slip_ratio_drive_pct": drive}))
             row = {"robot": k, "truth": to_dict(robot), "calibration_robot_s": rec.robot_s,
                    "calibration_wall_s": wall, "calibration": errors(cal, robot, radius),
-                   "slip_ratio_pct": slip}
+                   "slip_ratio_pct": slip, "slip_ratio_drive_pct": drive}
             rows.append(row)
             if args.calibration_only:
                 print(json.dumps(row), flush=True)
@@ -360,8 +389,8 @@ def main() -> None:
         args.json.write_text(json.dumps(rows, indent=1))
 
 
-def _slip(row: dict) -> str:
-    return f"{row['slip_ratio_pct']:+.2f}" if "slip_ratio_pct" in row else "n/a"
+def _slip(row: dict, key: str = "slip_ratio_pct") -> str:
+    return f"{row[key]:+.2f}" if key in row else "n/a"
 
 
 def _write(path: Path, data: dict) -> Path:
@@ -397,8 +426,9 @@ def _diff(r: dict, key: str) -> str:
 def table(rows: list[dict]) -> str:
     """The Markdown tables of docs/calibration.md, and a summary of the counts."""
     out = ["| robot | true stops L / R | stop error L / R | curve error L / R % | "
-           "lag error L / R % | ratio error % | the slip's share % | ratio's interval holds the "
-           "truth | intervals holding the truth |", "|---|---|---|---|---|---|---|---|---|"]
+           "lag error L / R % | ratio error % | the slip's share % | over the whole drive % | "
+           "ratio's interval holds the truth | intervals holding the truth |",
+           "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         c, t = r["calibration"], r["truth"]
         out.append(f"| {r['robot']} | {t['left']['stop_pulse']:.1f} / "
@@ -406,6 +436,7 @@ def table(rows: list[dict]) -> str:
                    f"{c['right_stop']:+.2f} | {c['left_curve_pct']:.1f} / "
                    f"{c['right_curve_pct']:.1f} | {c['left_lag_pct']:+.0f} / "
                    f"{c['right_lag_pct']:+.0f} | {c['ratio_pct']:+.2f} | {_slip(r)} | "
+                   f"{_slip(r, 'slip_ratio_drive_pct')} | "
                    f"{'yes' if c['ratio_covered'] else 'no'} | "
                    f"{c['covered']:.0f} of {c['intervals']:.0f} |")
     if any("nominal_runs" not in r for r in rows):
@@ -459,6 +490,14 @@ def summary(rows: list[dict]) -> str:
         lines.append(f"radius ratio within 0.5 %, or within 0.2 % of the slip's share: on "
                      f"{int(held.sum())} of {n} (largest beyond the slip's share "
                      f"{np.max(np.abs(ratio - slip)):.2f} %)")
+        if all("slip_ratio_drive_pct" in r for r in rows):
+            drive = np.array([r["slip_ratio_drive_pct"] for r in rows])
+            held = (np.abs(ratio) <= 0.5) | (np.abs(ratio - drive) <= 0.2)
+            lines.append(f"the same with the slip's share over the whole drive, homing included: "
+                         f"on {int(held.sum())} of {n} (largest beyond it "
+                         f"{np.max(np.abs(ratio - drive)):.2f} %; rms beyond it "
+                         f"{np.sqrt(np.mean((ratio - drive) ** 2)):.2f} %, beyond the steps' "
+                         f"{np.sqrt(np.mean((ratio - slip) ** 2)):.2f} %)")
     if any("nominal_runs" not in r for r in rows):
         return "\n".join(lines)
     ids = [i for r in rows for i in r["identify"].values() if "refused" not in i]

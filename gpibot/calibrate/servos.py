@@ -159,7 +159,9 @@ def open_rig(cfg: RunConfig, stack: ExitStack,
 class Recording:
     """What the session observed: acks (t_sent, t_ack, left, right), poses (t, x, y, theta
     or None), the robot time driven (s), the firmware's protocol version, and the log of
-    what happened (messages), and the camera latency the fit takes off the poses' stamps."""
+    what happened (messages), and the camera latency the fit takes off the poses' stamps.
+    `steps`: (label, start, end) of each programme step as held (s, the bench's clock); the
+    robot time outside them is the robot's detection and the homing."""
 
     acks: list[tuple[float, float, int, int]] = field(default_factory=list)
     poses: list[tuple[float, float, float, float | None]] = field(default_factory=list)
@@ -167,6 +169,7 @@ class Recording:
     version: int = 0
     events: list[str] = field(default_factory=list)
     camera_latency_s: float = 0.0
+    steps: list[tuple[str, float, float]] = field(default_factory=list)
 
 
 class _Session:
@@ -256,11 +259,14 @@ class _Session:
         self.t_go = self.rig.now()
 
     def hold(self, step: Step) -> None:
-        until = self.rig.now() + step.seconds
-        while self.rig.now() < until:
-            self.rig.send(step.left, step.right)
-            self.frame()
-            self.tick()
+        start = self.rig.now()
+        try:
+            while self.rig.now() < start + step.seconds:
+                self.rig.send(step.left, step.right)
+                self.frame()
+                self.tick()
+        finally:
+            self.rec.steps.append((step.label, start, self.rig.now()))
 
     def tick(self) -> None:
         self.rec.robot_s = self.rig.now() - self.t_go

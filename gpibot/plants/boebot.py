@@ -181,9 +181,16 @@ class BoeBot:
         share by which the wheel's ground speed was off its servo's, on average. A camera
         cannot tell it from a faster or slower servo, so it is the error of the wheel's
         speed that no calibration over this drive could avoid (0 before any motion)."""
-        mean = np.divide(self._slip_ground, self._ground, out=np.zeros(2),
-                         where=self._ground > 0)
+        slipped, ground = self.slip_totals
+        mean = np.divide(slipped, ground, out=np.zeros(2), where=ground > 0)
         return float(mean[0]), float(mean[1])
+
+    @property
+    def slip_totals(self) -> tuple[np.ndarray, np.ndarray]:
+        """The integrals so far, (left, right) each of shape (2,), of the slip times the
+        ground each wheel covered, and of that ground (m): `mean_slip` is their ratio, and
+        their differences between two times give the mean slip over that span."""
+        return self._slip_ground.copy(), self._ground.copy()
 
     @property
     def pose(self) -> tuple[float, float, float]:
