@@ -1,7 +1,7 @@
 """Acceptance benchmark of the servo calibration (docs/calibration.md), on hidden robots.
 
     python tools/calibration_benchmark.py [--robots 8] [--edges] [--seed 13] [--run-s 60]
-        [--seeds 4] [--json FILE] [--only 0,2,...]
+        [--seeds 4] [--json FILE] [--only 0,2,...] [--set KEY=VALUE ...]
 
 For each of N seeded hidden robots, drawn within a real servo spread (stop pulses 740..760,
 top speeds +-15 % with a reverse asymmetry of +-5 %, softness +-30 %, lags 40..100 ms, wheel
@@ -308,6 +308,10 @@ def main() -> None:
     ap.add_argument("--only", type=lambda text: [int(k) for k in text.split(",")],
                     help="run only these robots (comma-separated indices), e.g. to share "
                          "the robots between processes; their rows merge by index")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a run-config setting for every calibration and run, as gpibot "
+                         "run's --set (repeat), e.g. camera.latency_s=0.03 to pin the latency "
+                         "that the start sequence's robot step would measure")
     args = ap.parse_args()
     if args.seeds < 1 or args.robots < 1:
         ap.error(f"--seeds and --robots must be at least 1, got {args.seeds} and {args.robots}")
@@ -340,7 +344,8 @@ def main() -> None:
         return
     hidden = robots(args.seed, args.robots, args.edges)
     rows = []
-    base = load_run_config(None, (f"duration_s={args.run_s}", "safety.max_still_motion_m=0.05"))
+    base = load_run_config(None, (f"duration_s={args.run_s}", "safety.max_still_motion_m=0.05",
+                                  *args.set))
     radius = base.controller.wheel_radius_m
     with tempfile.TemporaryDirectory() as scratch:
         tmp = str(args.logs or scratch)
