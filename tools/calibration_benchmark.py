@@ -209,9 +209,8 @@ class SlipLog:
     def mean_slip(self, spans: list[tuple[str, float, float]]) -> tuple[float, float]:
         """(left, right) slip averaged over the ground each wheel covered inside `spans`
         ((label, start, end), s: `Recording.steps`), interpolated between the samples. The
-        calibration's speeds, and so its radius ratio, come from the programme's steps; the
-        homing between them drives the robot too, on its own pulses, and what those tell the
-        fit goes mostly into the stop pulses."""
+        calibration's radius ratio follows the slip of the programme's steps, not that of
+        the homing between them (docs/calibration.md, "The slip's share")."""
         t, totals = np.array(self.times), np.array(self.totals).reshape(-1, 4)
         inside = np.zeros(4)
         for _, start, end in spans:
