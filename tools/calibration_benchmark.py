@@ -208,9 +208,10 @@ class SlipLog:
 
     def mean_slip(self, spans: list[tuple[str, float, float]]) -> tuple[float, float]:
         """(left, right) slip averaged over the ground each wheel covered inside `spans`
-        ((label, start, end), s: `Recording.steps`), interpolated between the samples. The
-        calibration's radius ratio follows the slip of the programme's steps, not that of
-        the homing between them (docs/calibration.md, "The slip's share")."""
+        ((label, start, end), s: `Recording.steps`), interpolated between the samples. On robot 9
+        the steps' slip, not the whole drive's, is what the fit's ratio carried; over all
+        the robots either average is the slip's effect to about 0.1 % rms
+        (docs/calibration.md, "The slip's share")."""
         t, totals = np.array(self.times), np.array(self.totals).reshape(-1, 4)
         inside = np.zeros(4)
         for _, start, end in spans:
