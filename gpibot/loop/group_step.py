@@ -22,10 +22,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from gpibot.control.barrier import SafetyLayer, SafetyResult
+from gpibot.control.unicycle import Command
 from gpibot.loop.step import FrameProcessor, Step
 from gpibot.vision.camera import Frame
 from gpibot.vision.group import GroupMeasurer, Prediction
 from gpibot.vision.pipeline import Measurement
+
+Controlled = tuple[float, float, bool, "tuple[float, float] | None", Command]
+"""What `FrameProcessor.control` returns: (t_ctrl s, age s, late, position given, command)."""
 
 
 @dataclass(frozen=True)
@@ -67,6 +71,9 @@ class GroupProcessor:
     def __init__(self, measurer: GroupMeasurer, robots: Sequence[FrameProcessor],
                  safety: SafetyLayer | None, clock: Callable[[], float]) -> None:
         self.measurer, self.robots, self.safety, self.clock = measurer, list(robots), safety, clock
+        self._turn_rad_s = np.zeros(len(self.robots))
+        """Each robot's turn rate (u2, rad/s) of the command last given, which is in force
+        from the frame's exposure until this frame's command reaches the wheels."""
 
     @property
     def camera_latency_s(self) -> float:
@@ -107,7 +114,7 @@ class GroupProcessor:
                 wanted[k] = (c[4].u1, c[4].u2)
                 moving[k] = True
             assert robot.last_position is not None, "every robot is found before go"
-            poses[k] = (*robot.last_position, robot.controller.heading_rad)
+            poses[k] = (*robot.last_position, self._heading(k, ms[k], c))
         result = None
         if self.safety is not None:
             result = self.safety.filter(poses, wanted, moving)
@@ -118,9 +125,10 @@ class GroupProcessor:
                 cmd = self.robots[k].controller.override(c[4], float(u1), float(u2))
                 controlled[k] = (*c[:4], cmd)
         t_controlled = self.clock()
-        for robot, c in zip(self.robots, controlled, strict=True):
+        for k, (robot, c) in enumerate(zip(self.robots, controlled, strict=True)):
             if c is not None:
                 robot.send_command(c[4], frame.index)
+            self._turn_rad_s[k] = 0.0 if c is None else c[4].u2
         t_sent = self.clock()
         steps = [None if c is None else
                  Step(frame, t_available, t_start, t_tracked, t_controlled, t_sent, m, c[0],
@@ -128,3 +136,22 @@ class GroupProcessor:
                  for m, c in zip(ms, controlled, strict=True)]
         return GroupStep(frame, t_available, t_start, t_tracked, t_controlled, t_sent, ms,
                          steps, wanted, result)
+
+    def _heading(self, k: int, m: Measurement,
+                 controlled: Controlled | None) -> float:
+        """Robot k's (0-based) heading (rad) when this frame's command reaches its wheels,
+        for the safety layer: the tag's measured heading advanced over the measurement's age
+        and the command delay at the turn rate last given; without a fresh measurement the
+        controller's own heading.
+
+        The controller's heading is dead-reckoned from its commanded turn rates at low speed
+        (module doc of `gpibot.control.unicycle`), which a robot the layer slows or turns on
+        the spot does not follow exactly (the servos' deadband, pulse steps and lag): drifts
+        of 0.3 rad were seen on an 8-robot swap, moving each barrier point by 15 mm, enough
+        for a pair's centres to come inside the safety distance while the layer held the
+        points it believed apart. The tag's heading is good to a few mrad."""
+        robot = self.robots[k]
+        if controlled is None or m.theta_rad is None or controlled[3] is None:
+            return robot.controller.heading_rad
+        ahead = controlled[1] + robot.controller.command_delay_s
+        return float(m.theta_rad + self._turn_rad_s[k] * ahead)

@@ -7,21 +7,29 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
+import numpy as np
 import pytest
 from click.testing import CliRunner
 
 from gpibot.cli import cli
 from gpibot.commands.run import GROUP_CHOICES, ON_FAULT_CHOICES
 from gpibot.config import ConfigError
+from gpibot.control.barrier import SafetyLayer, SafetyResult
 from gpibot.control.group import GROUP_KINDS, ON_FAULT
+from gpibot.control.unicycle import UnicycleController
 from gpibot.errors import GpibotError
 from gpibot.log import read_session
 from gpibot.log import schemas as topics
 from gpibot.loop.config import RunConfig, load_run_config, with_robots
+from gpibot.loop.group_step import GroupProcessor
 from gpibot.loop.publish import LoopFrame
 from gpibot.loop.session import RunResult, open_bench, references, run_session
-from gpibot.loop.simulated_bench import SimTimeBench
+from gpibot.loop.simulated_bench import SimBench, SimTimeBench, scene_url, sim_tracker
+from gpibot.loop.step import FrameProcessor
+from gpibot.vision.camera import SimSource
+from gpibot.vision.group import GroupMeasurer
 
 SHORT = ("sim.calibration=exact", "camera.fps=15", "duration_s=2", "settle_s=1",
          "safety.clutch_s=0.4", "camera.latency_s=0.04", "trajectory.kind=circle",
@@ -186,3 +194,52 @@ def test_one_robot_writes_exactly_todays_topics(tmp_path: Path) -> None:
     session = read_session(log)
     assert set(session.messages) == set(topics.SCHEMAS) - {topics.IMAGE}
     assert not any("robot" in e["data"] for e in session.topic(topics.EVENT))
+
+
+class _Recording(SafetyLayer):
+    """The real safety layer, keeping the poses it was given (N, 3) per frame."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.poses: list[np.ndarray] = []
+
+    def filter(self, poses: np.ndarray, inputs: np.ndarray, moving: np.ndarray
+               ) -> SafetyResult:
+        self.poses.append(np.array(poses))
+        return super().filter(poses, inputs, moving)
+
+
+def test_the_safety_layer_is_given_each_robots_measured_heading_not_its_dead_reckoned() -> None:
+    # Robot 1 sits 0.6 rad off its departure heading. Its controller assumes the departure
+    # heading at rest and dead-reckons from its own turn commands at low speed, which a
+    # robot the layer turns or slows does not follow exactly: on an 8-robot swap that put
+    # barrier points 15 mm off and let two centres inside the safety distance. The layer
+    # must get the tag's heading.
+    cfg = with_robots(load_run_config(None, (*SHORT, "group.kind=swap")), 2)
+    refs = references(cfg)
+    starts = [r.start_pose() for r in refs]
+    true = [(starts[0][0], starts[0][1], starts[0][2] + 0.6), starts[1]]
+    source = SimSource.from_url(scene_url(cfg), width=cfg.camera.width,
+                                height=cfg.camera.height, fps=cfg.camera.fps,
+                                poses=lambda t: list(enumerate(true)))
+    floor = SimBench.floor(source, "exact")
+    tracker = sim_tracker(cfg, source.camera.config.marker, source.size[0])
+    now = [0.0]
+    processors = [FrameProcessor(None, UnicycleController(cfg.controller, r),
+                                 lambda left, right, frame: None, lambda: now[0],
+                                 quantum=cfg.time_quantum_s, camera_latency_s=0.04,
+                                 max_age_s=cfg.camera.max_age_s) for r in refs]
+    c = cfg.controller
+    layer = _Recording(cfg.group.safety, cfg.arena_m, c.wheel_radius_m, c.wheelbase_m,
+                       c.wheel_limit())
+    group = GroupProcessor(GroupMeasurer(floor, tracker, [0, 1]), processors, layer,
+                           lambda: now[0])
+    group.go(0.0)
+    for k in range(3):
+        frame = source.shoot(k / cfg.camera.fps)
+        now[0] = frame.t + 0.01
+        group.process(frame, now[0], [True, True])
+    given = layer.poses[-1][:, 2]
+    assert abs(processors[0].controller.heading_rad - starts[0][2]) < 1e-9  # dead-reckoned
+    assert given[0] == pytest.approx(true[0][2], abs=0.02)
+    assert given[1] == pytest.approx(true[1][2], abs=0.02)
