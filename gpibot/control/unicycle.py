@@ -357,6 +357,11 @@ _PARK_AFTER_OVERRIDE_S = 2.0
 """A robot the safety layer held back has not finished its move: it parks only once it has
 run this long (s) on its own inputs again, so that it may speed up and reach its goal."""
 
+_PARK_NEAR_GOAL_M = 0.01
+"""A robot the safety layer held back parks only this close to its goal (m): slowed by its
+neighbours or turning on the spot, it may be slow long after its reference has ended, far
+from where it should be; a robot never held back parks as a single robot does."""
+
 _AT_REST = (0.0, 0.0)
 """nu (m/s^2) of both axes before the first command and while the robot is held."""
 
@@ -574,7 +579,7 @@ class UnicycleController:
             c, s = math.cos(self._u2 * dt), math.sin(self._u2 * dt)
             hx, hy = self._h
             self._h = (c * hx - s * hy, s * hx + c * hy)
-        if self._parked or self._should_park(tw, vel):
+        if self._parked or self._should_park(tw, pos - ref[:, 0], vel):
             self._parked = True
             self._u1 = self._u2 = 0.0
             self._record(tw, _AT_REST)
@@ -717,10 +722,18 @@ class UnicycleController:
         return Command(t, (0.0, 0.0), self.servo.stop_pulses, False, pos, vel, ref,
                        np.zeros(2), 0.0, 0.0, mode)
 
-    def _should_park(self, t: float, vel: np.ndarray) -> bool:
+    def _should_park(self, t: float, error: np.ndarray, vel: np.ndarray) -> bool:
+        """Whether the step at t (s) ends the move: the reference at rest for good, the
+        robot slowed (estimated velocity (2,) m/s), and, for a robot the safety layer ever
+        held back, 2 s on its own inputs again and its position error (2,) (m) within
+        `_PARK_NEAR_GOAL_M`."""
         rest = self.trajectory.rest_after
-        return rest is not None and t >= rest and float(np.hypot(*vel)) < \
-            self.config.min_speed_m_s and t - self._overridden_tw >= _PARK_AFTER_OVERRIDE_S
+        if rest is None or t < rest or float(np.hypot(*vel)) >= self.config.min_speed_m_s:
+            return False
+        if self._overridden_tw == -math.inf:
+            return True
+        return t - self._overridden_tw >= _PARK_AFTER_OVERRIDE_S and \
+            float(np.hypot(*error)) < _PARK_NEAR_GOAL_M
 
     def _estimates(self, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(position, velocity) of both axes from an observer state (2, N): shapes (2,)."""

@@ -12,7 +12,10 @@ from hypothesis import strategies as st
 
 from gpibot.config import ConfigError
 from gpibot.control.barrier import SOLVERS, BarrierConfig, SafetyLayer, check_config
+from gpibot.control.trajectory import Line
+from gpibot.control.unicycle import UnicycleConfig, UnicycleController
 from gpibot.errors import DesignError
+from gpibot.plants.unicycle import unicycle_step
 
 R, L, W = 0.033, 0.105, 4.94
 ARENA = (0.0, 1.5, 0.0, 1.5)
@@ -263,3 +266,21 @@ def test_one_robot_has_no_pairs():
     res = layer().filter(np.array([[0.75, 0.75, 0.0]]), np.array([[0.1, 0.2]]),
                          np.array([True]))
     assert math.isinf(res.min_distance_m) and not res.intervened.any()
+
+
+def test_a_robot_held_back_past_its_references_end_parks_at_its_goal_not_short_of_it():
+    # Held at zero input from 2 s to 8 s (its reference ends at 5 s), a robot crawls the last
+    # centimetres at under the parking speed; parking 2 s after the layer let go left such
+    # robots 3 to 4 cm short of their goals on the 8-robot swap.
+    line = Line((0.2, 0.2), (0.5, 0.2), t1=0.5, t2=5.0)
+    ctrl = UnicycleController(UnicycleConfig(), line)
+    pose = np.array([line.start_pose()])
+    modes = []
+    for k in range(round(30 / DT)):
+        cmd = ctrl.step(k * DT, pose[0, :2], 0.0)
+        if cmd.mode == "run" and 2.0 <= k * DT < 8.0:
+            cmd = ctrl.override(cmd, 0.0, 0.0)
+        modes.append(cmd.mode)
+        pose = unicycle_step(pose, np.array([[cmd.u1, cmd.u2]]), DT)
+    assert modes[-1] == "rest"
+    assert math.dist(pose[0, :2], line.end) < 0.011
