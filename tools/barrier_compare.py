@@ -6,15 +6,16 @@
   --group swap --set group.safety.method=M`: N fake robots running the firmware, the
   synthetic camera, one tracker pass, the GPI controllers, the safety layer), 60 s: per
   method, the smallest distance between two robot centres (simulator truth), the robots at
-  their goal, the time until the last got there (s after go) and the solver's time per
+  their goal, the time until the last got there (s after go) and the safety layer's time per
   solve (median, p99; wall time on the session clock).
 - lean: the same swap on pure unicycle kinematics with the real controllers
   (`gpibot.sims.swap`, 0.5 mm measurement noise), the same figures; seconds instead of
   minutes.
 - solvers: each QP solver on the layer's own problems for N = 2, 4, 8, 16 robots crowded on
-  a jittered grid (every pair within reach, moving at random): time per solve as the
-  thread's CPU time (the machine is shared: wall time would measure the others), median and
-  p99, and the largest difference from quadprog's wheel speeds (rad/s).
+  a jittered grid (every pair within reach, moving at random): time per solving frame (the
+  layer's filter: building the QP and solving it) as the thread's CPU time (the machine is
+  shared: wall time would measure the others), median and p99, and the largest difference
+  from quadprog's wheel speeds (rad/s).
 """
 
 from __future__ import annotations
@@ -95,13 +96,14 @@ def solver_rows(ns: Sequence[int], scenes: int = 200, seed: int = 0) -> list[dic
             reference = None
             for solver in SOLVERS:
                 layer = SafetyLayer(BarrierConfig(method=method, solver=solver), arena, R, L,
-                                    W, clock=time.thread_time)
+                                    W)
                 out, times = [], []
                 for poses, wanted in cases:
+                    t0 = time.thread_time()
                     res = layer.filter(poses, wanted, np.ones(n, bool))
+                    if res.solved:
+                        times.append(time.thread_time() - t0)
                     out.append(res.inputs)
-                    if res.solve_s > 0:
-                        times.append(res.solve_s)
                 wheels = np.array([_wheels(u, R, L) for u in out])
                 if reference is None:
                     reference = wheels

@@ -47,7 +47,6 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import brentq
 
-from gpibot.clock import now
 from gpibot.config import ConfigError, bounds
 from gpibot.errors import DesignError
 
@@ -118,14 +117,14 @@ class SafetyResult:
     """What the layer did in one frame.
 
     inputs: (N, 2) [u1 m/s, u2 rad/s], the inputs to give; intervened: (N,) bool, this
-    robot's input differs from what its controller wanted; solve_s: host time in the QP
-    solver (s), 0 if none was solved; min_distance_m: smallest centre distance among the
-    poses given (m), inf for one robot.
+    robot's input differs from what its controller wanted; solved: a QP was solved (the
+    caller, which owns the clock, times the frames that solve one); min_distance_m:
+    smallest centre distance among the poses given (m), inf for one robot.
     """
 
     inputs: np.ndarray
     intervened: np.ndarray
-    solve_s: float
+    solved: bool
     min_distance_m: float
 
 
@@ -138,14 +137,11 @@ class SafetyLayer:
     """Barrier certificates for N unicycles in a rectangular arena (see the module doc).
 
     arena_m: (x_min, x_max, y_min, y_max) (m); wheel_radius_m R, wheelbase_m L (m);
-    wheel_limit_rad_s: the largest wheel speed either wheel may be given (rad/s); clock:
-    what `SafetyResult.solve_s` is read from (s), the session clock unless a benchmark wants
-    the thread's CPU time.
+    wheel_limit_rad_s: the largest wheel speed either wheel may be given (rad/s).
     """
 
     def __init__(self, config: BarrierConfig, arena_m: tuple[float, float, float, float],
-                 wheel_radius_m: float, wheelbase_m: float, wheel_limit_rad_s: float, *,
-                 clock: Callable[[], float] = now) -> None:
+                 wheel_radius_m: float, wheelbase_m: float, wheel_limit_rad_s: float) -> None:
         if not (wheel_radius_m > 0 and wheelbase_m > 0 and wheel_limit_rad_s > 0):
             raise DesignError(f"safety layer: wheel radius, wheelbase and wheel limit must be "
                               f"> 0, got {wheel_radius_m}, {wheelbase_m}, {wheel_limit_rad_s}")
@@ -163,7 +159,6 @@ class SafetyLayer:
                              if config.activation_distance_m is not None
                              else self._binding_distance())
         self._solve = _SOLVERS[config.solver]
-        self._clock = clock
 
     # -- public ------------------------------------------------------------------------
 
@@ -177,19 +172,17 @@ class SafetyLayer:
         poses, wanted, moving = self._checked(poses, inputs, moving)
         min_d = _min_distance(poses[:, :2])
         if self.config.method == "off":
-            return SafetyResult(wanted.copy(), np.zeros(len(poses), bool), 0.0, min_d)
+            return SafetyResult(wanted.copy(), np.zeros(len(poses), bool), False, min_d)
         out = np.where(moving[:, None], wanted, 0.0)
         idx = np.flatnonzero(moving)
         if idx.size == 0:
-            return SafetyResult(out, (out != wanted).any(axis=1), 0.0, min_d)
+            return SafetyResult(out, (out != wanted).any(axis=1), False, min_d)
         problem = self._problem(poses, out, idx)
         if problem is None:
-            return SafetyResult(out, (out != wanted).any(axis=1), 0.0, min_d)
-        t0 = self._clock()
+            return SafetyResult(out, (out != wanted).any(axis=1), False, min_d)
         z = self._solve_with_fallback(problem)
-        solve_s = self._clock() - t0
         out[idx] = self._inputs(poses[idx, 2], z, out[idx])
-        return SafetyResult(out, (out != wanted).any(axis=1), solve_s, min_d)
+        return SafetyResult(out, (out != wanted).any(axis=1), True, min_d)
 
     # -- the QP ------------------------------------------------------------------------
 

@@ -40,7 +40,8 @@ class GroupStep:
 
     steps: each robot's `Step`, None for a robot that is stopped; wanted: (N, 2) the
     unicycle inputs [u1 m/s, u2 rad/s] each controller gave (0 for a stopped robot); safety:
-    what the safety layer did (None: no safety layer)."""
+    what the safety layer did (None: no safety layer); solve_s: the safety layer's host time
+    on a frame where it solved a QP (s), 0 on the others."""
 
     frame: Frame
     t_available: float
@@ -52,6 +53,7 @@ class GroupStep:
     steps: list[Step | None]
     wanted: np.ndarray
     safety: SafetyResult | None
+    solve_s: float = 0.0
 
     @property
     def host_s(self) -> float:
@@ -116,8 +118,11 @@ class GroupProcessor:
             assert robot.last_position is not None, "every robot is found before go"
             poses[k] = (*robot.last_position, self._heading(k, ms[k], c))
         result = None
+        solve_s = 0.0
         if self.safety is not None:
+            t0 = self.clock()
             result = self.safety.filter(poses, wanted, moving)
+            solve_s = self.clock() - t0 if result.solved else 0.0
             for k in map(int, np.flatnonzero(result.intervened & moving)):
                 c = controlled[k]
                 assert c is not None
@@ -135,7 +140,7 @@ class GroupProcessor:
                       c[3], c[1], c[2], c[4])
                  for m, c in zip(ms, controlled, strict=True)]
         return GroupStep(frame, t_available, t_start, t_tracked, t_controlled, t_sent, ms,
-                         steps, wanted, result)
+                         steps, wanted, result, solve_s)
 
     def _heading(self, k: int, m: Measurement,
                  controlled: Controlled | None) -> float:

@@ -176,9 +176,10 @@ class GroupFigures:
     interventions: int = 0
     solve_s: list[float] = field(default_factory=list)
 
-    def frame(self, safety: SafetyResult | None, truths_xy: np.ndarray | None) -> None:
-        """One frame: what the safety layer did (None: off) and the robots' true centres
-        (N, 2) m, or None off the simulated bench."""
+    def frame(self, safety: SafetyResult | None, solve_s: float,
+              truths_xy: np.ndarray | None) -> None:
+        """One frame: what the safety layer did (None: off), its host time if it solved a
+        QP (s), and the robots' true centres (N, 2) m, or None off the simulated bench."""
         if truths_xy is not None and len(truths_xy) > 1:
             self.min_distance_m = min(self.min_distance_m, float(pdist(truths_xy).min()))
             self.min_distance_source = "truth"
@@ -187,8 +188,8 @@ class GroupFigures:
             self.min_distance_source = "estimate"
         if safety is not None:
             self.interventions += int(safety.intervened.sum())
-            if safety.solve_s > 0:
-                self.solve_s.append(safety.solve_s)
+            if safety.solved:
+                self.solve_s.append(solve_s)
 
     def to_json(self, reached: int, time_to_goal_s: float | None,
                 faults: list[dict[str, Any]]) -> dict[str, Any]:

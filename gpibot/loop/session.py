@@ -698,10 +698,10 @@ class _Loop:
         if self.log is not None and self.cfg.log.video:
             self.log.write_image(f.t, f.index, f.image)
         truths = np.array([t[:2] for t in f.truths]) if f.truths else None
-        self.group_figures.frame(g.safety, truths)
+        self.group_figures.frame(g.safety, g.solve_s, truths)
         if g.safety is not None:
             self._write(topics.GROUP_SAFETY, g.t_controlled, group_safety_payload(
-                f.index, g.t_controlled, int(g.safety.intervened.sum()), g.safety.solve_s,
+                f.index, g.t_controlled, int(g.safety.intervened.sum()), g.solve_s,
                 g.safety.min_distance_m))
 
     def _publish(self, robot: _Robot, frame: Frame, m: Measurement, step: Step | None,

@@ -15,6 +15,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from gpibot.clock import now
 from gpibot.control.barrier import BarrierConfig, SafetyLayer
 from gpibot.control.trajectory import Line
 from gpibot.control.unicycle import UnicycleConfig, UnicycleController
@@ -45,10 +46,10 @@ class SwapSetup:
 class SwapRun:
     """What a swap did: min_distance_m, the smallest true centre distance over the run (m);
     reached, robots within goal_m of their goal at the end; time_to_goal_s, from t1_s until
-    every robot was within goal_m for good (s; nan if not all reached); solve_s, the host
-    time of every QP solved (s); frames, frames simulated; interventions, robot-frames whose
-    input the layer changed; distances (frames,), the smallest centre distance per frame
-    (m)."""
+    every robot was within goal_m for good (s; nan if not all reached); solve_s, the safety
+    layer's host time on every frame where it solved a QP (s); frames, frames simulated;
+    interventions, robot-frames whose input the layer changed; distances (frames,), the
+    smallest centre distance per frame (m)."""
 
     min_distance_m: float
     reached: int
@@ -95,9 +96,10 @@ def run_swap(setup: SwapSetup, safety: BarrierConfig,
         moving = np.array([c.mode == "run" for c in cmds])
         estimated = np.array([[*c.position, ctrl.heading_rad]
                               for c, ctrl in zip(cmds, ctrls, strict=True)])
+        t0 = now()
         result = layer.filter(estimated, wanted, moving)
-        if result.solve_s > 0:
-            solve.append(result.solve_s)
+        if result.solved:
+            solve.append(now() - t0)
         for i in np.flatnonzero(result.intervened):
             cmds[i] = ctrls[i].override(cmds[i], *result.inputs[i])
         interventions += int(result.intervened.sum())

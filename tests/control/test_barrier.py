@@ -132,7 +132,7 @@ def test_nothing_changes_and_nothing_is_solved_while_all_are_far_apart():
         lay = layer(method, arena=big)
         res = lay.filter(poses, wanted, np.ones(8, bool))
         assert np.array_equal(res.inputs, wanted) and not res.intervened.any()
-        assert res.solve_s == 0.0
+        assert not res.solved
         assert res.min_distance_m == pytest.approx(1.2)
     assert layer(arena=big).activation_m < 1.2 - 2 * 0.05
 
@@ -142,7 +142,7 @@ def test_off_changes_nothing_even_in_a_collision():
     wanted = np.array([[0.1, 0.0], [0.1, 0.0]])
     res = layer("off").filter(poses, wanted, np.array([True, False]))
     assert np.array_equal(res.inputs, wanted) and not res.intervened.any()
-    assert res.solve_s == 0.0 and res.min_distance_m == pytest.approx(0.1)
+    assert not res.solved and res.min_distance_m == pytest.approx(0.1)
 
 
 @pytest.mark.parametrize("method", ["gpibot", "robotarium"])
@@ -153,7 +153,7 @@ def test_a_head_on_pair_is_slowed_and_an_unthreatened_robot_is_left_alone(method
     assert res.intervened.tolist() == [True, True, False]
     assert np.array_equal(res.inputs[2], wanted[2])
     assert np.all(res.inputs[:2, 0] < 0.15)
-    assert res.solve_s > 0
+    assert res.solved
 
 
 @pytest.mark.parametrize("method", ["gpibot", "robotarium"])
@@ -186,7 +186,7 @@ def test_gpibot_brakes_at_the_edge_only_when_heading_for_it(heading):
         u1 = res.inputs[0, 0]
         assert x - DT * u1 - edge >= (1 - lay.config.gain_per_s * DT) * (x - edge) - TOL
     else:  # along the edge: nothing to brake
-        assert not res.intervened.any() and res.solve_s == 0.0
+        assert not res.intervened.any() and not res.solved
 
 
 def test_robotarium_keeps_its_points_off_the_edge():
@@ -224,7 +224,7 @@ def test_every_solver_finds_the_same_inputs(solver, method):
         a = base.filter(poses, wanted, np.ones(6, bool))
         b = other.filter(poses, wanted, np.ones(6, bool))
         assert np.allclose(wheels(a.inputs), wheels(b.inputs), atol=2e-3)  # rad/s
-        checked += a.solve_s > 0
+        checked += a.solved
     assert checked >= 10
 
 

@@ -97,7 +97,7 @@ def test_four_robots_at_the_default_clearance_never_wake_the_safety_layer(
     assert closest(poses[..., :2]) >= 0.45 - 1e-6
     for p, u in zip(poses, inputs, strict=True):
         result = layer.filter(p, u, np.ones(4, bool))
-        assert not result.intervened.any() and result.solve_s == 0.0
+        assert not result.intervened.any() and not result.solved
 
 
 def test_swap_robots_on_their_references_make_the_safety_layer_act() -> None:
