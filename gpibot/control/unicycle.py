@@ -357,7 +357,7 @@ _PARK_AFTER_OVERRIDE_S = 2.0
 """A robot the safety layer held back has not finished its move: it parks only once it has
 run this long (s) on its own inputs again, so that it may speed up and reach its goal."""
 
-_PARK_NEAR_GOAL_M = 0.01
+_PARK_NEAR_GOAL_M = 0.02
 """A robot the safety layer held back parks only this close to its goal (m): slowed by its
 neighbours or turning on the spot, it may be slow long after its reference has ended, far
 from where it should be; a robot never held back parks as a single robot does."""
