@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gpibot.clock import now
 from gpibot.control.barrier import SafetyLayer, SafetyResult
 from gpibot.control.unicycle import Command
 from gpibot.loop.step import FrameProcessor, Step
@@ -68,11 +69,16 @@ class GroupStep:
 class GroupProcessor:
     """The per-frame path of a group (see the module docstring): `measurer` finds every
     robot, `robots` are the robots' processors (robot 1 first; their own measurers are not
-    used), `safety` the safety layer (None: off)."""
+    used), `safety` the safety layer (None: off), `clock` the bench's (the stage times);
+    `host_clock` times the safety layer's work (`GroupStep.solve_s`): the session clock,
+    which runs on in simulated time too, where the bench's clock stands still while the
+    host works."""
 
     def __init__(self, measurer: GroupMeasurer, robots: Sequence[FrameProcessor],
-                 safety: SafetyLayer | None, clock: Callable[[], float]) -> None:
+                 safety: SafetyLayer | None, clock: Callable[[], float], *,
+                 host_clock: Callable[[], float] = now) -> None:
         self.measurer, self.robots, self.safety, self.clock = measurer, list(robots), safety, clock
+        self.host_clock = host_clock
         self._turn_rad_s = np.zeros(len(self.robots))
         """Each robot's turn rate (u2, rad/s) of the command last given, which is in force
         from the frame's exposure until this frame's command reaches the wheels."""
@@ -120,9 +126,9 @@ class GroupProcessor:
         result = None
         solve_s = 0.0
         if self.safety is not None:
-            t0 = self.clock()
+            t0 = self.host_clock()
             result = self.safety.filter(poses, wanted, moving)
-            solve_s = self.clock() - t0 if result.solved else 0.0
+            solve_s = self.host_clock() - t0 if result.solved else 0.0
             for k in map(int, np.flatnonzero(result.intervened & moving)):
                 c = controlled[k]
                 assert c is not None
