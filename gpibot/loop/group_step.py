@@ -21,11 +21,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gpibot.clock import now
 from gpibot.control.barrier import SafetyLayer, SafetyResult
+from gpibot.control.unicycle import Command
 from gpibot.loop.step import FrameProcessor, Step
 from gpibot.vision.camera import Frame
 from gpibot.vision.group import GroupMeasurer, Prediction
 from gpibot.vision.pipeline import Measurement
+
+Controlled = tuple[float, float, bool, "tuple[float, float] | None", Command]
+"""What `FrameProcessor.control` returns: (t_ctrl s, age s, late, position given, command)."""
 
 
 @dataclass(frozen=True)
@@ -36,7 +41,8 @@ class GroupStep:
 
     steps: each robot's `Step`, None for a robot that is stopped; wanted: (N, 2) the
     unicycle inputs [u1 m/s, u2 rad/s] each controller gave (0 for a stopped robot); safety:
-    what the safety layer did (None: no safety layer)."""
+    what the safety layer did (None: no safety layer); solve_s: the safety layer's host time
+    on a frame where it solved a QP (s), 0 on the others."""
 
     frame: Frame
     t_available: float
@@ -48,6 +54,7 @@ class GroupStep:
     steps: list[Step | None]
     wanted: np.ndarray
     safety: SafetyResult | None
+    solve_s: float = 0.0
 
     @property
     def host_s(self) -> float:
@@ -62,11 +69,19 @@ class GroupStep:
 class GroupProcessor:
     """The per-frame path of a group (see the module docstring): `measurer` finds every
     robot, `robots` are the robots' processors (robot 1 first; their own measurers are not
-    used), `safety` the safety layer (None: off)."""
+    used), `safety` the safety layer (None: off), `clock` the bench's (the stage times);
+    `host_clock` times the safety layer's work (`GroupStep.solve_s`): the session clock,
+    which runs on in simulated time too, where the bench's clock stands still while the
+    host works."""
 
     def __init__(self, measurer: GroupMeasurer, robots: Sequence[FrameProcessor],
-                 safety: SafetyLayer | None, clock: Callable[[], float]) -> None:
+                 safety: SafetyLayer | None, clock: Callable[[], float], *,
+                 host_clock: Callable[[], float] = now) -> None:
         self.measurer, self.robots, self.safety, self.clock = measurer, list(robots), safety, clock
+        self.host_clock = host_clock
+        self._turn_rad_s = np.zeros(len(self.robots))
+        """Each robot's turn rate (u2, rad/s) of the command last given, which is in force
+        from the frame's exposure until this frame's command reaches the wheels."""
 
     @property
     def camera_latency_s(self) -> float:
@@ -107,10 +122,13 @@ class GroupProcessor:
                 wanted[k] = (c[4].u1, c[4].u2)
                 moving[k] = True
             assert robot.last_position is not None, "every robot is found before go"
-            poses[k] = (*robot.last_position, robot.controller.heading_rad)
+            poses[k] = (*robot.last_position, self._heading(k, ms[k], c))
         result = None
+        solve_s = 0.0
         if self.safety is not None:
+            t0 = self.host_clock()
             result = self.safety.filter(poses, wanted, moving)
+            solve_s = self.host_clock() - t0 if result.solved else 0.0
             for k in map(int, np.flatnonzero(result.intervened & moving)):
                 c = controlled[k]
                 assert c is not None
@@ -118,13 +136,33 @@ class GroupProcessor:
                 cmd = self.robots[k].controller.override(c[4], float(u1), float(u2))
                 controlled[k] = (*c[:4], cmd)
         t_controlled = self.clock()
-        for robot, c in zip(self.robots, controlled, strict=True):
+        for k, (robot, c) in enumerate(zip(self.robots, controlled, strict=True)):
             if c is not None:
                 robot.send_command(c[4], frame.index)
+            self._turn_rad_s[k] = 0.0 if c is None else c[4].u2
         t_sent = self.clock()
         steps = [None if c is None else
                  Step(frame, t_available, t_start, t_tracked, t_controlled, t_sent, m, c[0],
                       c[3], c[1], c[2], c[4])
                  for m, c in zip(ms, controlled, strict=True)]
         return GroupStep(frame, t_available, t_start, t_tracked, t_controlled, t_sent, ms,
-                         steps, wanted, result)
+                         steps, wanted, result, solve_s)
+
+    def _heading(self, k: int, m: Measurement,
+                 controlled: Controlled | None) -> float:
+        """Robot k's (0-based) heading (rad) when this frame's command reaches its wheels,
+        for the safety layer: the tag's measured heading advanced over the measurement's age
+        and the command delay at the turn rate last given; without a fresh measurement the
+        controller's own heading.
+
+        The controller's heading is dead-reckoned from its commanded turn rates at low speed
+        (module doc of `gpibot.control.unicycle`), which a robot the layer slows or turns on
+        the spot does not follow exactly (the servos' deadband, pulse steps and lag): drifts
+        of 0.3 rad were seen on an 8-robot swap, moving each barrier point by 15 mm, enough
+        for a pair's centres to come inside the safety distance while the layer held the
+        points it believed apart. The tag's heading is good to a few mrad."""
+        robot = self.robots[k]
+        if controlled is None or m.theta_rad is None or controlled[3] is None:
+            return robot.controller.heading_rad
+        ahead = controlled[1] + robot.controller.command_delay_s
+        return float(m.theta_rad + self._turn_rad_s[k] * ahead)

@@ -12,7 +12,10 @@ from hypothesis import strategies as st
 
 from gpibot.config import ConfigError
 from gpibot.control.barrier import SOLVERS, BarrierConfig, SafetyLayer, check_config
+from gpibot.control.trajectory import Line
+from gpibot.control.unicycle import UnicycleConfig, UnicycleController
 from gpibot.errors import DesignError
+from gpibot.plants.unicycle import unicycle_step
 
 R, L, W = 0.033, 0.105, 4.94
 ARENA = (0.0, 1.5, 0.0, 1.5)
@@ -129,7 +132,7 @@ def test_nothing_changes_and_nothing_is_solved_while_all_are_far_apart():
         lay = layer(method, arena=big)
         res = lay.filter(poses, wanted, np.ones(8, bool))
         assert np.array_equal(res.inputs, wanted) and not res.intervened.any()
-        assert res.solve_s == 0.0
+        assert not res.solved
         assert res.min_distance_m == pytest.approx(1.2)
     assert layer(arena=big).activation_m < 1.2 - 2 * 0.05
 
@@ -139,7 +142,7 @@ def test_off_changes_nothing_even_in_a_collision():
     wanted = np.array([[0.1, 0.0], [0.1, 0.0]])
     res = layer("off").filter(poses, wanted, np.array([True, False]))
     assert np.array_equal(res.inputs, wanted) and not res.intervened.any()
-    assert res.solve_s == 0.0 and res.min_distance_m == pytest.approx(0.1)
+    assert not res.solved and res.min_distance_m == pytest.approx(0.1)
 
 
 @pytest.mark.parametrize("method", ["gpibot", "robotarium"])
@@ -150,7 +153,7 @@ def test_a_head_on_pair_is_slowed_and_an_unthreatened_robot_is_left_alone(method
     assert res.intervened.tolist() == [True, True, False]
     assert np.array_equal(res.inputs[2], wanted[2])
     assert np.all(res.inputs[:2, 0] < 0.15)
-    assert res.solve_s > 0
+    assert res.solved
 
 
 @pytest.mark.parametrize("method", ["gpibot", "robotarium"])
@@ -183,7 +186,7 @@ def test_gpibot_brakes_at_the_edge_only_when_heading_for_it(heading):
         u1 = res.inputs[0, 0]
         assert x - DT * u1 - edge >= (1 - lay.config.gain_per_s * DT) * (x - edge) - TOL
     else:  # along the edge: nothing to brake
-        assert not res.intervened.any() and res.solve_s == 0.0
+        assert not res.intervened.any() and not res.solved
 
 
 def test_robotarium_keeps_its_points_off_the_edge():
@@ -221,7 +224,7 @@ def test_every_solver_finds_the_same_inputs(solver, method):
         a = base.filter(poses, wanted, np.ones(6, bool))
         b = other.filter(poses, wanted, np.ones(6, bool))
         assert np.allclose(wheels(a.inputs), wheels(b.inputs), atol=2e-3)  # rad/s
-        checked += a.solve_s > 0
+        checked += a.solved
     assert checked >= 10
 
 
@@ -263,3 +266,21 @@ def test_one_robot_has_no_pairs():
     res = layer().filter(np.array([[0.75, 0.75, 0.0]]), np.array([[0.1, 0.2]]),
                          np.array([True]))
     assert math.isinf(res.min_distance_m) and not res.intervened.any()
+
+
+def test_a_robot_held_back_past_its_references_end_parks_at_its_goal_not_short_of_it():
+    # Held at zero input from 2 s to 8 s (its reference ends at 5 s), a robot crawls the last
+    # centimetres at under the parking speed; parking 2 s after the layer let go left such
+    # robots 2 to 4 cm short of their goals on the 8-robot swap.
+    line = Line((0.2, 0.2), (0.5, 0.2), t1=0.5, t2=5.0)
+    ctrl = UnicycleController(UnicycleConfig(), line)
+    pose = np.array([line.start_pose()])
+    modes = []
+    for k in range(round(30 / DT)):
+        cmd = ctrl.step(k * DT, pose[0, :2], 0.0)
+        if cmd.mode == "run" and 2.0 <= k * DT < 8.0:
+            cmd = ctrl.override(cmd, 0.0, 0.0)
+        modes.append(cmd.mode)
+        pose = unicycle_step(pose, np.array([[cmd.u1, cmd.u2]]), DT)
+    assert modes[-1] == "rest"
+    assert math.dist(pose[0, :2], line.end) < 0.021
