@@ -103,7 +103,11 @@ class GroupProcessor:
         controller's last position estimate, or where the tracker last saw it."""
         predictions = [None if r.last_position is None else
                        Prediction(r.last_position, r.last_speed) for r in self.robots]
-        return self.measurer.measure_all(frame, predictions)
+        ms = self.measurer.measure_all(frame, predictions)
+        for robot, m in zip(self.robots, ms, strict=True):
+            if robot.t_go is None:
+                _seen_at(robot, m)
+        return ms
 
     def process(self, frame: Frame, t_available: float, running: Sequence[bool]) -> GroupStep:
         """Run one frame through the tracker, the controllers of the robots `running`
@@ -114,6 +118,9 @@ class GroupProcessor:
         n = len(self.robots)
         controlled = [robot.control(frame, m, t_tracked) if run else None
                       for robot, m, run in zip(self.robots, ms, running, strict=True)]
+        for robot, m, c in zip(self.robots, ms, controlled, strict=True):
+            if c is None:  # a stopped robot is an obstacle where the camera sees it
+                _seen_at(robot, m)
         wanted = np.zeros((n, 2))
         moving = np.zeros(n, bool)
         poses = np.zeros((n, 3))
@@ -166,3 +173,10 @@ class GroupProcessor:
             return robot.controller.heading_rad
         ahead = controlled[1] + robot.controller.command_delay_s
         return float(m.theta_rad + self._turn_rad_s[k] * ahead)
+
+
+def _seen_at(robot: FrameProcessor, m: Measurement) -> None:
+    """Where a robot whose controller is not stepped (before go, or stopped) was last seen:
+    its search window's centre and, for the safety layer, its place (m)."""
+    if m.found and m.xy_m is not None:
+        robot.last_position = (float(m.xy_m[0]), float(m.xy_m[1]))

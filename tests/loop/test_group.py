@@ -262,3 +262,34 @@ def test_the_safety_layer_is_given_each_robots_measured_heading_not_its_dead_rec
     assert abs(processors[0].controller.heading_rad - starts[0][2]) < 1e-9  # dead-reckoned
     assert given[0] == pytest.approx(true[0][2], abs=0.02)
     assert given[1] == pytest.approx(true[1][2], abs=0.02)
+
+
+def test_a_robot_stopped_before_go_is_an_obstacle_where_the_camera_saw_it() -> None:
+    # A link that drops during the start sequence stops its robot before its controller
+    # ever steps: the layer must still get that robot's place (where the tag was last seen,
+    # before go or since), not fail on a robot with no position estimate.
+    cfg = with_robots(load_run_config(None, (*SHORT, "group.kind=swap")), 2)
+    refs = references(cfg)
+    starts = [r.start_pose() for r in refs]
+    source = SimSource.from_url(scene_url(cfg), width=cfg.camera.width,
+                                height=cfg.camera.height, fps=cfg.camera.fps,
+                                poses=lambda t: list(enumerate(starts)))
+    floor = SimBench.floor(source, "exact")
+    tracker = sim_tracker(cfg, source.camera.config.marker, source.size[0])
+    now = [0.0]
+    processors = [FrameProcessor(None, UnicycleController(cfg.controller, r),
+                                 lambda left, right, frame: None, lambda: now[0],
+                                 quantum=cfg.time_quantum_s, camera_latency_s=0.04,
+                                 max_age_s=cfg.camera.max_age_s) for r in refs]
+    c = cfg.controller
+    layer = _Recording(cfg.group.safety, cfg.arena_m, c.wheel_radius_m, c.wheelbase_m,
+                       c.wheel_limit())
+    group = GroupProcessor(GroupMeasurer(floor, tracker, [0, 1]), processors, layer,
+                           lambda: now[0])
+    group.measure(source.shoot(0.0))  # the start sequence's frames
+    group.go(0.1)
+    for k in range(1, 3):
+        frame = source.shoot(k / cfg.camera.fps)
+        now[0] = frame.t + 0.01
+        group.process(frame, now[0], [True, False])
+    assert layer.poses[-1][1, :2] == pytest.approx(starts[1][:2], abs=0.005)
