@@ -553,6 +553,17 @@ class _Loop:
             self.cfg.camera.latency_s, self.robot.link, self.robot.settings.servo,
             robot_1, self.clock, self.cfg.safety.lost_tracking_s,
             lambda f: setattr(self, "on_ack", f), self.cfg.camera.latency_source)
+        max_age = self.cfg.camera.max_age_s
+        if latency.latency_s >= max_age:
+            # Every measurement would be older than the controller may use: the robot
+            # would drive blind and stop for lost tracking a second after go.
+            raise GpibotError(
+                f"camera latency {latency.describe()} is not below camera.max_age_s "
+                f"{max_age * 1e3:.0f} ms, so no measurement could be used; a webcam's is "
+                f"30 to 150 ms. If the figure is right, raise camera.max_age_s; if it came "
+                f"from the robot step, measure it with gpibot camera latency or set "
+                f"camera.latency_s (an untrimmed robot's creep can spoil the step: gpibot "
+                f"calibrate servos)")
         processor.camera_latency_s = latency.latency_s
         assert self.source is not None
         self.event("camera latency", f"camera latency {latency.describe()}"

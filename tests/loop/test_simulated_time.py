@@ -5,6 +5,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
+
+from gpibot.errors import GpibotError
 from gpibot.log import read_session
 from gpibot.log import schemas as topics
 from gpibot.loop.config import load_run_config
@@ -56,3 +59,12 @@ def test_a_seeded_run_in_simulated_time_repeats_exactly() -> None:
     assert first.summary.to_json() == again.summary.to_json()
     other = _run("sim.seed=5")
     assert other.summary.tracking_error_mm != first.summary.tracking_error_mm
+
+
+def test_a_latency_no_measurement_could_be_used_under_is_refused_before_go() -> None:
+    # A measurement older than camera.max_age_s is not used: with a latency at or above
+    # it the robot drove blind and stopped for lost tracking a second after go.
+    with pytest.raises(GpibotError, match=r"camera latency 300 ms \(config\) is not below "
+                                          r"camera.max_age_s 250 ms"):
+        _run("camera.latency_s=0.3")
+    assert _run("camera.latency_s=0.3", "camera.max_age_s=0.4").reason == "finished: 1.5 s"
