@@ -36,6 +36,21 @@ def test_the_step_measures_a_hidden_delay_in_about_a_second(
     assert robot_time < (1.2 if fps == 30 else 1.7)
 
 
+@pytest.mark.parametrize(("left", "right"), [(755, 745), (740, 760)])
+def test_the_step_measures_the_delay_of_an_untrimmed_robot_on_the_nominal_tables(
+        left: int, right: int) -> None:
+    # Stop pulses at the servo spread's edges, off in opposite directions: at the nominal
+    # stop the robot creeps along the step's line (back, or forward) before it and after.
+    cfg = load_run_config(None, ("duration_s=0.2", "settle_s=0.1", "camera.latency_s=auto",
+                                 "safety.max_still_motion_m=0.05", "log.path=''",
+                                 f"sim.robot.left.stop_pulse={left}",
+                                 f"sim.robot.right.stop_pulse={right}"))
+    result = run_session(cfg, bench=open_bench(cfg, cfg.trajectory.build(), simulated_time=True))
+    cam = result.summary.camera
+    assert cam.latency_source == "robot step" and cam.latency_s is not None
+    assert abs(cam.latency_s - cfg.sim.frame_delay_s) < 0.010
+
+
 def _frames(*xs_mm: float) -> list[Measurement]:
     return [Measurement(0.1 * i, i, (x / 1e3, 0.0), None, None, 0) for i, x in enumerate(xs_mm)]
 

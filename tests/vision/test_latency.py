@@ -68,9 +68,10 @@ def test_an_edge_that_reached_the_wheels_later_than_reported_shows_in_the_spread
 
 def test_a_robot_that_creeps_at_the_stop_pulse_gives_the_latency_all_the_same() -> None:
     # An untrimmed servo pair at the spread's edges: 15 mm/s of creep backwards, the step
-    # driving forwards against it and backwards with it (speeds over the ground).
+    # driving forwards against it (35 mm/s over the ground) and backwards with it (80 mm/s),
+    # the robot drifting away after the stop.
     rng = np.random.default_rng(7)
-    est = robot_step_latency(trace(0.03, rng, speeds=(0.012, -0.05), creep_m_s=-0.015), LAG)
+    est = robot_step_latency(trace(0.03, rng, speeds=(0.05, -0.065), creep_m_s=-0.015), LAG)
     assert est.latency_s == pytest.approx(0.03, abs=0.004)
     assert est.spread_s < 0.005
 
