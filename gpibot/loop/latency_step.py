@@ -6,12 +6,15 @@ With ``camera.latency_s: auto``, after the clutch the robot is watched at rest f
 so that it ends about where it was put down, and stopped. The step ends as soon as the
 frames show it at rest again (`STILL_FRAMES` frames in a row, each within `STILL_M` of the
 one before), at most `TAIL_S` after the stop, and once `MIN_FRAMES` frames have seen it
-since the first command. Every time is longer for a camera slower than 30 fps, so that as
-many frames see it. The frames and the
+since the first command. An untrimmed robot creeping faster than `STILL_M` a frame at the
+stop pulse is never seen at rest: its step lasts the whole `TAIL_S`, whose frames give the
+fit the creep. Every time is
+longer for a camera slower than 30 fps, so that as many frames see it. The frames and the
 acknowledgement of the three commands (when the Stamp applied them, less the reply's trip
 back) go to `gpibot.vision.latency.robot_step_latency`, with the servo lag of the
 configured servo map: the link's part and the servo's are so taken out, what is left is the
-camera's. It takes about 1 s of robot time at 30 fps.
+camera's, or `LatencyError` says why the step cannot be trusted and what to do. It takes
+about 1 s of robot time at 30 fps (1.5 s on an untrimmed robot).
 
 A configured number is used as it is, and the robot is not moved.
 """
@@ -79,7 +82,8 @@ def camera_latency(latency_s: float | str, link: RobotLink, servo: ServoMapConfi
     `next_measurement` tracks the next frame (None if none came; it also collects the
     link's acknowledgements), `listen(f)` has the loop hand each acknowledgement to `f`
     (None: stop). Raises `SafetyStopError` if the robot is lost for `lost_tracking_s`,
-    `gpibot.vision.latency.LatencyError` if no step was seen."""
+    `gpibot.vision.latency.LatencyError` if no step was seen or its fit cannot be
+    trusted."""
     if not isinstance(latency_s, str):
         return configured(latency_s, source)
     recorder = _Recorder()
