@@ -103,6 +103,8 @@ link:                                        # How the host talks to the robot
   close_timeout_s: 0.3                       # on close, keep sending stop until acknowledged, at most this long
   trims: []                                  # (left, right) servo trims, PULSOUT units -50..50, that the controller's servo tables assume are stored in the robot (a calibration fragment names them; `gpibot run` stores them at connect, `gpibot link trim PORT --from FILE` too); empty: not stated
   dtr: false                                 # assert DTR and RTS; false because DTR resets a Stamp on its programming port
+  wiring: auto                               # how the robot's firmware reaches this host: bluetooth (the eb500 on P0/P1, Eb500 = 1) or cable (the programming port, RxPin = TxPin = 16, Eb500 = 0); auto: from the url (/dev/rfcomm*, /dev/*Bluetooth*: bluetooth; /dev/ttyUSB*, /dev/ttyACM*, /dev/*usbserial*: cable; fakebot:// with echo=1: cable, without: bluetooth; otherwise not checked). `gpibot firmware flash` flashes it, and the handshake refuses firmware flashed for the other
+  watchdog_loops: 0                          # the firmware's WatchdogLoops this host expects (loops without a good frame before the Stamp stops the wheels); 0: whatever it has
 safety:                                      # When the loop stops the robot, and how it starts
   lost_tracking_s: 1.0                       # stop if no frame has given a position for this long (s)
   lost_link_s: 0.5                           # stop if the port is gone or nothing was acknowledged for this long (s)
@@ -152,6 +154,7 @@ sim:                                         # The simulated bench behind sim://
   corner_refinement: auto                    # tracker corner refinement on the synthetic frames (when camera.tracker is empty): auto is AprilTag 3 with the template refinement for an AprilTag; contour, subpix and edge read with OpenCV's decoder (docs/vision.md)
   roi_half_px: 24                            # tracker search window half-size around the prediction, px at 352 px wide (scaled with the image width: the marker grows with it)
   camera_preset: default                     # the synthetic camera's conditions: hard is an ordinary indoor webcam (noise, blur, uneven and changing light, a full 1/30 s exposure; docs/vision.md)
+  port_drives: []                            # a group's crossed cables: port K (robots[K-1].port) drives the simulated robot the K-th entry names (1..N; it wears that robot's tag), e.g. [3, 2, 1]; empty: each port its own robot
   firmware:                                  # What the fake robot's Stamp runs, and how it is wired to the host
     source: ''                               # PBASIC 2.5 file the fake robot runs; empty: the shipped firmware/gpibot.bs2
     overrides: []                            # CON values replaced by name before the program is loaded, as NAME=VALUE (e.g. [TrimL=3, SerinMs=80])
@@ -169,6 +172,31 @@ sim:                                         # The simulated bench behind sim://
     disconnect_for_s: 0.5
     disconnect_from: open                    # the drops count from the first port open, or from the first command other than stop the robot applies
     brownout_at_s: 0.0                       # the Stamp resets once, this long after the robot first drives (s), as weak batteries do when the servos start: the firmware restarts with its RAM cleared (0: never)
+group:                                       # How N robots share the arena: their references and what a fault does to the others
+  kind: none                                 # none: every robot on the trajectory section's reference (or its own); phase, formation, swap: the group references (docs/group_references.md)
+  edge_margin_m: null                        # room every group reference keeps from the arena's edge (m); null: the safety layer's edge distance plus its projection distance
+  phase:                                     # Each robot on its own curve, in its own cell of the arena (m)
+    spacing_m: null                          # smallest gap between the curves of two neighbouring cells (m); each curve keeps half of it from its cell's sides; null: the group's clearance
+  formation:                                 # A regular polygon of robots about a virtual centre moving on the base curve (m)
+    spacing_m: null                          # distance between neighbouring robots of the polygon (m); null: the group's clearance
+  swap:                                      # Robots on a circle exchanging places through its centre (m, s)
+    radius_m: null                           # radius of the circle about the arena's centre (m); null: the largest that keeps the group's edge margin from the arena's edge
+    start_s: 2.0                             # time at which every robot leaves its place (s)
+    move_s: 40.0                             # time each rest-to-rest move to the opposite point takes (s)
+  safety:                                    # The safety layer of a group (the config section ``group.safety``)
+    method: gpibot                           # gpibot: wheel speeds in the QP, wheel limit inside it, edges on the centres; robotarium: Wang, Ames and Egerstedt's single-integrator QP on projected points, then the wheel limit; off: no safety layer
+    safety_distance_m: 0.25                  # closest two robot centres may come (m)
+    edge_distance_m: null                    # closest a robot centre may come to the arena's edge (m); null: half of safety_distance_m, a robot's own share of a pair's distance
+    margin_m: 0.01                           # allowance for what the layer cannot see (m): the tag's position and heading errors, the servos' lag behind a changed input; the layer keeps its barrier points safety_distance_m + margin_m + 2 x projection_distance_m apart
+    projection_distance_m: 0.05              # how far ahead of each robot its barrier point is (m); the pair barrier is at safety_distance_m + margin_m + twice this
+    gain_per_s: 2.0                          # gpibot: barrier rate gamma in dh/dt >= -gamma h (1/s); keep it at most the frame rate
+    robotarium_gain: 100.0                   # robotarium: gamma in dh/dt >= -gamma h^3 (h in m^2 for pairs, m for edges), Robotarium's default
+    pass_on_right: 0.3                       # gpibot: while a certificate binds, each robot closing on another also aims sideways to pass it on the right, at this share of the closing speed (more at closer range): symmetric swaps would otherwise stop in a deadlock; 0: off
+    activation_distance_m: null              # pairs of barrier points farther apart than this are left out of the QP (m); null: derived from the wheel limit and the gain, the distance beyond which no wheel speeds within the limit can make a pair's certificate bind
+    solver: quadprog                         # QP solver: quadprog (dense active set, exact), clarabel (interior point), osqp (ADMM, polished)
+  on_fault: hold                             # hold: a robot that faults stops and the others keep clear of it; stop-all: every robot stops
+  roll_call: true                            # before go, each port turns its robot a few degrees and back, and the camera must see that robot's tag turn and no other: crossed cables or tags are found before anything drives (docs/group.md); false: skip it (saves about 0.75 s a robot)
+robots: []                                   # several robots under the one camera, robot 1 first (docs/group.md); empty: one robot, link.url and the tag the tracker is set for
 duration_s: 30.0                             # run this long after go (s); 0: the trajectory's horizon
 settle_s: 5.0                                # tracking errors in the summary count from this time after go (s)
 time_quantum_s: 0.0009765625                 # controller times and ages are rounded to this; a power of two (s), 0: off

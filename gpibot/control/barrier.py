@@ -68,9 +68,14 @@ class BarrierConfig:
     edge_distance_m: float | None = field(default=None, metadata=bounds(
         gt=0, le=1, doc="closest a robot centre may come to the arena's edge (m); null: half "
                         "of safety_distance_m, a robot's own share of a pair's distance"))
+    margin_m: float = field(default=0.01, metadata=bounds(
+        ge=0, le=0.1, doc="allowance for what the layer cannot see (m): the tag's position "
+                          "and heading errors, the servos' lag behind a changed input; the "
+                          "layer keeps its barrier points safety_distance_m + margin_m + "
+                          "2 x projection_distance_m apart"))
     projection_distance_m: float = field(default=0.05, metadata=bounds(
         gt=0, le=0.2, doc="how far ahead of each robot its barrier point is (m); the pair "
-                          "barrier is at safety_distance_m + twice this"))
+                          "barrier is at safety_distance_m + margin_m + twice this"))
     gain_per_s: float = field(default=2.0, metadata=bounds(
         gt=0, le=30, doc="gpibot: barrier rate gamma in dh/dt >= -gamma h (1/s); keep it "
                          "at most the frame rate"))
@@ -91,6 +96,12 @@ class BarrierConfig:
                              "(interior point), osqp (ADMM, polished)"))
 
     @property
+    def pair_m(self) -> float:
+        """Distance the barrier points keep (m): the centres are within 2 l of them, and
+        the margin covers what the layer does not see."""
+        return self.safety_distance_m + self.margin_m + 2 * self.projection_distance_m
+
+    @property
     def edge_m(self) -> float:
         """The edge distance in force (m)."""
         return self.safety_distance_m / 2 if self.edge_distance_m is None \
@@ -105,11 +116,12 @@ def check_config(config: BarrierConfig, arena_m: tuple[float, float, float, floa
     if config.method != "off" and config.edge_m >= room:
         raise ConfigError(f"{where}: {key}.edge_distance_m: {config.edge_m:g} m from every "
                           f"edge leaves no room in an arena {x1 - x0:g} x {y1 - y0:g} m")
-    pair = config.safety_distance_m + 2 * config.projection_distance_m
+    pair = config.pair_m
     if config.activation_distance_m is not None and config.activation_distance_m <= pair:
         raise ConfigError(f"{where}: {key}.activation_distance_m: expected more than the "
-                          f"barrier points' distance {pair:g} m (safety_distance_m + 2 x "
-                          f"projection_distance_m), got {config.activation_distance_m:g}")
+                          f"barrier points' distance {pair:g} m (safety_distance_m + "
+                          f"margin_m + 2 x projection_distance_m), got "
+                          f"{config.activation_distance_m:g}")
 
 
 @dataclass(frozen=True)
@@ -150,8 +162,8 @@ class SafetyLayer:
         self.arena_m = tuple(float(a) for a in arena_m)
         self.R, self.L, self.w_max = wheel_radius_m, wheelbase_m, wheel_limit_rad_s
         ell = config.projection_distance_m
-        self.pair_m = config.safety_distance_m + 2 * ell
-        """Distance the barrier points keep (m): the centres are within 2 l of them."""
+        self.pair_m = config.pair_m
+        """Distance the barrier points keep (m)."""
         # Fastest a barrier point moves with both wheels within the limit: at a corner of
         # the wheel box, straight ahead (R w) or turning on the spot (2 l R w / L).
         self.point_speed = wheel_radius_m * wheel_limit_rad_s * max(1.0, 2 * ell / wheelbase_m)

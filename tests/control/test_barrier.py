@@ -284,3 +284,20 @@ def test_a_robot_held_back_past_its_references_end_parks_at_its_goal_not_short_o
         pose = unicycle_step(pose, np.array([[cmd.u1, cmd.u2]]), DT)
     assert modes[-1] == "rest"
     assert math.dist(pose[0, :2], line.end) < 0.021
+
+
+def test_the_margin_keeps_the_points_apart_by_it_too():
+    # Side by side, both heading +y: the points are as far apart as the centres, 0.355 m,
+    # outside the bare barrier (0.25 + 2 x 0.05 m) and inside the one with the 1 cm margin
+    # for what the layer does not see. Each turns slowly towards the other: the bare layer
+    # lets them, the one with the margin does not let the points close.
+    bare, kept = layer(margin_m=0.0), layer()
+    assert kept.pair_m == pytest.approx(bare.pair_m + 0.01)
+    poses = np.array([[0.6, 0.75, math.pi / 2], [0.955, 0.75, math.pi / 2]])
+    wanted = np.array([[0.0, -0.05], [0.0, 0.05]])
+    assert not bare.filter(poses, wanted, np.ones(2, bool)).intervened.any()
+    held = kept.filter(poses, wanted, np.ones(2, bool))
+    assert held.intervened.all()
+    ell = kept.config.projection_distance_m
+    gap_rate = -ell * held.inputs[1, 1] + ell * held.inputs[0, 1]  # d/dt of x2 - x1 (m/s)
+    assert gap_rate >= -TOL
