@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import re
 from collections.abc import Callable
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -228,16 +228,31 @@ class _Recording(SafetyLayer):
         return super().filter(poses, inputs, moving)
 
 
-def test_the_safety_layer_is_given_each_robots_measured_heading_not_its_dead_reckoned() -> None:
-    # Robot 1 sits 0.6 rad off its departure heading. Its controller assumes the departure
-    # heading at rest and dead-reckons from its own turn commands at low speed, which a
-    # robot the layer turns or slows does not follow exactly: on an 8-robot swap that put
-    # barrier points 15 mm off and let two centres inside the safety distance. The layer
-    # must get the tag's heading.
+@dataclass
+class _Pair:
+    """Two robots of a swap filmed standing still at `true` poses, through the group's
+    per-frame path with a recording safety layer, on a clock the test sets (`now`)."""
+
+    starts: list[tuple[float, float, float]]
+    source: SimSource
+    processors: list[FrameProcessor]
+    layer: _Recording
+    group: GroupProcessor
+    now: list[float]
+    fps: float
+
+    def step(self, k: int, running: list[bool]) -> None:
+        frame = self.source.shoot(k / self.fps)
+        self.now[0] = frame.t + 0.01
+        self.group.process(frame, self.now[0], running)
+
+
+def _pair(turn_first_rad: float = 0.0) -> _Pair:
+    """`_Pair` at the swap's start poses, robot 1 turned by `turn_first_rad`."""
     cfg = with_robots(load_run_config(None, (*SHORT, "group.kind=swap")), 2)
     refs = references(cfg)
     starts = [r.start_pose() for r in refs]
-    true = [(starts[0][0], starts[0][1], starts[0][2] + 0.6), starts[1]]
+    true = [(starts[0][0], starts[0][1], starts[0][2] + turn_first_rad), starts[1]]
     source = SimSource.from_url(scene_url(cfg), width=cfg.camera.width,
                                 height=cfg.camera.height, fps=cfg.camera.fps,
                                 poses=lambda t: list(enumerate(true)))
@@ -253,43 +268,33 @@ def test_the_safety_layer_is_given_each_robots_measured_heading_not_its_dead_rec
                        c.wheel_limit())
     group = GroupProcessor(GroupMeasurer(floor, tracker, [0, 1]), processors, layer,
                            lambda: now[0])
-    group.go(0.0)
+    return _Pair(starts, source, processors, layer, group, now, cfg.camera.fps)
+
+
+def test_the_safety_layer_is_given_each_robots_measured_heading_not_its_dead_reckoned() -> None:
+    # Robot 1 sits 0.6 rad off its departure heading. Its controller assumes the departure
+    # heading at rest and dead-reckons from its own turn commands at low speed, which a
+    # robot the layer turns or slows does not follow exactly: on an 8-robot swap that put
+    # barrier points 15 mm off and let two centres inside the safety distance. The layer
+    # must get the tag's heading.
+    pair = _pair(0.6)
+    pair.group.go(0.0)
     for k in range(3):
-        frame = source.shoot(k / cfg.camera.fps)
-        now[0] = frame.t + 0.01
-        group.process(frame, now[0], [True, True])
-    given = layer.poses[-1][:, 2]
-    assert abs(processors[0].controller.heading_rad - starts[0][2]) < 1e-9  # dead-reckoned
-    assert given[0] == pytest.approx(true[0][2], abs=0.02)
-    assert given[1] == pytest.approx(true[1][2], abs=0.02)
+        pair.step(k, [True, True])
+    given = pair.layer.poses[-1][:, 2]
+    start = pair.starts[0][2]
+    assert abs(pair.processors[0].controller.heading_rad - start) < 1e-9  # dead-reckoned
+    assert given[0] == pytest.approx(start + 0.6, abs=0.02)
+    assert given[1] == pytest.approx(pair.starts[1][2], abs=0.02)
 
 
 def test_a_robot_stopped_before_go_is_an_obstacle_where_the_camera_saw_it() -> None:
     # A link that drops during the start sequence stops its robot before its controller
     # ever steps: the layer must still get that robot's place (where the tag was last seen,
     # before go or since), not fail on a robot with no position estimate.
-    cfg = with_robots(load_run_config(None, (*SHORT, "group.kind=swap")), 2)
-    refs = references(cfg)
-    starts = [r.start_pose() for r in refs]
-    source = SimSource.from_url(scene_url(cfg), width=cfg.camera.width,
-                                height=cfg.camera.height, fps=cfg.camera.fps,
-                                poses=lambda t: list(enumerate(starts)))
-    floor = SimBench.floor(source, "exact")
-    tracker = sim_tracker(cfg, source.camera.config.marker, source.size[0])
-    now = [0.0]
-    processors = [FrameProcessor(None, UnicycleController(cfg.controller, r),
-                                 lambda left, right, frame: None, lambda: now[0],
-                                 quantum=cfg.time_quantum_s, camera_latency_s=0.04,
-                                 max_age_s=cfg.camera.max_age_s) for r in refs]
-    c = cfg.controller
-    layer = _Recording(cfg.group.safety, cfg.arena_m, c.wheel_radius_m, c.wheelbase_m,
-                       c.wheel_limit())
-    group = GroupProcessor(GroupMeasurer(floor, tracker, [0, 1]), processors, layer,
-                           lambda: now[0])
-    group.measure(source.shoot(0.0))  # the start sequence's frames
-    group.go(0.1)
+    pair = _pair()
+    pair.group.measure(pair.source.shoot(0.0))  # the start sequence's frames
+    pair.group.go(0.1)
     for k in range(1, 3):
-        frame = source.shoot(k / cfg.camera.fps)
-        now[0] = frame.t + 0.01
-        group.process(frame, now[0], [True, False])
-    assert layer.poses[-1][1, :2] == pytest.approx(starts[1][:2], abs=0.005)
+        pair.step(k, [True, False])
+    assert pair.layer.poses[-1][1, :2] == pytest.approx(pair.starts[1][:2], abs=0.005)
