@@ -123,6 +123,9 @@ class _Port:
 # The kernel's receive timestamp (struct timeval, wall clock), where the platform has one:
 # (SOL_SOCKET option and control message type) on Linux and macOS.
 _RX_STAMP = {"linux": (29, 29), "darwin": (0x400, 0x02)}.get(sys.platform)
+MAX_HELD_S = 2.0
+"""The longest a received byte is taken to have waited unread (s); a kernel stamp further
+back, or ahead of the read, comes from a step of the wall clock and is not used."""
 
 
 def _stamp_arrivals(conn: socket.socket) -> None:
@@ -144,7 +147,11 @@ def _recv_stamped(conn: socket.socket, t: float) -> tuple[bytes, float]:
     for level, kind, raw in ancillary:
         if level == socket.SOL_SOCKET and kind == _RX_STAMP[1] and len(raw) >= 12:
             sec, usec = struct.unpack_from("<qi", raw)  # tv_sec, low half of tv_usec
-            return data, min(t, sec + usec * 1e-6 - (time.time() - now()))
+            arrived = sec + usec * 1e-6 - (time.time() - now())
+            # The stamp is on the wall clock: were it stepped meanwhile, the read time
+            # is the better guess.
+            if t - MAX_HELD_S <= arrived <= t:
+                return data, arrived
     return data, t
 
 

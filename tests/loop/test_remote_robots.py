@@ -8,6 +8,7 @@ import select
 import socket
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -128,16 +129,26 @@ def test_the_children_end_when_the_parent_is_killed() -> None:
 
 @pytest.mark.skipif(remote_robots._RX_STAMP is None, reason="no kernel receive timestamps")
 def test_the_hosts_bytes_are_stamped_when_they_arrived_not_when_read() -> None:
+    # Linux turns receive stamping on for the whole stack a moment after the first socket
+    # asks (a deferred static key), so the first bytes may come unstamped and are taken at
+    # the read time; a robot's socket lives for the session. Bytes are sent until stamped.
     with socket.create_server(("127.0.0.1", 0)) as listener, \
             socket.create_connection(listener.getsockname()) as host:
         robot, _ = listener.accept()
         with robot:
             remote_robots._stamp_arrivals(robot)
-            sent = now()
-            host.sendall(b"\xa5frame")
-            select.select([robot], [], [], 10)
-            readable = now()
-            # Read as if the robots' process had been held up for a second.
-            data, arrived = remote_robots._recv_stamped(robot, readable + 1.0)
-    assert data == b"\xa5frame"
+            for _ in range(200):
+                wall = time.time() - now()
+                sent = now()
+                host.sendall(b"\xa5frame")
+                select.select([robot], [], [], 10)
+                readable = now()
+                # Read as if the robots' process had been held up for a second.
+                data, arrived = remote_robots._recv_stamped(robot, readable + 1.0)
+                assert data == b"\xa5frame"
+                if arrived != readable + 1.0:
+                    break
+            stepped = abs(time.time() - now() - wall)
+    if stepped > 0.01:
+        pytest.skip(f"the wall clock was stepped by {stepped:.3f} s during the test")
     assert sent - 0.005 <= arrived <= readable + 0.005
