@@ -23,14 +23,10 @@ import numpy as np
 
 from gpibot.clock import now
 from gpibot.control.barrier import SafetyLayer, SafetyResult
-from gpibot.control.unicycle import Command
-from gpibot.loop.step import FrameProcessor, Step
+from gpibot.loop.step import Controlled, FrameProcessor, Step
 from gpibot.vision.camera import Frame
 from gpibot.vision.group import GroupMeasurer, Prediction
 from gpibot.vision.pipeline import Measurement
-
-Controlled = tuple[float, float, bool, "tuple[float, float] | None", Command]
-"""What `FrameProcessor.control` returns: (t_ctrl s, age s, late, position given, command)."""
 
 
 @dataclass(frozen=True)

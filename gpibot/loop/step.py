@@ -65,6 +65,11 @@ class Step:
         return self.t_sent - self.t_available
 
 
+Controlled = tuple[float, float, bool, "tuple[float, float] | None", Command]
+"""What `FrameProcessor.control` returns: (t_ctrl s, age s, late, the position given or
+None, the command)."""
+
+
 class FrameProcessor:
     """The per-frame path of the loop (see the module docstring), for one robot.
 
@@ -109,7 +114,7 @@ class FrameProcessor:
                     xy, age, late, cmd)
 
     def control(self, frame: Frame, m: Measurement, t_tracked: float
-                ) -> tuple[float, float, bool, tuple[float, float] | None, Command]:
+                ) -> Controlled:
         """The controller's step on measurement `m` of `frame`, tracked at `t_tracked` (s,
         session clock): (t_ctrl s, age s, late, the position given or None, the command).
         Needs `go` first."""
