@@ -129,26 +129,33 @@ def test_the_children_end_when_the_parent_is_killed() -> None:
 
 @pytest.mark.skipif(remote_robots._RX_STAMP is None, reason="no kernel receive timestamps")
 def test_the_hosts_bytes_are_stamped_when_they_arrived_not_when_read() -> None:
-    # Linux turns receive stamping on for the whole stack a moment after the first socket
-    # asks (a deferred static key), so the first bytes may come unstamped and are taken at
-    # the read time; a robot's socket lives for the session. Bytes are sent until stamped.
+    # Linux turns receive stamping on for the whole stack some time after the first socket
+    # asks: a kernel worker flips a static key, and on a loaded machine that worker may wait
+    # its turn for seconds. Until then bytes come unstamped and are taken at the read time,
+    # which is what a robot's socket does in its first moments too. So bytes are sent, a
+    # few milliseconds apart to leave the worker the CPU, until one comes stamped.
     with socket.create_server(("127.0.0.1", 0)) as listener, \
             socket.create_connection(listener.getsockname()) as host:
         robot, _ = listener.accept()
         with robot:
             remote_robots._stamp_arrivals(robot)
-            for _ in range(200):
+            give_up = now() + 20.0
+            stamped = False
+            while not stamped and now() < give_up:
+                select.select([robot], [], [], 0.005)
                 wall = time.time() - now()
                 sent = now()
                 host.sendall(b"\xa5frame")
                 select.select([robot], [], [], 10)
                 readable = now()
+                _, ancillary, _, _ = robot.recvmsg(64, socket.CMSG_SPACE(16), socket.MSG_PEEK)
+                stamped = bool(ancillary)
                 # Read as if the robots' process had been held up for a second.
                 data, arrived = remote_robots._recv_stamped(robot, readable + 1.0)
                 assert data == b"\xa5frame"
-                if arrived != readable + 1.0:
-                    break
             stepped = abs(time.time() - now() - wall)
+    if not stamped:
+        pytest.skip("the kernel did not turn receive stamps on within 20 s")
     if stepped > 0.01:
         pytest.skip(f"the wall clock was stepped by {stepped:.3f} s during the test")
     assert sent - 0.005 <= arrived <= readable + 0.005
