@@ -372,9 +372,11 @@ class Tracker:
         `wanted` ids (-1: any), a window is read whole by AprilTag 3, a frame is proposed
         quads by OpenCV's full detector."""
         found: list[tuple[np.ndarray, int]] = []
+        proposed: list[np.ndarray] = []
         for one_pass in (True, False):
             corners, _, rejected = self._detector(max(grey.shape), one_pass).detectMarkers(grey)
-            self._read_quads(grey, [c.reshape(4, 2).astype(np.float64) for c in corners], found)
+            read = [c.reshape(4, 2).astype(np.float64) for c in corners]
+            self._read_quads(grey, read, found)
             # The quads OpenCV could not read cost the most (a frame has a few, mostly
             # clutter); they are read only until the followed markers are found (so a second
             # copy of one that OpenCV cannot read either goes unnoticed: the frame is not
@@ -384,6 +386,7 @@ class Tracker:
                 middle = np.array(grey.shape[::-1]) / 2
                 quads.sort(key=lambda q: float(np.abs(q.mean(axis=0) - middle).sum()))
             self._read_quads(grey, quads, found, until=wanted)
+            proposed += read + quads
             # Other robots' tags found are no reason to stop looking for the followed ones.
             if _all_found(found, wanted):
                 break
@@ -391,7 +394,28 @@ class Tracker:
                 side = math.sqrt(grey.size) / 4  # the window is about four sides across
                 found = [(t.corners_px, t.tag_id) for t in self._apriltag3(side).detect(grey)]
                 break
+        # AprilTag 3 too loses a small tag in dim light (2 px a cell, the dark side of an
+        # unevenly lit floor): a followed one is then recognised by its whole pattern.
+        self._match_wanted(grey, proposed, wanted, found)
         return [c for c, _ in found], [i for _, i in found]
+
+    def _match_wanted(self, grey: np.ndarray, quads: Sequence[np.ndarray],
+                      wanted: Sequence[int], found: list[tuple[np.ndarray, int]]) -> None:
+        """Append to `found` (corners, id) each quad (4, 2) px of `grey` that holds, by its
+        whole pattern (`match_score`), a `wanted` id (-1: none) that `found` lacks; a quad
+        whose centre lies in a tag already found is passed over, so that the quads two
+        detector passes proposed for one tag give one."""
+        dictionary = self.config.marker.dictionary
+        for want in wanted:
+            if want < 0 or any(i == want for _, i in found):
+                continue
+            for r in quads:
+                if any(cv2.pointPolygonTest(c.astype(np.float32), r.mean(axis=0), False) >= 0
+                       for c, _ in found):
+                    continue
+                score, q = match_score(grey, r, dictionary, want)
+                if score >= MATCH_CORRELATION:
+                    found.append((q, want))
 
     def detect_all(self, image: np.ndarray, origin: tuple[int, int] = (0, 0),
                    smear_px: float = 0.0) -> tuple[list[np.ndarray], list[int]]:
@@ -426,22 +450,15 @@ class Tracker:
         `smear_px` is each id's smear (key -1: every other id's)."""
         shift = np.asarray(origin, dtype=np.float64)
         corners, ids, rejected = self._detector(max(grey.shape)).detectMarkers(grey)
-        found = [] if ids is None else [int(i) for i in ids.ravel()]
         method = self._refinement
-        quads = [c.reshape(4, 2).astype(np.float64) for c in corners]
-        if method == "apriltag":
-            quads = [q - _APRILTAG_PIXEL_SHIFT for q in quads]
+        tags = [(c.reshape(4, 2).astype(np.float64)
+                 - (_APRILTAG_PIXEL_SHIFT if method == "apriltag" else 0.0), int(i))
+                for c, i in zip(corners, [] if ids is None else ids.ravel(), strict=True)]
         # OpenCV's bit reader loses small, blurred markers whose quads it found; a known
         # marker is recognised in those by its whole pattern instead.
-        for want in wanted:
-            if want < 0 or want in found:
-                continue
-            for r in rejected:
-                score, q = match_score(grey, r.reshape(4, 2).astype(np.float64),
-                                       self.config.marker.dictionary, want)
-                if score >= MATCH_CORRELATION:
-                    quads.append(q)
-                    found.append(want)
+        self._match_wanted(grey, [r.reshape(4, 2).astype(np.float64) for r in rejected],
+                           wanted, tags)
+        quads, found = [q for q, _ in tags], [i for _, i in tags]
         if method == "edge":
             cells = self._dictionary.markerSize + 2
             quads = [_refine_edges(grey, q, cells, self.camera, shift) for q in quads]

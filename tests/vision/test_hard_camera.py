@@ -16,6 +16,7 @@ import pytest
 from gpibot.testing.blocks import render_block, scene
 from gpibot.vision.apriltag3 import AprilTag3
 from gpibot.vision.marker import MarkerConfig
+from gpibot.vision.render import SyntheticCamera
 from gpibot.vision.tracker import Detection, Motion, Tracker, TrackerConfig
 
 TAG = MarkerConfig(kind="aruco", dictionary="apriltag_36h11", size_m=0.08)
@@ -103,3 +104,30 @@ def test_hard_block_bench_marker_found_at_least_as_often_as_by_apriltag3():
         grey = cv2.cvtColor(shot.image, cv2.COLOR_BGR2GRAY)
         theirs += any(t.tag_id == 0 for t in reference.detect(grey))
     assert ours >= theirs and ours >= 0.8 * FRAMES
+
+
+def test_hard_block_bench_marker_on_the_dim_side_recognised_by_its_pattern():
+    """The bench's marker at rest where the hard preset's floor is darkest (the image's
+    right-hand side, 0.75 of the mean light) while the light dips, as robot 2 of a 4-robot
+    group stood during a roll call: AprilTag 3 reads it in about half these frames (it
+    decodes 2 px cells at this contrast only now and then), the tracker's pattern match on
+    the quads proposed for it in nearly all; never as another id."""
+    tag = MarkerConfig(kind="aruco", dictionary="apriltag_36h11", size_m=0.1)
+    cfg = replace(scene(352, 288, tag, "hard", seed=0), field_of_view_m=2.05,
+                  camera_xy_m=(0.75, 0.75), marker_supersample=2)
+    camera = SyntheticCamera(cfg)
+    tracker = Tracker(TrackerConfig(marker=tag), cfg.intrinsics())
+    reference = AprilTag3(tag.dictionary)
+    ours = theirs = 0
+    for k in range(FRAMES):
+        shot = camera.render((1.28, 0.369, 1.57), 3.0 + k / 15, frame_index=k, marker_id=1)
+        d = tracker.track(shot.image, (shot.marker_px[0] + 2, shot.marker_px[1] - 1), 24,
+                          marker_id=1)
+        if isinstance(d, Detection):
+            assert math.dist(d.centre_px, shot.marker_px) < 1.0  # the marker, not clutter
+            ours += 1
+        assert not isinstance(tracker.track(shot.image, marker_id=0), Detection)
+        grey = cv2.cvtColor(shot.image, cv2.COLOR_BGR2GRAY)
+        theirs += any(t.tag_id == 1 for t in reference.detect(grey))
+    assert theirs <= 0.75 * FRAMES
+    assert ours >= 0.9 * FRAMES
