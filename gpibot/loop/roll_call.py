@@ -18,6 +18,7 @@ The code is shared: the session's start sequence (`gpibot.loop.session`) and
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 from collections.abc import Callable, Sequence
@@ -35,28 +36,43 @@ from gpibot.vision.pipeline import Measurement
 TURN_SPEED = 0.4
 """Each wheel's speed in the turn, as a fraction of the servo map's top speed: about
 70 deg/s on a Boe-Bot, slow enough to touch nothing."""
-TURN_S = 0.2
+TURN_S = 0.3
 """How long the robot turns each way (s): about 12 degrees out, and back."""
 TAIL_MIN_S = 0.25
 """After the stop, frames are watched at least this long (s): the camera's latency and the
 servos' lag."""
 TAIL_MAX_S = 0.6
-"""... and at most this long, for the robot to be seen at rest again (s)."""
+"""... and at most this long, for the tags the port moved to be seen at rest again (s)."""
 TURNED_RAD = math.radians(4.0)
-"""A tag whose heading changed by more than this (rad) was moved by the port ..."""
+"""A tag whose heading changed by more than this (rad) was turned by the port, if that is
+also at least `OF_LARGEST` of the largest turn of any tag in the port's turn ..."""
+OF_LARGEST = 0.5
+"""... : a noisy camera's heading of a tag at rest jumps by a few degrees now and then (a
+webcam's noise and uneven light on 2 px cells), which is no turn beside one of 10 degrees
+or more."""
 MOVED_M = 0.01
-"""... or whose position changed by more than this (m)."""
+"""A tag whose position changed by more than this (m) was moved by the port."""
 BACK_FRACTION = 0.5
-"""The port's tag must end within this fraction of its largest turn of its heading before
-the turn: each turn's length at the wheels is the Stamp's to round, to a loop (~25 ms), so
-a robot ends a few degrees off; one that did not turn back ends about a whole turn off ..."""
+"""The port's tag turned back if its heading came back from the turn's peak by at least
+this fraction of the peak (or further, past where it started): each leg's length at the
+wheels is counted in the Stamp's loops (~25 ms) and the frames the host sends at, so the
+two legs differ by a loop or two and a robot ends a few degrees either side; one that did
+not turn back stays near the peak ..."""
 BACK_M = 0.01
-"""... and this of its position (m)."""
+"""... and it must end within this of its position before the turn (m)."""
 STILL_RAD = math.radians(1.0)
 """Consecutive frames closer than this in heading (rad), and than `STILL_M` in position,
-show a tag at rest (a noisy webcam's headings jitter by about half of it)."""
+show a tag at rest, unless its measured noise (`TagNoise`) calls for more ..."""
 STILL_M = 0.003
 STILL_FRAMES = 3
+"""... over this many frames. A tag's pose before a turn and after it are the median of
+this many frames, and its excursion the running median of this many, so that one frame's
+outlier moves none of them."""
+NOISE_FACTOR = 3.0
+"""A tag is at rest when each frame-to-frame change is within this many times the RMS
+frame-to-frame change of that tag held still (`TagNoise`, measured over the clutch), or
+within `STILL_RAD` and `STILL_M` if that is more; it turned or moved when its excursion is
+beyond this many times that RMS, or beyond `TURNED_RAD` and `MOVED_M` if that is more."""
 
 
 class RollCallError(GpibotError):
@@ -76,24 +92,134 @@ class PortMove:
     turned_rad: tuple[float, ...]
 
 
-def _heading_change(a: float | None, b: float | None) -> float:
+@dataclass(frozen=True)
+class TagNoise:
+    """How much one tag's measurement changes from frame to frame while its robot is held
+    still: the RMS change of its heading (rad) and of its position (m). `noise` measures
+    it."""
+
+    heading_rad: float
+    position_m: float
+
+
+def noise(still: Sequence[Sequence[Measurement]]) -> list[TagNoise]:
+    """Each tag's `TagNoise` over `still`: frames (each every robot's measurement, config
+    order) in which every tag was found and no robot was driven, in order (the clutch's).
+    Empty `still`: no figures (the constants alone rule)."""
+    out = []
+    for k in range(len(still[0]) if still else 0):
+        xy = np.array([f[k].xy_m for f in still], dtype=float)
+        heading = np.array([f[k].theta_rad or 0.0 for f in still])
+        turn = np.remainder(np.diff(heading) + math.pi, math.tau) - math.pi
+        step = np.hypot(*np.diff(xy, axis=0).T)
+        out.append(TagNoise(float(np.sqrt(np.mean(turn ** 2))) if turn.size else 0.0,
+                            float(np.sqrt(np.mean(step ** 2))) if step.size else 0.0))
+    return out
+
+
+@dataclass(frozen=True)
+class _Rule:
+    """One tag's thresholds: at rest frame to frame (`still_rad`, `still_m`), turned or
+    moved (`turned_rad`, `moved_m`); each the module's constant, or `NOISE_FACTOR` times the
+    tag's measured noise where that is more."""
+
+    still_rad: float
+    still_m: float
+    turned_rad: float
+    moved_m: float
+
+    @classmethod
+    def of(cls, tag: TagNoise | None) -> _Rule:
+        heading = NOISE_FACTOR * tag.heading_rad if tag is not None else 0.0
+        position = NOISE_FACTOR * tag.position_m if tag is not None else 0.0
+        return cls(max(STILL_RAD, heading), max(STILL_M, position),
+                   max(TURNED_RAD, heading), max(MOVED_M, position))
+
+
+@dataclass(frozen=True)
+class _Pose:
+    """A tag's pose on the floor: position (m) and heading (rad; None for a disc)."""
+
+    xy_m: tuple[float, float]
+    theta_rad: float | None
+
+    @classmethod
+    def median(cls, track: Sequence[Measurement]) -> _Pose:
+        """The median position and heading of a tag's measurements `track` (each found):
+        one frame's outlier does not move it."""
+        xy = np.median(np.array([m.xy_m for m in track], dtype=float), axis=0)
+        first = track[0].theta_rad
+        theta = None if first is None else first + float(np.median(
+            [_turn_from(first, m.theta_rad) for m in track]))
+        return cls((float(xy[0]), float(xy[1])), theta)
+
+
+def _turn_from(a: float | None, b: float | None) -> float:
+    """Heading `b` minus heading `a`, wrapped to [-pi, pi] (rad); 0 without both."""
     if a is None or b is None:
         return 0.0
-    return abs(math.remainder(b - a, math.tau))
+    return math.remainder(b - a, math.tau)
+
+
+def _running_median(values: Sequence[float]) -> np.ndarray:
+    """The median of each `STILL_FRAMES` consecutive `values` (of all, if fewer)."""
+    v = np.asarray(values, dtype=float)
+    if v.size < STILL_FRAMES:
+        return np.median(v, keepdims=True) if v.size else v
+    return np.median(np.lib.stride_tricks.sliding_window_view(v, STILL_FRAMES), axis=1)
+
+
+@dataclass(frozen=True)
+class _Excursion:
+    """How far a tag went from its pose before the turn, `start`, over the frames that
+    found it, each the running median of `STILL_FRAMES`: its signed heading change (rad)
+    at the peak of its turn, `peak_rad`, its largest position change (m), `shift_m`, and
+    its pose at the end (the median of its last `STILL_FRAMES` frames), `end`."""
+
+    peak_rad: float
+    shift_m: float
+    end: _Pose | None
+
+    @classmethod
+    def of(cls, start: _Pose, track: Sequence[Measurement]) -> _Excursion:
+        if not track:
+            return cls(0.0, 0.0, None)
+        turns = _running_median([_turn_from(start.theta_rad, m.theta_rad) for m in track])
+        shifts = _running_median([math.dist(start.xy_m, m.xy_m) for m in track
+                                  if m.xy_m is not None])
+        return cls(float(turns[np.argmax(np.abs(turns))]), float(shifts.max(initial=0.0)),
+                   _Pose.median(track[-STILL_FRAMES:]))
+
+
+def _moving(starts: Sequence[_Pose], seen: Sequence[Sequence[Measurement]],
+            rules: Sequence[_Rule]) -> list[tuple[int, _Excursion]]:
+    """The tags (0-based) that moved in the frames `seen` from their `starts`, by their
+    `rules` and `OF_LARGEST`, with their excursions."""
+    trips = [_Excursion.of(s, [f[k] for f in seen if f[k].found])
+             for k, s in enumerate(starts)]
+    largest = max((abs(e.peak_rad) for e in trips), default=0.0)
+    return [(k, e) for k, (e, rule) in enumerate(zip(trips, rules, strict=True))
+            if e.shift_m > rule.moved_m
+            or abs(e.peak_rad) > max(rule.turned_rad, OF_LARGEST * largest)]
 
 
 def roll_call(links: Sequence[RobotLink], servos: Sequence[ServoMapConfig],
               next_frame: Callable[[], list[Measurement] | None], clock: Clock,
-              lost_tracking_s: float) -> list[PortMove]:
+              lost_tracking_s: float,
+              still: Sequence[Sequence[Measurement]] = ()) -> list[PortMove]:
     """Turn each port's robot on the spot and back, one port at a time, the others held
     still, watching every tag (module docstring); what each port moved, port 1 first.
 
     `links[k]` is port k+1 (handshaken, its robot stopped), `servos[k]` its robot's servo
     map; `next_frame()` tracks the next frame, every robot's tag in config order (None if
-    none came; it also collects the links' acknowledgements). Raises `SafetyStopError` if
-    a tag is not seen for `lost_tracking_s`."""
+    none came; it also collects the links' acknowledgements). `still`: frames of every
+    robot held still (the clutch's; each every robot's measurement, every tag found), whose
+    noise sets each tag's thresholds (`NOISE_FACTOR`); empty: the constants alone. Raises
+    `SafetyStopError` if a tag is not seen for `lost_tracking_s`."""
     n = len(links)
     last_seen = [clock()] * n
+    measured = noise(still)
+    rules = [_Rule.of(measured[k] if measured else None) for k in range(n)]
 
     def frame() -> list[Measurement] | None:
         ms = next_frame()
@@ -107,25 +233,35 @@ def roll_call(links: Sequence[RobotLink], servos: Sequence[ServoMapConfig],
                                       f"{m.reason if m is not None else 'no frames'}")
         return ms
 
-    def rest() -> list[Measurement]:
-        """A frame that finds every tag."""
-        while True:
+    def settled(frames: list[list[Measurement]]) -> list[_Pose]:
+        """Each tag's pose: the median of the last `STILL_FRAMES` of `frames` if they find
+        every tag, else of as many new consecutive frames that do."""
+        last = frames[-STILL_FRAMES:]
+        while len(last) < STILL_FRAMES or not all(m.found for f in last for m in f):
             ms = frame()
-            if ms is not None and all(m.found for m in ms):
-                return ms
+            if ms is not None:
+                last = [*last, ms][-STILL_FRAMES:]
+        return [_Pose.median([f[k] for f in last]) for k in range(n)]
 
     moves = []
+    seen: list[list[Measurement]] = []
     for port, (link, servo) in enumerate(zip(links, servos, strict=True)):
-        start = rest()
-        moves.append(_moved(port, start, _turn(link, ServoMap(servo), port, frame, clock)))
+        starts = settled(seen)
+        seen = _turn(link, ServoMap(servo), port, frame, clock,
+                     functools.partial(_at_rest, starts, rules=rules))
+        moved = _moving(starts, seen, rules)
+        moves.append(PortMove(port, tuple(k for k, _ in moved),
+                              tuple(_returned(starts[k], e, rules[k]) for k, e in moved),
+                              tuple(abs(e.peak_rad) for _, e in moved)))
     return moves
 
 
 def _turn(link: RobotLink, servo_map: ServoMap, port: int,
-          frame: Callable[[], list[Measurement] | None], clock: Clock
-          ) -> list[list[Measurement]]:
-    """Turn port `port`'s robot on the spot and back, stop it, and watch it come to rest:
-    the frames seen meanwhile, each every robot's measurements."""
+          frame: Callable[[], list[Measurement] | None], clock: Clock,
+          at_rest: Callable[[list[list[Measurement]]], bool]) -> list[list[Measurement]]:
+    """Turn port `port`'s robot on the spot and back, stop it, and watch until `at_rest`
+    of the frames seen (within `TAIL_MIN_S` to `TAIL_MAX_S` of the stop): those frames,
+    each every robot's measurements."""
     wheel = TURN_SPEED * servo_map.max_speed_rad_s
     seen: list[list[Measurement]] = []
 
@@ -142,49 +278,42 @@ def _turn(link: RobotLink, servo_map: ServoMap, port: int,
         watch(clock() + TURN_S)
     finally:
         link.stop()  # a lost tag, too, leaves no robot turning
-    stopped, t_stop = len(seen), clock()
+    t_stop = clock()
     while clock() < t_stop + TAIL_MAX_S and not (
-            clock() >= t_stop + TAIL_MIN_S and _at_rest(seen[stopped:])):
+            clock() >= t_stop + TAIL_MIN_S and at_rest(seen)):
         watch(clock() + 1e-3)
     return seen
 
 
-def _at_rest(frames: list[list[Measurement]]) -> bool:
-    """Whether the last `STILL_FRAMES` of `frames` show every tag at rest."""
-    if len(frames) < STILL_FRAMES:
+def _at_rest(starts: Sequence[_Pose], seen: list[list[Measurement]],
+             rules: Sequence[_Rule]) -> bool:
+    """Whether the last `STILL_FRAMES` of `seen` show every tag that moved since `starts`
+    (`_moving`) at rest, by its `rules`: a tag the port did not move is not waited for, so
+    the noise of the others does not hold the roll call up."""
+    if len(seen) < STILL_FRAMES:
         return False
-    last = frames[-STILL_FRAMES:]
-    for k in range(len(last[0])):
+    last = seen[-STILL_FRAMES:]
+    for k, _ in _moving(starts, seen, rules):
         if not all(f[k].found for f in last):
             return False
-        heading = [f[k].theta_rad for f in last]
         xy = np.array([f[k].xy_m for f in last], dtype=float)
-        if np.hypot(*np.diff(xy, axis=0).T).max() > STILL_M or max(
-                _heading_change(a, b) for a, b in itertools.pairwise(heading)) > STILL_RAD:
+        if np.hypot(*np.diff(xy, axis=0).T).max() > rules[k].still_m or max(
+                abs(_turn_from(a[k].theta_rad, b[k].theta_rad))
+                for a, b in itertools.pairwise(last)) > rules[k].still_rad:
             return False
     return True
 
 
-def _moved(port: int, start: list[Measurement], seen: list[list[Measurement]]) -> PortMove:
-    """Which tags moved in `seen` from where `start` found them, and whether they ended
-    there."""
-    moved, returned, turned = [], [], []
-    for k, m0 in enumerate(start):
-        track = [f[k] for f in seen if f[k].found]
-        assert m0.xy_m is not None
-        turn = max((_heading_change(m0.theta_rad, m.theta_rad) for m in track), default=0.0)
-        shift = max((math.dist(m0.xy_m, m.xy_m) for m in track
-                     if m.xy_m is not None), default=0.0)
-        if turn <= TURNED_RAD and shift <= MOVED_M:
-            continue
-        end = track[-1]
-        assert end.xy_m is not None
-        moved.append(k)
-        turned.append(turn)
-        back = _heading_change(m0.theta_rad, end.theta_rad)
-        returned.append(back <= BACK_FRACTION * max(turn, TURNED_RAD)
-                        and math.dist(m0.xy_m, end.xy_m) <= BACK_M)
-    return PortMove(port, tuple(moved), tuple(returned), tuple(turned))
+def _returned(start: _Pose, trip: _Excursion, rule: _Rule) -> bool:
+    """Whether a tag that turned `trip` from `start` turned back (`BACK_FRACTION`) and
+    ended where it started (`BACK_M`, or its noise)."""
+    assert trip.end is not None
+    back = _turn_from(start.theta_rad, trip.end.theta_rad)
+    peak = abs(trip.peak_rad)
+    turned_back = (abs(back) <= rule.turned_rad if peak <= rule.turned_rad else
+                   (trip.peak_rad - back) * math.copysign(1.0, trip.peak_rad)
+                   >= BACK_FRACTION * peak)
+    return turned_back and math.dist(start.xy_m, trip.end.xy_m) <= max(BACK_M, rule.moved_m)
 
 
 def verdicts(moves: Sequence[PortMove], marker_ids: Sequence[int],

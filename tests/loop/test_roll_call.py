@@ -1,7 +1,8 @@
 """The roll call of a group's start sequence, on the simulated bench in simulated time: a
-correct group passes, crossed ports (a pair, a 3-cycle) are named with their fix, a robot
-whose servos have no power fails its own line, all before anything drives; and the
-verdicts of what each port moved, one line per fault."""
+correct group passes, also on the hard camera, crossed ports (a pair, a 3-cycle) are named
+with their fix, a robot whose servos have no power fails its own line, all before anything
+drives; each tag's noise measured while held still; and the verdicts of what each port
+moved, one line per fault."""
 
 from __future__ import annotations
 
@@ -13,9 +14,10 @@ import pytest
 from gpibot.config import ConfigError
 from gpibot.errors import GpibotError
 from gpibot.loop.config import RunConfig, check, load_run_config, with_robots
-from gpibot.loop.roll_call import PortMove, RollCallError, verdicts
+from gpibot.loop.roll_call import TAIL_MAX_S, TURN_S, PortMove, RollCallError, noise, verdicts
 from gpibot.loop.session import RunResult, open_bench, references, run_session
 from gpibot.loop.simulated_bench import SimTimeBench
+from gpibot.vision.pipeline import Measurement
 
 SHORT = ("sim.calibration=exact", "camera.fps=15", "duration_s=0.3", "settle_s=0",
          "safety.clutch_s=0.2", "camera.latency_s=0.04", "trajectory.kind=circle",
@@ -55,6 +57,21 @@ def test_a_correct_group_passes_and_the_roll_call_can_be_skipped() -> None:
     skipped: list[str] = []
     _run(_config(3, "group.roll_call=false"), skipped)
     assert not any(m.startswith("roll call") for m in skipped)
+
+
+def test_a_group_on_the_hard_camera_passes_without_waiting_out_each_tail() -> None:
+    """Four robots under the hard camera (seed 1): robot 2's tag, on the image's dim side
+    as the light dips, is read by its pattern where AprilTag 3 loses it; the other tags'
+    headings jump by up to 5 degrees now and then, which is no turn beside the port's own
+    (the port's largest turn, each tag's running median), nor holds up the end of a port's
+    turn (only the tags it moved are waited for)."""
+    said: list[str] = []
+    result = _run(_config(4, "sim.camera_preset=hard", "sim.seed=1", "camera.fps=30",
+                          "safety.clutch_s=0.5", "duration_s=0.1"), said)
+    assert result.reason == "finished: 0.1 s"
+    (call,) = [m for m in said if m.startswith("roll call")]
+    took = float(call.rsplit("(", 1)[1].split(" s)")[0])
+    assert took < 4 * (2 * TURN_S + TAIL_MAX_S)
 
 
 def test_a_crossed_pair_is_named_with_its_swap() -> None:
@@ -127,3 +144,15 @@ def test_two_tags_a_tag_not_turned_back_and_a_chain_each_get_a_line() -> None:
 def test_a_whole_permutation_gives_one_line_per_cycle() -> None:
     lines = verdicts([_move(0, 1), _move(1, 0), _move(2, 3), _move(3, 2)], MARKERS, PORTS)
     assert [line.split(":")[0] for line in lines] == ["robots 1 and 2", "robots 3 and 4"]
+
+
+def _still(xy: tuple[float, float], headings: list[float]) -> list[list[Measurement]]:
+    return [[Measurement(k / 30, k, xy, h, None, 0)] for k, h in enumerate(headings)]
+
+
+def test_noise_is_the_rms_frame_to_frame_change_of_a_tag_held_still() -> None:
+    (tag,) = noise(_still((0.5, 0.5), [0.0, 0.02, 0.0, 0.02, 0.0]))
+    assert tag.heading_rad == pytest.approx(0.02) and tag.position_m == 0.0
+    (wrapped,) = noise(_still((0.5, 0.5), [math.pi - 0.01, -math.pi + 0.01]))
+    assert wrapped.heading_rad == pytest.approx(0.02)  # across +-pi, not 2 pi
+    assert noise([]) == []
