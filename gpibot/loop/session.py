@@ -292,6 +292,8 @@ class _Loop:
         self.t_go: float | None = None
         self._last_stats = -math.inf
         self.scheduling = "normal (the loop did not start)"
+        self.step = "link"
+        """The start sequence's step under way (until go)."""
 
     @property
     def robot(self) -> _Robot:
@@ -354,11 +356,16 @@ class _Loop:
                         max_age_s=self.cfg.camera.max_age_s)
                 self.frames = frames = self.bench.frames(camera)
                 processor = self._processor(measurer)
+                self.step = "detect"
                 first = self._detect(processor, frames)
+                self.step = "clutch"
                 still = self._clutch(processor, frames, first)
                 if self.group and self.cfg.group.roll_call:
-                    self._roll_call(processor, frames)
+                    self.step = "roll call"
+                    self._roll_call(processor, frames, still)
+                self.step = "camera latency"
                 self._measure_latency(processor, frames)
+                self.step = "gains"
                 for k, robot in enumerate(self.robots):
                     self._choose_gains(robot, processor, [m[k] for m in still])
                 reason = self._drive(processor, frames)
@@ -522,16 +529,18 @@ class _Loop:
                              moved_m=moved[k], missed=missed[k])
         return still
 
-    def _roll_call(self, processor: FrameProcessor | GroupProcessor, frames: Frames) -> None:
+    def _roll_call(self, processor: FrameProcessor | GroupProcessor, frames: Frames,
+                   still: list[list[Measurement]]) -> None:
         """Each port turns its robot a few degrees and back, the others held still: port K
         must turn robot K's tag and no other (`gpibot.loop.roll_call`); else one line per
-        fault, before anything drives."""
+        fault, before anything drives. `still`: the clutch's frames, whose noise sets each
+        tag's thresholds."""
         assert self.bench is not None
         t0 = self.clock()
         moves = roll_call([r.link for r in self.robots if r.link is not None],
                           [r.settings.servo for r in self.robots],
                           lambda: self._pre_go_frame(processor, frames), self.clock,
-                          self.cfg.safety.lost_tracking_s)
+                          self.cfg.safety.lost_tracking_s, still)
         check_roll_call(moves, [r.marker_id or 0 for r in self.robots], self.bench.urls)
         took = self.clock() - t0
         self.event("roll call", f"roll call: each port turned its own robot's tag, and no "
@@ -668,6 +677,17 @@ class _Loop:
         or with `group.on_fault: stop-all` the session ends."""
         if not self.group:
             raise SafetyStopError(reason)
+        if self.t_go is None:
+            # Before go nothing has driven: the lab fixes the robot and starts again in
+            # seconds, where a group gone without it would run short of a robot (a swap's
+            # robot parked on another's goal), whatever group.on_fault says.
+            assert self.bench is not None
+            raise SafetyStopError(
+                f"{robot.name}: {reason}, during the start ({self.step}), before go: no "
+                f"robot goes: check robot {robot.number}'s batteries and its port (gpibot link "
+                f"check {self.bench.urls[robot.number - 1]}; the cable, or the eb500's "
+                f"pairing) and start again, or take robot {robot.number} out of the robots: "
+                "list to run without it")
         if self.cfg.group.on_fault == "stop-all":
             raise SafetyStopError(f"{robot.name}: {reason}; every robot stops "
                                   "(group.on_fault stop-all)")
