@@ -597,7 +597,7 @@ def _group_bench_steps(cfg: RunConfig, bench: Bench, links: list[RobotLink | Non
     t0 = bench.now()
     try:
         moves = roll_call(up, [robot_controller(cfg, k).servo for k in range(len(up))],
-                          next_frame, bench.now, cfg.safety.lost_tracking_s,
+                          next_frame, bench.now, cfg.safety.lost_tracking_s, names,
                           [ms for ms in seen if all(m.found for m in ms)])
     except SafetyStopError as exc:
         return group(*steps, Step("roll_call", False, str(exc), "keep every tag in view"))

@@ -205,14 +205,15 @@ def _moving(starts: Sequence[_Pose], seen: Sequence[Sequence[Measurement]],
 
 def roll_call(links: Sequence[RobotLink], servos: Sequence[ServoMapConfig],
               next_frame: Callable[[], list[Measurement] | None], clock: Clock,
-              lost_tracking_s: float,
+              lost_tracking_s: float, names: Sequence[str],
               still: Sequence[Sequence[Measurement]] = ()) -> list[PortMove]:
     """Turn each port's robot on the spot and back, one port at a time, the others held
     still, watching every tag (module docstring); what each port moved, port 1 first.
 
     `links[k]` is port k+1 (handshaken, its robot stopped), `servos[k]` its robot's servo
     map; `next_frame()` tracks the next frame, every robot's tag in config order (None if
-    none came; it also collects the links' acknowledgements). `still`: frames of every
+    none came; it also collects the links' acknowledgements); `names[k]` names robot k+1
+    in messages (``robot 2 (marker 1, /dev/ttyUSB1)``). `still`: frames of every
     robot held still (the clutch's; each every robot's measurement, every tag found), whose
     noise sets each tag's thresholds (`NOISE_FACTOR`); empty: the constants alone. Raises
     `SafetyStopError` if a tag is not seen for `lost_tracking_s`."""
@@ -229,7 +230,7 @@ def roll_call(links: Sequence[RobotLink], servos: Sequence[ServoMapConfig],
             if m is not None and m.found:
                 last_seen[k] = now
             elif now - last_seen[k] > lost_tracking_s:
-                raise SafetyStopError(f"lost robot {k + 1}'s tag during the roll call: "
+                raise SafetyStopError(f"lost {names[k]} during the roll call: "
                                       f"{m.reason if m is not None else 'no frames'}")
         return ms
 

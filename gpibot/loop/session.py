@@ -540,7 +540,8 @@ class _Loop:
         moves = roll_call([r.link for r in self.robots if r.link is not None],
                           [r.settings.servo for r in self.robots],
                           lambda: self._pre_go_frame(processor, frames), self.clock,
-                          self.cfg.safety.lost_tracking_s, still)
+                          self.cfg.safety.lost_tracking_s, [r.name for r in self.robots],
+                          still)
         check_roll_call(moves, [r.marker_id or 0 for r in self.robots], self.bench.urls)
         took = self.clock() - t0
         self.event("roll call", f"roll call: each port turned its own robot's tag, and no "

@@ -156,3 +156,20 @@ def test_noise_is_the_rms_frame_to_frame_change_of_a_tag_held_still() -> None:
     (wrapped,) = noise(_still((0.5, 0.5), [math.pi - 0.01, -math.pi + 0.01]))
     assert wrapped.heading_rad == pytest.approx(0.02)  # across +-pi, not 2 pi
     assert noise([]) == []
+
+
+def test_a_tag_lost_during_the_roll_call_stops_the_start_naming_the_robot() -> None:
+    cfg = _config(3, "safety.lost_tracking_s=0.3")
+    bench = open_bench(cfg, references(cfg), simulated_time=True)
+    assert isinstance(bench, SimTimeBench)
+    said: list[str] = []
+
+    def say(message: str) -> None:
+        said.append(message)
+        if message.startswith("robot 3 ") and "held still" in message:  # the clutch's end
+            bench.hidden.add(1)
+
+    result = run_session(cfg, bench=bench, say=say)
+    assert result.safety_stop and not any(m.startswith("go:") for m in said)
+    assert result.reason.startswith(f"lost robot 2 (marker 1, {bench.urls[1]}) during the "
+                                    "roll call: no marker id 1")
