@@ -256,8 +256,11 @@ class RunConfig:
         return max(1, len(self.robots))
 
 
-def check(cfg: RunConfig, where: str) -> RunConfig:
-    """Checks that span sections; returns `cfg`. Raises `ConfigError` naming the keys."""
+def check(cfg: RunConfig, where: str, *, floor: bool = True) -> RunConfig:
+    """Checks that span sections; returns `cfg`. Raises `ConfigError` naming the keys.
+    `floor` False: a real camera may go without its floor calibration (a command that does
+    not track on the floor: flashing the firmware, printing the tags, probing the camera,
+    all of which come before the floor is calibrated)."""
     q = cfg.time_quantum_s
     if q > 0 and math.frexp(q)[0] != 0.5:
         raise ConfigError(f"{where}: time_quantum_s: expected a power of two such as "
@@ -270,13 +273,14 @@ def check(cfg: RunConfig, where: str) -> RunConfig:
         raise ConfigError(f"{where}: link.url: the sim:// camera films the simulated robot, "
                           f"which only the in-process fake robot drives: expected "
                           f"fakebot://, got {cfg.link.url!r}{hint}")
-    if not cfg.simulated and not cfg.camera.floor:
+    if floor and not cfg.simulated and not cfg.camera.floor:
         raise ConfigError(f"{where}: camera.floor: a real camera needs a floor calibration "
                           f"file (make one with `gpibot calibrate floor`)")
     if cfg.simulated and cfg.camera.floor:
         raise ConfigError(f"{where}: camera.floor: the sim:// camera brings its own floor "
                           f"calibration (sim.calibration); leave camera.floor empty")
-    for key, path in (("camera.floor", cfg.camera.floor), ("camera.tracker", cfg.camera.tracker)):
+    for key, path in (("camera.floor", cfg.camera.floor if floor else ""),
+                      ("camera.tracker", cfg.camera.tracker)):
         if path and not Path(path).is_file():
             raise ConfigError(f"{where}: {key}: no such file {path!r}")
     if cfg.camera.latency_s == LATENCY_AUTO and cfg.camera.latency_source != CONFIGURED:
@@ -380,12 +384,13 @@ def check_servo_tables(servo: ServoMapConfig, where: str) -> None:
 
 
 def load_run_config(path: str | Path | Sequence[str | Path] | None,
-                    overrides: tuple[str, ...] = ()) -> RunConfig:
+                    overrides: tuple[str, ...] = (), *, floor: bool = True) -> RunConfig:
     """The run configuration from `path` (None: the defaults), then ``key=value`` overrides.
 
     A list of files is merged in order, each key of a later file replacing the earlier one
     (e.g. a robot's config, then the fragment `gpibot calibrate servos --out` wrote); each
-    file is first validated on its own, so an error names the file it is in."""
+    file is first validated on its own, so an error names the file it is in. `floor`: as
+    for `check`."""
     paths = [] if path is None else [path] if isinstance(path, (str, Path)) else list(path)
     if not paths:
         cfg, where = RunConfig(), "command line"
@@ -397,7 +402,7 @@ def load_run_config(path: str | Path | Sequence[str | Path] | None,
             data = _merged(data, one)
         where = " + ".join(str(p) for p in paths)
         cfg = build(RunConfig, data, where)
-    return check(apply_overrides(cfg, overrides), where)
+    return check(apply_overrides(cfg, overrides), where, floor=floor)
 
 
 def _merged(base: dict[str, Any], top: dict[str, Any]) -> dict[str, Any]:

@@ -32,6 +32,24 @@ def test_hardware_configs_parse_and_name_a_robot_port(name: str) -> None:
         load_run_config(CONFIGS / name)
 
 
+def test_the_commands_before_the_floor_calibration_take_a_config_without_one(
+        tmp_path: Path) -> None:
+    """README's order: flash the firmware and print the tags before calibrating the floor;
+    the hardware config names a floor file that does not exist yet."""
+    config = str(CONFIGS / "boebot_bluetooth.yaml")
+    runner = CliRunner()
+    flashed = runner.invoke(cli, ["firmware", "flash", "/dev/ttyUSB0", "--config", config,
+                                  "--dry-run"])
+    assert flashed.exit_code == 0, flashed.output
+    assert "dry run: nothing sent" in flashed.output
+    printed = runner.invoke(cli, ["print", "tags", "--config", config,
+                                  "--out", str(tmp_path / "tags.pdf")])
+    assert printed.exit_code == 0, printed.output
+    assert (tmp_path / "tags.pdf").stat().st_size > 0
+    refused = runner.invoke(cli, ["run", "--config", config])
+    assert refused.exit_code == 2 and "camera.floor: no such file" in refused.output
+
+
 def test_documented_dump_loads_back_to_the_same_config() -> None:
     cfg = apply_overrides(RunConfig(), ("trajectory.kind=line", "sim.placement_error=[0, 0, 0.1]",
                                         "camera.source='sim://?noise_sigma=3'"))
