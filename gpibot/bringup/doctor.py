@@ -50,7 +50,7 @@ from gpibot.link.sim import SimLink
 from gpibot.link.transport import PortHeldError, open_port
 from gpibot.link.versions import check_constants, describe_constants
 from gpibot.loop.bench import Bench
-from gpibot.loop.config import RunConfig, load_run_config, robot_controller
+from gpibot.loop.config import RunConfig, robot_controller, robot_trims
 from gpibot.loop.roll_call import roll_call, verdicts
 from gpibot.loop.safety import SafetyStopError
 from gpibot.loop.session import open_bench, references, robot_names
@@ -617,14 +617,12 @@ def _robot_servos_step(cfg: RunConfig, k: int, linked: bool,
     """Robot `k`'s (0-based) servo calibration: its `robots[k].servo` fragment's trims
     (else the config's `link.trims`) against those it holds."""
     path = cfg.robots[k].servo
-    if path:
-        try:
-            stated, source = load_run_config(path).link.trims, path
-        except GpibotError as exc:
-            return Step("servos", False, str(exc), "calibrate again: gpibot calibrate servos "
-                        f"--out {path} (docs/calibration.md)")
-    else:
-        stated, source = cfg.link.trims, "the config"
+    try:
+        stated = robot_trims(cfg, k)
+    except GpibotError as exc:
+        return Step("servos", False, str(exc), "calibrate again: gpibot calibrate servos "
+                    f"--out {path} (docs/calibration.md)")
+    source = path or "the config"
     if cfg.simulated and not stated:
         return Step("servos", True, "simulated bench: no servo calibration needed")
     if not linked:

@@ -354,7 +354,6 @@ def robot_controller(cfg: RunConfig, index: int, where: str = "config") -> Unicy
     if not cfg.robots or not cfg.robots[index].servo:
         return cfg.controller
     path = cfg.robots[index].servo
-    key = f"{where}: robots[{index}].servo"
     try:
         data = load_yaml(path)
         build(RunConfig, data, path)
@@ -362,8 +361,26 @@ def robot_controller(cfg: RunConfig, index: int, where: str = "config") -> Unicy
                                                    data.get("controller") or {}), path)
         check_servo_tables(controller.servo, path)
     except GpibotError as exc:
-        raise ConfigError(f"{key}: robot {index + 1}'s servo fragment: {exc}") from None
+        raise _fragment_error(where, index, exc) from None
     return controller
+
+
+def robot_trims(cfg: RunConfig, index: int, where: str = "config") -> tuple[int, ...]:
+    """The trims robot `index`'s (0-based) servo tables assume, which its start stores in
+    its EEPROM: its servo calibration fragment's `link.trims` (`robots[index].servo`, as
+    `gpibot calibrate servos --out` wrote them), else the config's `link.trims`."""
+    if not cfg.robots or not cfg.robots[index].servo:
+        return cfg.link.trims
+    path = cfg.robots[index].servo
+    try:
+        return build(RunConfig, load_yaml(path), path).link.trims
+    except GpibotError as exc:
+        raise _fragment_error(where, index, exc) from None
+
+
+def _fragment_error(where: str, index: int, exc: GpibotError) -> ConfigError:
+    return ConfigError(f"{where}: robots[{index}].servo: robot {index + 1}'s servo fragment: "
+                       f"{exc}")
 
 
 def check_servo_tables(servo: ServoMapConfig, where: str) -> None:

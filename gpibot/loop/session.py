@@ -80,7 +80,7 @@ from gpibot.log.records import (
 )
 from gpibot.log.writer import SessionWriter
 from gpibot.loop.bench import Bench, BenchCamera, Frames, RealBench
-from gpibot.loop.config import RunConfig, robot_controller
+from gpibot.loop.config import RunConfig, robot_controller, robot_trims
 from gpibot.loop.group_step import GroupProcessor, GroupStep
 from gpibot.loop.latency_step import camera_latency
 from gpibot.loop.metrics import CameraFigures, GroupFigures, RunSummary, SessionMetrics
@@ -426,7 +426,7 @@ class _Loop:
         note = check_constants(url, link.constants, cfg.link, url)
         if note:
             self.robot_event(robot, "link", note, url=url)
-        ensure_trims(link, url, version, cfg.link.trims)
+        ensure_trims(link, url, version, robot_trims(cfg, index))
         link.stop()
         n = cfg.safety.link_check_round_trips
         sent_before = link.stats.frames_acked

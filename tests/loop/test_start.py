@@ -1,12 +1,16 @@
-"""A group's start sequence with one robot's link dropping after its handshake, on the
-simulated bench in simulated time: the start stops before go, whatever `group.on_fault`
-says, with one line naming the robot, its port, the step and what failed, and the fix."""
+"""A group's start sequence on the simulated bench in simulated time: each robot's link
+step stores the trims its own servo fragment's tables assume; one robot's link dropping
+after its handshake stops the start before go, whatever `group.on_fault` says, with one
+line naming the robot, its port, the step and what failed, and the fix."""
 
 from __future__ import annotations
 
-import pytest
+from pathlib import Path
 
-from gpibot.link.fakebot import Faults
+import pytest
+import yaml
+
+from gpibot.link.fakebot import FakeBot, Faults
 from gpibot.loop.config import load_run_config, with_robots
 from gpibot.loop.session import open_bench, references, run_session
 from gpibot.loop.simulated_bench import SimTimeBench
@@ -39,3 +43,24 @@ def test_a_link_lost_during_the_roll_call_stops_the_start_naming_the_robot(on_fa
     s = result.summary.to_json()
     assert s["group"]["faults"] == [] and all(r["fault"] is None for r in s["robots"])
     assert all(r["frames"] == 0 for r in s["robots"])
+
+
+def _stored(bot: FakeBot) -> tuple[int, int]:
+    """The trims the Stamp's EEPROM holds (its two stop bytes less 100)."""
+    at = bot.stamp.constant("Trims")
+    return bot.stamp.eeprom[at] - 100, bot.stamp.eeprom[at + 1] - 100
+
+
+def test_each_robot_holds_the_trims_of_its_own_servo_fragment(tmp_path: Path) -> None:
+    (tmp_path / "robot2.yaml").write_text("link:\n  trims: [3, -1]\n")
+    lab = tmp_path / "lab.yaml"
+    lab.write_text(yaml.safe_dump({"link": {"trims": [1, 2]}, "robots": [
+        {"marker_id": 0, "port": "fakebot://"},
+        {"marker_id": 1, "port": "fakebot://", "servo": str(tmp_path / "robot2.yaml")}]}))
+    cfg = load_run_config(lab, SHORT)
+    bench = open_bench(cfg, references(cfg), simulated_time=True)
+    assert isinstance(bench, SimTimeBench)
+    result = run_session(cfg, bench=bench)
+    assert result.reason == "finished: 0.3 s"
+    # Robot 1 has no fragment: the config's trims; robot 2 its fragment's.
+    assert [_stored(r.bot) for r in bench.robots] == [(1, 2), (3, -1)]
