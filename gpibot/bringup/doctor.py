@@ -393,11 +393,14 @@ def floor_step(path: str, size: tuple[int, int]) -> Step:
                 f"{floor.residual_rms_mm:.1f} mm")
 
 
-def servos_step(stated: tuple[int, ...], held: tuple[int, int] | None, source: str) -> Step:
+def servos_step(stated: tuple[int, ...], held: tuple[int, int] | None, source: str,
+                fix: str = "calibrate again: gpibot calibrate servos --out "
+                           "calibration/servos.yaml, then pass --config "
+                           "calibration/servos.yaml (docs/calibration.md)",
+                port: str = "PORT") -> Step:
     """The servo calibration (the config's `link.trims`, from `source`) exists and is for
-    the trims the robot holds (`held`: None if its firmware cannot say)."""
-    fix = ("calibrate again: gpibot calibrate servos --out calibration/servos.yaml, then pass "
-           "--config calibration/servos.yaml (docs/calibration.md)")
+    the trims the robot holds (`held`: None if its firmware cannot say). `fix`: how to
+    calibrate again; `port`: the robot's, in the hint that stores the trims."""
     if not stated:
         return Step("servos", False, f"no servo calibration ({source} states no link.trims)",
                     fix)
@@ -408,7 +411,8 @@ def servos_step(stated: tuple[int, ...], held: tuple[int, int] | None, source: s
         return Step("servos", False, f"{source} is for trims {stated[0]:+d}/{stated[1]:+d}, "
                     f"the robot holds {held[0]:+d}/{held[1]:+d}: the robot was trimmed or "
                     "reflashed after the calibration", fix + "; or store its trims with "
-                    "`gpibot link trim PORT --from FILE`")
+                    f"`gpibot link trim {port} --from "
+                    f"{source if source != 'the config' else 'FILE'}`")
     return Step("servos", True, f"{source}: for trims {held[0]:+d}/{held[1]:+d}, which the "
                 "robot holds")
 
@@ -536,8 +540,8 @@ def run_group_doctor(cfg: RunConfig, *, frames: int = 300,
         steps.append(_of(Step("resets", True, "no reset during the test") if resets[k] == 0
                          else Step("resets", False, f"the robot reset {resets[k]} time(s) "
                                    "during the test", RESETS_FIX), k, names[k]))
-        steps.append(_of(_robot_servos_step(cfg, k, links[k] is not None, held[k]),
-                         k, names[k]))
+        steps.append(_of(_robot_servos_step(cfg, k, bench.urls[k], links[k] is not None,
+                                            held[k]), k, names[k]))
     return steps
 
 
@@ -612,19 +616,22 @@ def _group_bench_steps(cfg: RunConfig, bench: Bench, links: list[RobotLink | Non
     return group(*steps)
 
 
-def _robot_servos_step(cfg: RunConfig, k: int, linked: bool,
+def _robot_servos_step(cfg: RunConfig, k: int, url: str, linked: bool,
                        held: tuple[int, int] | None) -> Step:
     """Robot `k`'s (0-based) servo calibration: its `robots[k].servo` fragment's trims
-    (else the config's `link.trims`) against those it holds."""
+    (else the config's `link.trims`) against those it holds; `url` is its port."""
     path = cfg.robots[k].servo
+    out = path or f"calibration/robot{k + 1}.yaml"
+    fix = (f"calibrate robot {k + 1} again, alone under the camera, with the one-robot "
+           f"config: gpibot calibrate servos --port {url} --out {out}"
+           + ("" if path else f", and give it as robots[{k}].servo") + " (docs/group.md)")
     try:
         stated = robot_trims(cfg, k)
     except GpibotError as exc:
-        return Step("servos", False, str(exc), "calibrate again: gpibot calibrate servos "
-                    f"--out {path} (docs/calibration.md)")
+        return Step("servos", False, str(exc), fix)
     source = path or "the config"
     if cfg.simulated and not stated:
         return Step("servos", True, "simulated bench: no servo calibration needed")
     if not linked:
         return _not_run("servos", "the link failed")
-    return servos_step(stated, held, source)
+    return servos_step(stated, held, source, fix, url)

@@ -211,3 +211,21 @@ def test_a_group_fails_the_step_of_the_robot_at_fault() -> None:
     assert [(s.robot, s.name) for s in crossed if s.ok is False] == [(None, "roll_call")]
     (roll,) = [s for s in crossed if s.name == "roll_call"]
     assert "robots[1].port and robots[2].port are crossed" in roll.detail
+
+
+def test_a_group_robot_whose_fragment_is_for_other_trims_is_told_its_own_fix(
+        tmp_path: Path) -> None:
+    fragment = tmp_path / "robot2.yaml"
+    fragment.write_text("link:\n  trims: [2, -2]\n")
+    cfg = with_robots(load_run_config(None, GROUP), 3)
+    robots = list(cfg.robots)
+    robots[1] = dataclasses.replace(robots[1], servo=str(fragment))
+    cfg = dataclasses.replace(cfg, robots=tuple(robots))
+    bench = open_bench(cfg, references(cfg), simulated_time=True)
+    url = bench.urls[1]
+    steps = run_group_doctor(cfg, frames=50, bench=bench)
+    (bad,) = [s for s in steps if s.ok is False]
+    assert (bad.robot, bad.name) == (2, "servos")
+    assert f"{fragment} is for trims +2/-2, the robot holds +0/+0" in bad.detail
+    assert f"gpibot calibrate servos --port {url} --out {fragment}" in bad.fix
+    assert bad.fix.endswith(f"`gpibot link trim {url} --from {fragment}`")
