@@ -31,7 +31,7 @@ def probe_command(source: str | None, config_path: tuple[Path, ...], seconds: fl
     as its backend tells, the time it took to open, the rate measured in each format at the
     loop's size, and the mode recommended for the loop; a video file, an image folder or the
     synthetic camera as it is."""
-    cam = load_run_config(list(config_path) or None, floor=False).camera
+    cam = load_run_config(list(config_path) or None, bench=False).camera
     report = probe(source or cam.source, width=cam.width, height=cam.height, fps=cam.fps,
                    seconds=seconds, options=cam.options)
     click.echo(dumps(report) if as_json else describe(report))
@@ -73,7 +73,7 @@ def latency_command(source: str | None, config_path: tuple[Path, ...], out_path:
     parse_address(address, public=public)  # before a camera that takes seconds to open
     if out_path is not None:
         check_writable(out_path, "--out")
-    cam = load_run_config(list(config_path) or None, floor=False).camera
+    cam = load_run_config(list(config_path) or None, bench=False).camera
     url = source or cam.source
     say = functools.partial(click.echo, err=True)
     session = FlashSession(flips, interval_s)

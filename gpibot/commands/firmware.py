@@ -63,7 +63,7 @@ def flash_command(port: str, config_path: tuple[Path, ...], overrides: tuple[str
     download the protocol's handshake on the link port must report what was flashed.
     """
     started = now()
-    cfg = load_run_config(config_path or None, overrides, floor=False).link
+    cfg = load_run_config(config_path or None, overrides, bench=False).link
     wiring = expected_wiring(cfg)
     link = link_port or (port if wiring == "cable" else cfg.url)
     constants = firmware_constants(cfg, cons, url=link)

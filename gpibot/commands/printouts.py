@@ -74,7 +74,7 @@ def print_tags_command(config_path: tuple[Path, ...], overrides: tuple[str, ...]
     from gpibot.vision.printouts import PAPERS, parse_ids, robot_tags, save_pages, tag_pages
 
     check_figure(out, "--out")
-    cfg = load_run_config(config_path or None, overrides, floor=False)
+    cfg = load_run_config(config_path or None, overrides, bench=False)
     marker = configured_marker(cfg)
     if ids is not None:
         tags = robot_tags(parse_ids(ids), robots=False)

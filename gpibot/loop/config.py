@@ -256,30 +256,31 @@ class RunConfig:
         return max(1, len(self.robots))
 
 
-def check(cfg: RunConfig, where: str, *, floor: bool = True) -> RunConfig:
+def check(cfg: RunConfig, where: str, *, bench: bool = True) -> RunConfig:
     """Checks that span sections; returns `cfg`. Raises `ConfigError` naming the keys.
-    `floor` False: a real camera may go without its floor calibration (a command that does
-    not track on the floor: flashing the firmware, printing the tags, probing the camera,
-    all of which come before the floor is calibrated)."""
+    `bench` False: not that the config makes a bench to drive on (a real camera with its
+    floor calibration, the sim:// camera with its fake robots' ports), for a command that
+    uses one section and drives nothing under the camera: flashing the firmware, printing
+    the tags, the camera's probe and latency, which come before the floor is calibrated."""
     q = cfg.time_quantum_s
     if q > 0 and math.frexp(q)[0] != 0.5:
         raise ConfigError(f"{where}: time_quantum_s: expected a power of two such as "
                           f"0.0009765625 (2^-10) so that differences of quantised times are "
                           f"exact, got {q!r}")
-    if cfg.simulated and cfg.link.url != "fakebot://":
+    if bench and cfg.simulated and cfg.link.url != "fakebot://":
         hint = (" (the simulated bench names its own fake robot; set its faults with "
                 "sim.faults.*, e.g. --set sim.faults.drop=0.01)"
                 if cfg.link.url.startswith("fakebot://") else " (or use a real camera)")
         raise ConfigError(f"{where}: link.url: the sim:// camera films the simulated robot, "
                           f"which only the in-process fake robot drives: expected "
                           f"fakebot://, got {cfg.link.url!r}{hint}")
-    if floor and not cfg.simulated and not cfg.camera.floor:
+    if bench and not cfg.simulated and not cfg.camera.floor:
         raise ConfigError(f"{where}: camera.floor: a real camera needs a floor calibration "
                           f"file (make one with `gpibot calibrate floor`)")
     if cfg.simulated and cfg.camera.floor:
         raise ConfigError(f"{where}: camera.floor: the sim:// camera brings its own floor "
                           f"calibration (sim.calibration); leave camera.floor empty")
-    for key, path in (("camera.floor", cfg.camera.floor if floor else ""),
+    for key, path in (("camera.floor", cfg.camera.floor if bench else ""),
                       ("camera.tracker", cfg.camera.tracker)):
         if path and not Path(path).is_file():
             raise ConfigError(f"{where}: {key}: no such file {path!r}")
@@ -295,14 +296,15 @@ def check(cfg: RunConfig, where: str, *, floor: bool = True) -> RunConfig:
     except GpibotError as exc:
         raise ConfigError(f"{where}: sim.marker_dictionary: {exc}") from None
     check_servo_tables(cfg.controller.servo, where)
-    check_robots(cfg, where)
+    check_robots(cfg, where, bench)
     check_barrier(cfg.group.safety, cfg.arena_m, where)
     return cfg
 
 
-def check_robots(cfg: RunConfig, where: str) -> None:
+def check_robots(cfg: RunConfig, where: str, bench: bool = True) -> None:
     """Refuse two robots with one tag or one port, and a servo fragment that does not load,
-    naming both robots and the key (``robots[2].port: ... the same as robots[0].port``)."""
+    naming both robots and the key (``robots[2].port: ... the same as robots[0].port``);
+    with `bench`, also a port the sim:// camera's fake robots cannot be (`check`)."""
     for key in ("marker_id", "port"):
         first: dict[Any, int] = {}
         for i, robot in enumerate(cfg.robots):
@@ -321,7 +323,7 @@ def check_robots(cfg: RunConfig, where: str) -> None:
                           f"{len(cfg.robots) or len(drives)} once, in the order of the ports "
                           f"that drive them, got {list(drives)}")
     for i, robot in enumerate(cfg.robots):
-        if cfg.simulated and robot.port != "fakebot://":
+        if bench and cfg.simulated and robot.port != "fakebot://":
             raise ConfigError(f"{where}: robots[{i}].port: the sim:// camera films simulated "
                               f"robots, which only the in-process fake robots drive: expected "
                               f"fakebot://, got {robot.port!r}")
@@ -401,12 +403,12 @@ def check_servo_tables(servo: ServoMapConfig, where: str) -> None:
 
 
 def load_run_config(path: str | Path | Sequence[str | Path] | None,
-                    overrides: tuple[str, ...] = (), *, floor: bool = True) -> RunConfig:
+                    overrides: tuple[str, ...] = (), *, bench: bool = True) -> RunConfig:
     """The run configuration from `path` (None: the defaults), then ``key=value`` overrides.
 
     A list of files is merged in order, each key of a later file replacing the earlier one
     (e.g. a robot's config, then the fragment `gpibot calibrate servos --out` wrote); each
-    file is first validated on its own, so an error names the file it is in. `floor`: as
+    file is first validated on its own, so an error names the file it is in. `bench`: as
     for `check`."""
     paths = [] if path is None else [path] if isinstance(path, (str, Path)) else list(path)
     if not paths:
@@ -419,7 +421,7 @@ def load_run_config(path: str | Path | Sequence[str | Path] | None,
             data = _merged(data, one)
         where = " + ".join(str(p) for p in paths)
         cfg = build(RunConfig, data, where)
-    return check(apply_overrides(cfg, overrides), where, floor=floor)
+    return check(apply_overrides(cfg, overrides), where, bench=bench)
 
 
 def _merged(base: dict[str, Any], top: dict[str, Any]) -> dict[str, Any]:

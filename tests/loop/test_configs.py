@@ -50,6 +50,16 @@ def test_the_commands_before_the_floor_calibration_take_a_config_without_one(
     assert refused.exit_code == 2 and "camera.floor: no such file" in refused.output
 
 
+def test_a_fake_robot_is_flashed_from_the_command_line_as_docs_flash_md_says() -> None:
+    """The default config's sim:// camera films only the bench's own fake robots, which a
+    run must drive; flashing drives nothing under the camera, so a named one is fine."""
+    flashed = CliRunner().invoke(cli, ["firmware", "flash", "fakebot://cfg?port=programming",
+                                       "--set", "link.url=fakebot://cfg",
+                                       "--set", "link.wiring=bluetooth"])
+    assert flashed.exit_code == 0, flashed.output
+    assert "handshake on fakebot://cfg: protocol version" in flashed.output
+
+
 def test_documented_dump_loads_back_to_the_same_config() -> None:
     cfg = apply_overrides(RunConfig(), ("trajectory.kind=line", "sim.placement_error=[0, 0, 0.1]",
                                         "camera.source='sim://?noise_sigma=3'"))
