@@ -47,7 +47,7 @@ import math
 import sys
 import tempfile
 import threading
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from datetime import datetime, timezone
 from pathlib import Path
@@ -420,13 +420,14 @@ class _Loop:
         """Open robot `index`'s (0-based) port, handshake, and have a few stop commands
         acknowledged."""
         cfg, url = self.cfg, bench.urls[index]
-        robot.link = link = bench.open_link(index)
         who = f"{robot.name}: " if self.group else ""
-        version = link.handshake()
-        note = check_constants(url, link.constants, cfg.link, url)
-        if note:
-            self.robot_event(robot, "link", note, url=url)
-        ensure_trims(link, url, version, robot_trims(cfg, index))
+        with self._naming(robot):
+            robot.link = link = bench.open_link(index)
+            version = link.handshake()
+            note = check_constants(url, link.constants, cfg.link, url)
+            if note:
+                self.robot_event(robot, "link", note, url=url)
+            ensure_trims(link, url, version, robot_trims(cfg, index))
         link.stop()
         n = cfg.safety.link_check_round_trips
         sent_before = link.stats.frames_acked
@@ -446,6 +447,18 @@ class _Loop:
                          url=url, version=version, rtt_ms=rtt,
                          constants=None if link.constants is None else vars(link.constants))
         return link
+
+    @contextlib.contextmanager
+    def _naming(self, robot: _Robot) -> Iterator[None]:
+        """In a group, an error about `robot` (its port, its firmware, its latency step)
+        names it first, as every message of a group does."""
+        try:
+            yield
+        except GpibotError as exc:
+            if not self.group or str(exc).startswith(robot.name):
+                raise
+            kind = SafetyStopError if isinstance(exc, SafetyStopError) else GpibotError
+            raise kind(f"{robot.name}: {exc}") from None
 
     def _detect(self, processor: FrameProcessor | GroupProcessor,
                 frames: Frames) -> list[Measurement]:
@@ -559,10 +572,11 @@ class _Loop:
             ms = self._pre_go_frame(processor, frames)
             return None if ms is None else ms[0]
 
-        self.latency = latency = camera_latency(
-            self.cfg.camera.latency_s, self.robot.link, self.robot.settings.servo,
-            robot_1, self.clock, self.cfg.safety.lost_tracking_s,
-            lambda f: setattr(self, "on_ack", f), self.cfg.camera.latency_source)
+        with self._naming(self.robot):
+            self.latency = latency = camera_latency(
+                self.cfg.camera.latency_s, self.robot.link, self.robot.settings.servo,
+                robot_1, self.clock, self.cfg.safety.lost_tracking_s,
+                lambda f: setattr(self, "on_ack", f), self.cfg.camera.latency_source)
         max_age = self.cfg.camera.max_age_s
         if latency.latency_s >= max_age:
             # Every measurement would be older than the controller may use: the robot

@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 import yaml
 
+from gpibot.errors import GpibotError
 from gpibot.link.fakebot import FakeBot, Faults
 from gpibot.loop.config import load_run_config, with_robots
 from gpibot.loop.session import open_bench, references, run_session
@@ -64,3 +65,16 @@ def test_each_robot_holds_the_trims_of_its_own_servo_fragment(tmp_path: Path) ->
     assert result.reason == "finished: 0.3 s"
     # Robot 1 has no fragment: the config's trims; robot 2 its fragment's.
     assert [_stored(r.bot) for r in bench.robots] == [(1, 2), (3, -1)]
+
+
+def test_a_robot_that_does_not_answer_its_handshake_is_named() -> None:
+    cfg = with_robots(load_run_config(None, (*SHORT, "link.handshake_timeout_s=1")), 3)
+    bench = open_bench(cfg, references(cfg), simulated_time=True)
+    assert isinstance(bench, SimTimeBench)
+    robot = bench.robots[1]
+    robot.bot = FakeBot(firmware=robot.bot.firmware, faults=Faults(drop=1.0), plant=robot,
+                        start=robot.t0)  # every byte lost: it never answers
+    with pytest.raises(GpibotError) as err:
+        run_session(cfg, bench=bench)
+    assert str(err.value) == (f"robot 2 (marker 1, {bench.urls[1]}): simulated robot: no "
+                              "handshake reply within 1 s")
