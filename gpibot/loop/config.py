@@ -311,11 +311,14 @@ def check_robots(cfg: RunConfig, where: str, bench: bool = True) -> None:
             value = getattr(robot, key)
             if key == "port" and value == "fakebot://":
                 continue  # the simulated bench names each robot's own fake robot
-            if value in first:
+            same = _device(value) if key == "port" else value
+            if same in first:
+                j = first[same]
+                also = "" if value == getattr(cfg.robots[j], key) else f" ({same})"
                 raise ConfigError(f"{where}: robots[{i}].{key}: {value!r} is the same as "
-                                  f"robots[{first[value]}].{key} (robots {first[value] + 1} "
-                                  f"and {i + 1}); each robot needs its own")
-            first[value] = i
+                                  f"robots[{j}].{key}{also} (robots {j + 1} and {i + 1}); "
+                                  "each robot needs its own")
+            first[same] = i
     drives = cfg.sim.port_drives
     if drives and (sorted(drives) != list(range(1, len(drives) + 1))
                    or (cfg.robots and len(drives) != len(cfg.robots))):
@@ -329,6 +332,16 @@ def check_robots(cfg: RunConfig, where: str, bench: bool = True) -> None:
                               f"fakebot://, got {robot.port!r}")
         if robot.servo:
             robot_controller(cfg, i, where)
+
+
+def _device(port: str) -> str:
+    """The device a port names, for telling two robots' ports apart: a path through its
+    links (``/dev/serial/by-id/usb-FTDI...`` is ``/dev/ttyUSB0``), a Windows COM port
+    whatever its case; any other URL as written."""
+    if re.fullmatch(r"com\d+", port, re.IGNORECASE):
+        return port.upper()
+    path = Path(port)
+    return str(path.resolve()) if path.is_absolute() and path.exists() else port
 
 
 def with_robots(cfg: RunConfig, n: int, where: str = "--robots") -> RunConfig:

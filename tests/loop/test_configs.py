@@ -114,3 +114,30 @@ def test_a_latency_source_is_one_of_the_runs_and_needs_a_number(settings: list[s
     lines = result.output.strip().splitlines()
     assert lines[-1].startswith(says), lines
     assert "Traceback" not in result.output
+
+
+def test_two_robots_ports_naming_one_device_are_refused(tmp_path: Path) -> None:
+    device = tmp_path / "ttyUSB0"
+    device.write_text("")  # stands in for the device node
+    link = tmp_path / "usb-FTDI_FT232R-if00-port0"
+    try:
+        link.symlink_to(device)
+    except OSError:
+        pytest.skip("no symbolic links here (Windows without the privilege)")
+    (tmp_path / "floor.yaml").write_text("{}\n")
+    lab = tmp_path / "lab.yaml"
+    lab.write_text(yaml.safe_dump({"camera": {"source": "0", "floor": str(tmp_path / "floor.yaml")},
+                                   "robots": [{"marker_id": 0, "port": str(device)},
+                                              {"marker_id": 1, "port": str(link)}]}))
+    with pytest.raises(ConfigError) as err:
+        load_run_config(lab)
+    assert str(err.value) == (f"{lab}: robots[1].port: {str(link)!r} is the same as "
+                              f"robots[0].port ({device.resolve()}) (robots 1 and 2); each "
+                              "robot needs its own")
+    com = tmp_path / "com.yaml"
+    com.write_text(yaml.safe_dump({"camera": {"source": "0", "floor": str(tmp_path / "floor.yaml")},
+                                   "robots": [{"marker_id": 0, "port": "COM3"},
+                                              {"marker_id": 1, "port": "com3"}]}))
+    with pytest.raises(ConfigError, match=r"robots\[1\].port: 'com3' is the same as "
+                                          r"robots\[0\].port \(COM3\)"):
+        load_run_config(com)
