@@ -43,9 +43,11 @@ TAIL_MIN_S = 0.25
 servos' lag."""
 TAIL_MAX_S = 0.6
 """... and at most this long, for the tags the port moved to be seen at rest again (s)."""
-TURNED_RAD = math.radians(4.0)
-"""A tag whose heading changed by more than this (rad) was turned by the port, if that is
-also at least `OF_LARGEST` of the largest turn of any tag in the port's turn ..."""
+TURNED_RAD = math.radians(6.0)
+"""A tag whose heading changed by more than this (rad), a third of the turn, was turned by
+the port (a noisy camera's heading of a tag at rest stays within 5 degrees, and a turn
+whose outward leg ran two Stamp loops short is still 14), if that is also at least
+`OF_LARGEST` of the largest turn of any tag in the port's turn ..."""
 OF_LARGEST = 0.5
 """... : a noisy camera's heading of a tag at rest jumps by a few degrees now and then (a
 webcam's noise and uneven light on 2 px cells), which is no turn beside one of 10 degrees
