@@ -131,13 +131,16 @@ def _aligner(dictionary: str, marker_id: int, px_per_cell: int, smear_steps: int
 
 
 def refine_corners(grey: np.ndarray, corners_px: np.ndarray, dictionary: str,
-                   marker_id: int, iterations: int = 5, smear_px: float = 0.0) -> np.ndarray:
+                   marker_id: int, iterations: int = 5, smear_px: float = 0.0,
+                   max_move_cells: float = 0.35) -> np.ndarray:
     """Corners (4, 2) px of marker `marker_id` of `dictionary` in `grey` ((H, W) uint8),
     refined from `corners_px` (4, 2) px, OpenCV's order, integer pixel centres, by at most
     `iterations` Gauss-Newton steps. `smear_px` is how far (px) the marker moved along its
     own +x (the robot's forward) during the exposure: the template is smeared alike. Returns
-    the input unchanged when the alignment does not match (correlation under
-    `MIN_CORRELATION`) or moves a corner by more than 0.35 of a cell."""
+    the input itself, unchanged, when the alignment does not match (correlation under
+    `MIN_CORRELATION`) or moves a corner by more than `max_move_cells` of a cell (0.35: a
+    decoder's corners are within a few tenths of a cell; a rough quad, one OpenCV's
+    proposal pass found unrefined, may be a whole cell off)."""
     cell = mean_side_px(corners_px) / _cells(dictionary, marker_id)
     # About one template pixel per image pixel, but at least 2 per cell so each cell edge is
     # a step, and at most 4: beyond that a bigger template only costs time.
@@ -177,7 +180,7 @@ def refine_corners(grey: np.ndarray, corners_px: np.ndarray, dictionary: str,
     out = cv2.perspectiveTransform(a.model[None], warp @ a.norm)[0] + (x0, y0)
     # A good start is within a few tenths of a cell; a fit that moves a corner further has
     # slid off (one Swarmathon tag, partly shadowed, moved 1.5 px the wrong way).
-    if not np.isfinite(out).all() or np.abs(out - corners_px).max() > 0.35 * cell:
+    if not np.isfinite(out).all() or np.abs(out - corners_px).max() > max_move_cells * cell:
         return corners_px
     return out
 

@@ -48,6 +48,12 @@ from gpibot.vision.tag_template import MATCH_CORRELATION, match_score, refine_co
 # put them at integer coordinates.
 _APRILTAG_PIXEL_SHIFT = 0.5
 
+ROUGH_MOVE_CELLS = 1.0
+"""How far (cells) the template refinement may move a corner of a quad that only the
+pattern match recognised: its corners are OpenCV's unrefined proposal, on the hard preset's
+dim 2 px cells 0.5 to 0.65 of a cell from where the alignment (correlation 0.98) put them,
+beyond the 0.35 allowed a decoder's corners."""
+
 # "edge" is ours: OpenCV finds the quad (without refinement), then each side is located
 # where the grey level crosses half-way from the black border to the white margin, and the
 # corners are the crossings of the lines fitted to those points. OpenCV's methods all place
@@ -404,7 +410,10 @@ class Tracker:
         """Append to `found` (corners, id) each quad (4, 2) px of `grey` that holds, by its
         whole pattern (`match_score`), a `wanted` id (-1: none) that `found` lacks; a quad
         whose centre lies in a tag already found is passed over, so that the quads two
-        detector passes proposed for one tag give one."""
+        detector passes proposed for one tag give one. With the template refinement the
+        pattern's alignment must also hold, from the quad's rough corners (OpenCV's, a cell
+        off at 2 px a cell: `ROUGH_MOVE_CELLS`): a quad it cannot align is too rough to
+        measure the tag by."""
         dictionary = self.config.marker.dictionary
         for want in wanted:
             if want < 0 or any(i == want for _, i in found):
@@ -414,8 +423,15 @@ class Tracker:
                        for c, _ in found):
                     continue
                 score, q = match_score(grey, r, dictionary, want)
-                if score >= MATCH_CORRELATION:
-                    found.append((q, want))
+                if score < MATCH_CORRELATION:
+                    continue
+                if self._refinement == "template":
+                    aligned = refine_corners(grey, q, dictionary, want,
+                                             max_move_cells=ROUGH_MOVE_CELLS)
+                    if aligned is q:  # refine_corners returns its input if it cannot align
+                        continue
+                    q = aligned
+                found.append((q, want))
 
     def detect_all(self, image: np.ndarray, origin: tuple[int, int] = (0, 0),
                    smear_px: float = 0.0) -> tuple[list[np.ndarray], list[int]]:

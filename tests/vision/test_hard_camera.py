@@ -111,7 +111,8 @@ def test_hard_block_bench_marker_on_the_dim_side_recognised_by_its_pattern():
     right-hand side, 0.75 of the mean light) while the light dips, as robot 2 of a 4-robot
     group stood during a roll call: AprilTag 3 reads it in about half these frames (it
     decodes 2 px cells at this contrast only now and then), the tracker's pattern match on
-    the quads proposed for it in nearly all; never as another id."""
+    the quads proposed for it, and the alignment of its pattern from their rough corners, in
+    nearly all; never as another id."""
     tag = MarkerConfig(kind="aruco", dictionary="apriltag_36h11", size_m=0.1)
     cfg = replace(scene(352, 288, tag, "hard", seed=0), field_of_view_m=2.05,
                   camera_xy_m=(0.75, 0.75), marker_supersample=2)
@@ -124,7 +125,8 @@ def test_hard_block_bench_marker_on_the_dim_side_recognised_by_its_pattern():
         d = tracker.track(shot.image, (shot.marker_px[0] + 2, shot.marker_px[1] - 1), 24,
                           marker_id=1)
         if isinstance(d, Detection):
-            assert math.dist(d.centre_px, shot.marker_px) < 1.0  # the marker, not clutter
+            # The marker, aligned by its whole pattern: as close as a decoded one.
+            assert math.dist(d.centre_px, shot.marker_px) < 0.2
             ours += 1
         assert not isinstance(tracker.track(shot.image, marker_id=0), Detection)
         grey = cv2.cvtColor(shot.image, cv2.COLOR_BGR2GRAY)
