@@ -6,8 +6,11 @@ robot wearing another robot's tag. Each controller would then drive one robot wh
 watching another. So, with every robot held still, each port in turn makes its robot turn
 on the spot by a few degrees (`TURN_SPEED` of the servo map's top speed for `TURN_S`) and
 back (as long the other way), then stop; the camera watches every tag meanwhile. Port K
-passes if exactly tag K turned (or moved), no other tag did, and tag K ended where it
-started. `verdicts` turns what each port moved into one line per fault, naming robot, port
+passes if exactly tag K turned (or moved), no other tag did, and tag K turned back and
+ended where it started. A noisy camera's tags jump by a few degrees now and then, so each
+rule reads medians of frames, a turn must be half the port's largest, and each tag's
+thresholds widen with its own noise, measured while every robot is held still (`noise`).
+`verdicts` turns what each port moved into one line per fault, naming robot, port
 and tags: a crossed pair or a longer cycle of crossed ports with the fix for each, a port
 that moved no tag (the robot off, its servos unpowered, or out of view), a port that moved
 two tags, a tag that did not turn back.
