@@ -357,10 +357,16 @@ _PARK_AFTER_OVERRIDE_S = 2.0
 """A robot the safety layer held back has not finished its move: it parks only once it has
 run this long (s) on its own inputs again, so that it may speed up and reach its goal."""
 
-_PARK_NEAR_GOAL_M = 0.02
+_PARK_NEAR_GOAL_M = 0.015
 """A robot the safety layer held back parks only this close to its goal (m): slowed by its
 neighbours or turning on the spot, it may be slow long after its reference has ended, far
 from where it should be; a robot never held back parks as a single robot does."""
+
+_REAPPROACH_M = 0.018
+"""A parked robot that the safety layer once held back and that has left its goal by more
+than this (m) drives back to it: at the stop pulses a mis-trimmed servo creeps (about 1 mm/s
+on the simulated bench), and a group's robot cannot count on having parked for good. The gap
+to `_PARK_NEAR_GOAL_M` keeps it from starting and parking on alternate frames."""
 
 _AT_REST = (0.0, 0.0)
 """nu (m/s^2) of both axes before the first command and while the robot is held."""
@@ -579,7 +585,13 @@ class UnicycleController:
             c, s = math.cos(self._u2 * dt), math.sin(self._u2 * dt)
             hx, hy = self._h
             self._h = (c * hx - s * hy, s * hx + c * hy)
-        if self._parked or self._should_park(tw, pos - ref[:, 0], vel):
+        if self._parked and self._left_goal(pos):
+            self._parked = False
+            ref = ref + self._offset[:, None] * self._begin(tw, pos, ref).derivatives(tw, 2)
+            self.compensator.state[...] = 0.0
+            self._e_held = np.zeros(2)
+            dt = 0.0  # the controller's integrators start again now
+        elif self._parked or self._should_park(tw, pos, vel):
             self._parked = True
             self._u1 = self._u2 = 0.0
             self._record(tw, _AT_REST)
@@ -705,7 +717,7 @@ class UnicycleController:
         return (float(np.hypot(*ref[:, 1])) >= self.config.start_speed_m_s
                 or math.dist((x0, y0), ref[:, 0]) >= 0.01)
 
-    def _begin(self, t: float, pos: np.ndarray, ref: np.ndarray) -> None:
+    def _begin(self, t: float, pos: np.ndarray, ref: np.ndarray) -> RestToRest:
         # The robot is never exactly on the start mark. Rather than asking a unicycle at rest
         # for a sideways correction it cannot make, the reference starts where the robot is
         # and the offset fades out by the rest-to-rest profile while the robot moves.
@@ -714,6 +726,7 @@ class UnicycleController:
         blend = max(self.config.start_blend_s,
                     _PROFILE_PEAK_SLOPE * distance / self.config.start_blend_speed_m_s)
         self._blend = RestToRest(t, t + max(blend, 1e-3), 1.0, 0.0)
+        return self._blend
 
     def _idle(self, t: float, ref: np.ndarray, mode: str, pos: np.ndarray | None = None,
               vel: np.ndarray | None = None) -> Command:
@@ -722,18 +735,32 @@ class UnicycleController:
         return Command(t, (0.0, 0.0), self.servo.stop_pulses, False, pos, vel, ref,
                        np.zeros(2), 0.0, 0.0, mode)
 
-    def _should_park(self, t: float, error: np.ndarray, vel: np.ndarray) -> bool:
-        """Whether the step at t (s) ends the move: the reference at rest for good, the
-        robot slowed (estimated velocity (2,) m/s), and, for a robot the safety layer ever
-        held back, 2 s on its own inputs again and its position error (2,) (m) within
-        `_PARK_NEAR_GOAL_M`."""
+    def _should_park(self, t: float, pos: np.ndarray, vel: np.ndarray) -> bool:
+        """Whether the step at t (s) ends the move of a robot at `pos` (2,) (m) moving at
+        `vel` (2,) (m/s): it has slowed, and the reference is at rest for good; or, for a
+        robot the safety layer ever held back, 2 s on its own inputs again and within
+        `_PARK_NEAR_GOAL_M` of its goal, whether or not its reference has ended there (its
+        last centimetre takes the rest-to-rest profile seconds, which a robot that drove
+        there after being held back would spend looping about its goal at a crawl)."""
         rest = self.trajectory.rest_after
-        if rest is None or t < rest or float(np.hypot(*vel)) >= self.config.min_speed_m_s:
+        if rest is None or float(np.hypot(*vel)) >= self.config.min_speed_m_s:
             return False
         if self._overridden_tw == -math.inf:
-            return True
-        return t - self._overridden_tw >= _PARK_AFTER_OVERRIDE_S and \
-            float(np.hypot(*error)) < _PARK_NEAR_GOAL_M
+            return t >= rest
+        assert self._blend is not None  # a robot overridden has begun its move
+        return t - self._overridden_tw >= _PARK_AFTER_OVERRIDE_S and t >= self._blend.t2 \
+            and self._from_goal(pos) < _PARK_NEAR_GOAL_M
+
+    def _left_goal(self, pos: np.ndarray) -> bool:
+        """Whether a parked robot at `pos` (2,) (m) must drive back to its goal: only one
+        that the safety layer once held back (`_REAPPROACH_M`)."""
+        return self._overridden_tw > -math.inf and self._from_goal(pos) > _REAPPROACH_M
+
+    def _from_goal(self, pos: np.ndarray) -> float:
+        """Distance (m) from `pos` (2,) (m) to where the reference comes to rest for good."""
+        rest = self.trajectory.rest_after
+        assert rest is not None  # only a reference that comes to rest has a goal
+        return math.dist(pos, self.trajectory.derivatives(rest, 0)[:, 0])
 
     def _estimates(self, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(position, velocity) of both axes from an observer state (2, N): shapes (2,)."""

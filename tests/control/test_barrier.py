@@ -301,3 +301,30 @@ def test_the_margin_keeps_the_points_apart_by_it_too():
     ell = kept.config.projection_distance_m
     gap_rate = -ell * held.inputs[1, 1] + ell * held.inputs[0, 1]  # d/dt of x2 - x1 (m/s)
     assert gap_rate >= -TOL
+
+
+def creeping_run(creep_m_s, seconds=40.0):
+    """A robot held at zero input from 2 s to 8 s (reference (0.2, 0.2) to (0.5, 0.2) over
+    0.5 to 5 s) on a unicycle whose stop pulses still move it `creep_m_s` (m/s) forwards,
+    as the bench's mis-trimmed servo does: (final pose, modes per frame)."""
+    line = Line((0.2, 0.2), (0.5, 0.2), t1=0.5, t2=5.0)
+    ctrl = UnicycleController(UnicycleConfig(), line)
+    pose = np.array([line.start_pose()])
+    modes = []
+    for k in range(round(seconds / DT)):
+        cmd = ctrl.step(k * DT, pose[0, :2], 0.0)
+        if cmd.mode == "run" and 2.0 <= k * DT < 8.0:
+            cmd = ctrl.override(cmd, 0.0, 0.0)
+        modes.append(cmd.mode)
+        u = np.array([[cmd.u1 if cmd.mode == "run" else creep_m_s, cmd.u2]])
+        pose = unicycle_step(pose, u, DT)
+    return pose[0], modes, line
+
+
+def test_a_held_back_robot_that_creeps_out_of_its_goal_drives_back_and_parks_again():
+    # 1 mm/s for 30 s after parking would take it 3 cm away; it goes back whenever it has
+    # left by 1.8 cm, and parks again within 1.5 cm.
+    pose, modes, line = creeping_run(0.001)
+    parks = sum(1 for a, b in zip(modes, modes[1:]) if a == "run" and b == "rest")
+    assert parks >= 2
+    assert math.dist(pose[:2], line.end) < 0.018
