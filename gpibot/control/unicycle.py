@@ -538,7 +538,8 @@ class UnicycleController:
     # -- the step ----------------------------------------------------------------------
 
     def step(self, t: float, measurement: ArrayLike | None,
-             age: float | None = None, reference: np.ndarray | None = None) -> Command:
+             age: float | None = None, reference: np.ndarray | None = None,
+             heading: float | None = None) -> Command:
         """One frame at controller time t (s).
 
         measurement: the tracked axle midpoint (m), shape (2,), or None for a lost frame.
@@ -546,6 +547,11 @@ class UnicycleController:
         reference: ``trajectory.derivatives(t + command_delay_s, 2)``, shape (2, 3), for a
         caller that has evaluated it already (a replay evaluates all of a log's times in one
         call, which gives the same numbers); None evaluates it here.
+        heading: the tag's measured heading (rad) with the measurement, or None. Given, it
+        replaces the heading dead-reckoned from the commanded turn rates, advanced over the
+        age and the command delay at the last turn rate (a group's robots: one the safety
+        layer slows to a crawl does not turn as commanded; docs/group_safety.md). A single
+        robot is not given one, and keeps the design above.
 
         The command this step gives reaches the wheels `command_delay_s` later, at
         ``tw = t + command_delay_s``; the controller works at that time (a Smith predictor,
@@ -554,6 +560,8 @@ class UnicycleController:
         its own tw.
         """
         t, y, age = self._checked(t, measurement, age)
+        if heading is not None and not math.isfinite(heading):
+            raise SignalError(f"controller: heading must be finite (rad), got {heading}")
         self._given = None
         tw = t + self.command_delay_s
         ref = self._reference(tw, reference)
@@ -564,6 +572,7 @@ class UnicycleController:
         assert self._t is not None  # set by _start
         dt = t - self._t
         self._t = t
+        measured = y is not None and heading is not None
         y, pos, vel, pos_m = self._observe(t - age, tw, y)
         if self._stopped:
             self._record(tw, _AT_REST)
@@ -580,7 +589,11 @@ class UnicycleController:
         assert blend is not None  # set by _begin
         if tw < blend.t2:  # afterwards the start offset has faded out exactly
             ref = ref + self._offset[:, None] * blend.derivatives(tw, 2)
-        if dt > 0:
+        if measured:
+            assert heading is not None
+            ahead = heading + self._u2 * (age + self.command_delay_s)
+            self._h = (math.cos(ahead), math.sin(ahead))
+        elif dt > 0:
             # The heading the robot has now, if it obeyed the last turn-rate command.
             c, s = math.cos(self._u2 * dt), math.sin(self._u2 * dt)
             hx, hy = self._h

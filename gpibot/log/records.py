@@ -57,6 +57,7 @@ class ControlInputRecord(TypedDict):
     xy: list[float] | None
     age: float
     late: bool
+    heading: float | None
 
 
 class CommandRecord(TypedDict):
@@ -222,12 +223,13 @@ def measurement_payload(frame: int, m: Measurement) -> MeasurementRecord:
 
 
 def control_input_payload(frame: int, t_ctrl: float, xy: Sequence[float] | None, age_s: float,
-                          late: bool) -> ControlInputRecord:
+                          late: bool, heading: float | None = None) -> ControlInputRecord:
     """The /control_input message: what the controller was given (controller time s,
-    position [x, y] m or None, age s), all that `gpibot replay` needs to re-run it."""
+    position [x, y] m or None, age s, the tag's heading rad or None), all that `gpibot
+    replay` needs to re-run it."""
     return {"frame": frame, "t_ctrl": t_ctrl,
             "xy": None if xy is None else [float(xy[0]), float(xy[1])],
-            "age": age_s, "late": late}
+            "age": age_s, "late": late, "heading": None if heading is None else float(heading)}
 
 
 def command_payload(frame: int, cmd: Command) -> CommandRecord:

@@ -18,10 +18,11 @@ _INT = {"type": "integer"}
 _XY = {"type": ["array", "null"], "items": _NUM, "minItems": 2, "maxItems": 2}
 
 
-def _obj(title: str, description: str, props: dict[str, Any]) -> dict[str, Any]:
+def _obj(title: str, description: str, props: dict[str, Any],
+         optional: tuple[str, ...] = ()) -> dict[str, Any]:
     return {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": title,
             "description": description, "type": "object", "properties": props,
-            "required": list(props)}
+            "required": [p for p in props if p not in optional]}
 
 
 FRAME = "/frame"
@@ -48,10 +49,12 @@ SCHEMAS: dict[str, dict[str, Any]] = {
                        "x": _OPT_NUM, "y": _OPT_NUM, "theta": _OPT_NUM, "u_px": _OPT_NUM,
                        "v_px": _OPT_NUM, "reason": {"type": "string"}}),
     CONTROL_INPUT: _obj("gpibot.ControlInput", "Exactly what the controller's step was given: "
-                        "controller time (s), the measurement (m) or null, and its age (s). "
-                        "Replay re-runs the controller on these",
+                        "controller time (s), the measurement (m) or null, its age (s), and "
+                        "a group's robot the tag's heading (rad) with it (null: none; absent "
+                        "in logs written before). Replay re-runs the controller on these",
                         {"frame": _INT, "t_ctrl": _NUM, "xy": _XY, "age": _NUM,
-                         "late": {"type": "boolean"}}),
+                         "late": {"type": "boolean"}, "heading": _OPT_NUM},
+                        optional=("heading",)),
     COMMAND: _obj("gpibot.Command", "The controller's output for the frame: wheel speeds "
                   "(rad/s, forward positive), PULSOUT widths (2 us units), unicycle inputs "
                   "u1 (m/s) and u2 (rad/s), achieved nu (m/s^2)",

@@ -112,7 +112,7 @@ class GroupProcessor:
         ms = self.measure(frame)
         t_tracked = self.clock()
         n = len(self.robots)
-        controlled = [robot.control(frame, m, t_tracked) if run else None
+        controlled = [robot.control(frame, m, t_tracked, heading=True) if run else None
                       for robot, m, run in zip(self.robots, ms, running, strict=True)]
         for robot, m, c in zip(self.robots, ms, controlled, strict=True):
             if c is None:  # a stopped robot is an obstacle where the camera sees it

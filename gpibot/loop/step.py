@@ -113,17 +113,19 @@ class FrameProcessor:
         return Step(frame, t_available, t_start, t_tracked, t_controlled, t_sent, m, t_ctrl,
                     xy, age, late, cmd)
 
-    def control(self, frame: Frame, m: Measurement, t_tracked: float
-                ) -> Controlled:
+    def control(self, frame: Frame, m: Measurement, t_tracked: float,
+                heading: bool = False) -> Controlled:
         """The controller's step on measurement `m` of `frame`, tracked at `t_tracked` (s,
         session clock): (t_ctrl s, age s, late, the position given or None, the command).
-        Needs `go` first."""
+        `heading`: give the controller the tag's heading with the position (a group's
+        robot; `given_heading`). Needs `go` first."""
         assert self.t_go is not None, "FrameProcessor.go() must be called first"
         t_ctrl = quantise(t_tracked - self.t_go, self.quantum)
         age = quantise(t_tracked - frame.t + self.camera_latency_s, self.quantum)
         late = m.found and age > self.max_age_s
         xy = m.xy_m if m.found and not late else None
-        cmd = self.controller.step(t_ctrl, xy, age)
+        cmd = self.controller.step(t_ctrl, xy, age,
+                                   heading=given_heading(xy, m) if heading else None)
         self.last_position = (float(cmd.position[0]), float(cmd.position[1]))
         self.last_speed = math.hypot(float(cmd.velocity[0]), float(cmd.velocity[1]))
         return t_ctrl, age, late, xy, cmd
@@ -131,6 +133,12 @@ class FrameProcessor:
     def send_command(self, cmd: Command, frame_index: int) -> None:
         """Hand `cmd`'s pulses for frame `frame_index` to the link (never waits)."""
         self.send(cmd.pulses[0], cmd.pulses[1], frame_index)
+
+
+def given_heading(xy: tuple[float, float] | None, m: Measurement) -> float | None:
+    """The heading (rad) a group's robot's controller is given with the position `xy` it
+    was given (None: none) from measurement `m`: the tag's, with the position."""
+    return None if xy is None else m.theta_rad
 
 
 def frame_records(step: Step, skipped: int, robot: int | None = None) -> list[Record]:
@@ -147,7 +155,9 @@ def frame_records(step: Step, skipped: int, robot: int | None = None) -> list[Re
                                           skipped)),
         (topics.MEASUREMENT, f.t, measurement_payload(k, step.measurement)),
         (topics.CONTROL_INPUT, step.t_controlled,
-         control_input_payload(k, step.t_ctrl, step.xy, step.age_s, step.late)),
+         control_input_payload(k, step.t_ctrl, step.xy, step.age_s, step.late,
+                               None if robot is None else given_heading(step.xy,
+                                                                         step.measurement))),
         (topics.COMMAND, step.t_sent, command_payload(k, cmd)),
         (topics.ESTIMATE, step.t_controlled,
          estimate_payload(k, step.t_ctrl, cmd.position, cmd.velocity)),

@@ -250,7 +250,7 @@ def replay(session: Session, overrides: tuple[str, ...] = (),
     for j, item in enumerate(inputs):
         xy = item["xy"]
         command = controller.step(item["t_ctrl"], None if xy is None else np.array(xy),
-                                  item["age"], reference[j])
+                                  item["age"], reference[j], item.get("heading"))
         given = safety.get(item["frame"])
         if given is not None:
             command = controller.override(command, given["u1"], given["u2"])

@@ -7,7 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from gpibot.control.trajectory import rose
+from gpibot.control.trajectory import Line, rose
 from gpibot.control.unicycle import UnicycleConfig, UnicycleController, paper_design
 from gpibot.errors import SignalError
 from gpibot.plants.unicycle import unicycle_step
@@ -134,3 +134,41 @@ def test_heading_starts_at_the_departure_heading_and_follows_the_robot():
     assert ctrl.heading_rad == pytest.approx(traj.start_pose()[2], abs=1e-15)
     ctrl.reset(heading=1.0)
     assert ctrl.heading_rad == pytest.approx(1.0)
+
+
+def under_turning_run(heading_given: bool) -> tuple[float, str]:
+    """A robot placed 0.3 rad off its departure heading, held at zero input from 2 s to 4 s
+    (reference (0.2, 0.2) to (0.5, 0.2) over 0.5 to 5 s), on a unicycle that at a crawl
+    (under 4 cm/s) turns half as fast as told, as the bench's servos do near their deadband;
+    the controller given the tag's (true) heading or not. (distance from its goal (m) after
+    25 s, the last mode)."""
+    line = Line((0.2, 0.2), (0.5, 0.2), t1=0.5, t2=5.0)
+    ctrl = UnicycleController(UnicycleConfig(), line)
+    pose = np.array([line.start_pose()])
+    pose[0, 2] += 0.3
+    cmd = None
+    for k in range(round(25 / DT)):
+        cmd = ctrl.step(k * DT, pose[0, :2], 0.0,
+                        heading=float(pose[0, 2]) if heading_given else None)
+        if cmd.mode == "run" and 2.0 <= k * DT < 4.0:
+            cmd = ctrl.override(cmd, 0.0, 0.0)
+        turn = cmd.u2 * (0.5 if abs(cmd.u1) < 0.04 else 1.0)
+        pose = unicycle_step(pose, np.array([[cmd.u1, turn]]), DT)
+    assert cmd is not None
+    return math.dist(pose[0, :2], line.end), cmd.mode
+
+
+def test_a_robot_given_the_tags_heading_reaches_its_goal_where_dead_reckoning_loses_it():
+    # Dead-reckoned from the commanded turn rates the heading drifts by whatever the servos
+    # do not turn; on the 8-robot swap it was 0.4 to 0.9 rad off near the goals, and the
+    # robots looped there. The measured heading keeps it right.
+    lost, _ = under_turning_run(heading_given=False)
+    home, mode = under_turning_run(heading_given=True)
+    assert lost > 0.1
+    assert home < 0.015 and mode == "rest"
+
+
+def test_a_heading_that_is_not_a_number_is_refused():
+    ctrl = UnicycleController(UnicycleConfig(), Line((0.2, 0.2), (0.5, 0.2), t1=0.5, t2=5.0))
+    with pytest.raises(SignalError, match="heading"):
+        ctrl.step(0.0, (0.2, 0.2), 0.0, heading=math.nan)
