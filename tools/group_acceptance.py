@@ -8,9 +8,10 @@ is independent of the machine's load:
 - phase: 4 robots on phase-shifted curves (`group.kind: phase`, the `circle` base curve):
   each robot's mean tracking error (truth, after settle_s) and the safety layer's
   interventions;
-- swap: 4 and 8 robots swapping places through the centre (`group.kind: swap`): the
-  smallest distance between two robot centres at any frame (simulator truth) against the
-  safety distance, the robots that reached their goal and when the last did (s after go);
+- swap: 4 and 8 robots swapping places through the centre (`group.kind: swap`), 8 also on
+  seeds 1 and 2 and on trimmed servos (`SWAP_RUNS`): the smallest distance between two
+  robot centres at any frame (simulator truth) against the safety distance, the robots that
+  reached their goal and when the last did (s after go);
 - host: the host's cost per frame of the group's per-frame path (`GroupProcessor.process`:
   one tracker pass, N controllers, the safety layer, N sends; for N = 1 `FrameProcessor`,
   what a one-robot session runs) at N = 1, 2, 4, 8 on pre-rendered 30 fps frames of robots
@@ -85,11 +86,22 @@ def phase_row() -> dict[str, Any]:
             "min_distance_m": s["group"]["min_distance_m"], "wall_s": s["wall_s"]}
 
 
-def swap_row(n: int, method: str = "gpibot") -> dict[str, Any]:
+TRIMMED = ("sim.robot.left.stop_pulse=750", "sim.robot.right.stop_pulse=750")
+"""The simulated Boe-Bot's servos trimmed to the servo map's stop pulse: parked robots do not
+creep (the default right servo stops at 747.5, configs/bench_sim.yaml)."""
+
+SWAP_RUNS: tuple[tuple[int, tuple[str, ...]], ...] = (
+    (4, ()), (8, ()), (8, ("sim.seed=1",)), (8, ("sim.seed=2",)), (8, TRIMMED))
+"""The swaps of the acceptance: (robots, settings): 4 and 8 robots, 8 on two more seeds (the
+slip noise and the placement) and on trimmed servos."""
+
+
+def swap_row(n: int, method: str = "gpibot", settings: Sequence[str] = ()) -> dict[str, Any]:
     # 60 s: the references end at 42 s, and a robot the safety layer held back needs longer.
-    s = session(config(n, "swap", "duration_s=60", f"group.safety.method={method}"))
+    s = session(config(n, "swap", "duration_s=60", f"group.safety.method={method}", *settings))
     g = s["group"]
-    return {"robots": n, "method": method, "min_distance_m": g["min_distance_m"],
+    return {"robots": n, "method": method, "settings": list(settings),
+            "min_distance_m": g["min_distance_m"],
             "safety_distance_m": g["safety_distance_m"], "reached": g["reached"],
             "time_to_goal_s": g["time_to_goal_s"], "interventions": g["interventions"],
             "solves": g["solves"], "solve_ms": g["solve_ms"], "ended": s["ended"],
@@ -224,7 +236,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     if "phase" in parts:
         done("phase", phase_row())
     if "swap" in parts:
-        done("swap", [swap_row(n) for n in (4, 8)])
+        done("swap", [swap_row(n, settings=extra) for n, extra in SWAP_RUNS])
     if "host" in parts:
         rows = [host_row(n, args.host_frames) for n in (1, 2, 4, 8)]
         one = rows[0]["host_ms"]["p50"]
