@@ -357,12 +357,12 @@ _PARK_AFTER_OVERRIDE_S = 2.0
 """A robot the safety layer held back has not finished its move: it parks only once it has
 run this long (s) on its own inputs again, so that it may speed up and reach its goal."""
 
-_PARK_NEAR_GOAL_M = 0.015
+_PARK_NEAR_GOAL_M = 0.01
 """A robot the safety layer held back parks only this close to its goal (m): slowed by its
 neighbours or turning on the spot, it may be slow long after its reference has ended, far
 from where it should be; a robot never held back parks as a single robot does."""
 
-_REAPPROACH_M = 0.018
+_REAPPROACH_M = 0.014
 """A parked robot that the safety layer once held back and that has left its goal by more
 than this (m) drives back to it: at the stop pulses a mis-trimmed servo creeps (about 1 mm/s
 on the simulated bench), and a group's robot cannot count on having parked for good. The gap

@@ -323,8 +323,8 @@ def creeping_run(creep_m_s, seconds=40.0):
 
 def test_a_held_back_robot_that_creeps_out_of_its_goal_drives_back_and_parks_again():
     # 1 mm/s for 30 s after parking would take it 3 cm away; it goes back whenever it has
-    # left by 1.8 cm, and parks again within 1.5 cm.
+    # left by 1.4 cm, and parks again within 1 cm.
     pose, modes, line = creeping_run(0.001)
     parks = sum(1 for a, b in zip(modes, modes[1:]) if a == "run" and b == "rest")
     assert parks >= 2
-    assert math.dist(pose[:2], line.end) < 0.018
+    assert math.dist(pose[:2], line.end) < 0.016
