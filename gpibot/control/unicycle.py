@@ -43,6 +43,14 @@ Paper versus this implementation (all selectable in `UnicycleConfig`):
   slowed below `min_speed_m_s`, the controller parks: zero wheel speeds, u1 reset to 0,
   compensator frozen. A unicycle cannot remove a sideways error at rest with smooth feedback
   (Brockett), so parking is the honest end of a move. `stop()` parks at once, on demand.
+  A robot of a group that the safety layer once held back (`override`) parks only within
+  1 cm of its goal, 2 s after the layer last changed its input (then also before its
+  reference has crawled its last centimetre), and drives back, with the start's fading
+  offset from where it is, once it has left its goal by 1.4 cm: at the stop pulses a
+  mis-trimmed servo creeps. A robot never overridden parks as above, for good.
+- Heading from the tag. A group's robots are given the tag's measured heading with each
+  position (`step`'s `heading`), which then replaces the dead-reckoned one: a robot that the
+  safety layer slows to a crawl does not turn as commanded. A single robot is not.
 - Saturation and anti-windup. `limit_wheels` (gpibot/control/saturation.py) fits the pair;
   the default, ``feedback``, keeps the reference's own (u1*, u2*) and scales the feedback's
   share of the command until both wheels fit, so a cut only ever pulls u1 towards the

@@ -4,8 +4,10 @@ per robot, the safety layer between the controllers and the links, a link per ro
 `GroupProcessor.process` is the group's per-frame path, built from each robot's
 `gpibot.loop.step.FrameProcessor` (its `control` and `send_command`: the same quantised
 controller time, ages and late-frame rule as a single robot's loop), with one `GroupMeasurer`
-pass in place of each robot's own tracking. Between the controllers and the links the safety
-layer (`gpibot.control.barrier.SafetyLayer`) may change some robots' unicycle inputs; the
+pass in place of each robot's own tracking (each controller is given its tag's heading with
+its position: `FrameProcessor.control`'s `heading`). Between the controllers and the links
+the safety layer (`gpibot.control.barrier.SafetyLayer`) may change some robots' unicycle
+inputs; the
 controller of each such robot is told (`UnicycleController.override`), so that its state is
 as if it had given them, and `gpibot replay` re-runs it from the logged values.
 
