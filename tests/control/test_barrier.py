@@ -2,6 +2,7 @@
 changes while the robots are far apart, the edges, stopped robots, the wheel limit, and the
 solvers agree."""
 
+import itertools
 import math
 from dataclasses import replace
 
@@ -325,6 +326,6 @@ def test_a_held_back_robot_that_creeps_out_of_its_goal_drives_back_and_parks_aga
     # 1 mm/s for 30 s after parking would take it 3 cm away; it goes back whenever it has
     # left by 1.4 cm, and parks again within 1 cm.
     pose, modes, line = creeping_run(0.001)
-    parks = sum(1 for a, b in zip(modes, modes[1:]) if a == "run" and b == "rest")
+    parks = sum(1 for a, b in itertools.pairwise(modes) if a == "run" and b == "rest")
     assert parks >= 2
     assert math.dist(pose[:2], line.end) < 0.016
