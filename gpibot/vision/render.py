@@ -251,6 +251,8 @@ class SyntheticCamera:
             self._floor_markers, self._floor_dictionary = layout.markers, layout.dictionary
         self._floor = _cached_floor(self)
         self._rays: dict[tuple[int, int], np.ndarray] = {}
+        self._ring = self._reach_ring()
+        self._noise_bank: np.ndarray | None = None
 
     def render(self, pose: Pose, t: float = 0.0, *, frame_index: int = 0,
                others: Sequence[Pose] = (), path: Sequence[Pose] = (),
@@ -298,13 +300,29 @@ class SyntheticCamera:
         if cfg.blur_sigma_px > 0:
             img = cv2.GaussianBlur(img, (0, 0), cfg.blur_sigma_px)
         if cfg.noise_sigma > 0:
-            img += np.float32(cfg.noise_sigma) * rng.standard_normal(img.shape, np.float32)
-        out = np.clip(np.rint(img), 0, 255).astype(np.uint8)
+            img += self._noise(rng, img.size).reshape(img.shape)
+        np.rint(img, out=img)
+        out = np.clip(img, 0, 255, out=img).astype(np.uint8)
         centres = np.array([self._marker_centre(p) for _, p in robots])
         px = plane_to_pixels(centres, self.intrinsics, self.pose, cfg.marker.height_m)
         markers = tuple((float(u), float(v)) for u, v in px)
         return Rendered(out, (float(pose[0]), float(pose[1]), float(pose[2])), markers[0],
                         markers)
+
+    def _noise(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """`n` samples (float32, DN) of the sensor noise, N(0, noise_sigma^2) each: a window,
+        at an offset drawn from the frame's `rng`, into a bank of 2 n seeded samples drawn
+        once per camera. Drawing n normals a frame would cost more than painting eight
+        robots; a frame's noise is still independent from pixel to pixel, and two frames
+        share a pattern only if they draw the same offset (1 in n + 1)."""
+        bank = self._noise_bank
+        if bank is None or len(bank) < 2 * n:
+            bank = np.random.default_rng([self.config.seed, 0x4E]).standard_normal(
+                2 * n, np.float32)
+            bank *= np.float32(self.config.noise_sigma)
+            self._noise_bank = bank
+        start = int(rng.integers(0, len(bank) - n + 1))
+        return bank[start:start + n]
 
     def _scene_at(self, robots: Sequence[tuple[int, Pose]]) -> np.ndarray:
         """The floor with the robots (marker id, pose) painted on it, (H, W, 3) float32."""
@@ -436,19 +454,23 @@ class SyntheticCamera:
             h = min(rows_per_chunk, cfg.height - y0)
             pts = self._samples(0, y0, cfg.width, h, s)
             xy = rays_to_plane(undistort_normalized(pts, self.intrinsics), self.pose, 0.0)
-            col = self._floor_colour(xy).reshape(h, s, cfg.width, s, 3)
-            out[y0:y0 + h] = col.mean(axis=(1, 3))
+            out[y0:y0 + h] = _box_mean(self._floor_colour(xy), h, cfg.width, s)
         return out
+
+    def _reach_ring(self) -> np.ndarray:
+        """16 robot-frame points (16, 2), m, on a circle round everything a robot paints
+        (its body, card and marker, with a margin): their pixels bound its footprint."""
+        cfg, m = self.config, self.config.marker
+        reach = np.hypot(*cfg.body_size_m) / 2 + np.hypot(*cfg.body_offset_m)
+        reach = max(reach, np.hypot(*m.offset_m) + m.size_m * (0.5 + cfg.card_margin) * 1.5)
+        a = np.linspace(0, 2 * math.pi, 16, endpoint=False)
+        return reach * np.column_stack([np.cos(a), np.sin(a)])
 
     def _paint_robot(self, img: np.ndarray, pose: Pose, marker_id: int) -> None:
         cfg = self.config
         m = cfg.marker
-        reach = np.hypot(*cfg.body_size_m) / 2 + np.hypot(*cfg.body_offset_m)
-        reach = max(reach, np.hypot(*m.offset_m) + m.size_m * (0.5 + cfg.card_margin) * 1.5)
-        ring = np.array([[reach * math.cos(a), reach * math.sin(a)]
-                         for a in np.linspace(0, 2 * math.pi, 16, endpoint=False)])
-        px = plane_to_pixels(self._robot_to_floor(pose, ring), self.intrinsics, self.pose,
-                             m.height_m)
+        px = plane_to_pixels(self._robot_to_floor(pose, self._ring), self.intrinsics,
+                             self.pose, m.height_m)
         if not np.isfinite(px).all():
             return
         t = _TILE
@@ -471,12 +493,12 @@ class SyntheticCamera:
         col, on_robot = self._robot_colour(local, marker_id)
         # Pixels the robot does not touch keep the cached floor; only the robot's own pixels
         # and the mixed ones along its outline are recomputed.
-        touched = on_robot.reshape(h, s, w, s).any(axis=(1, 3))
+        touched = _box_mean(on_robot.astype(np.float32)[:, None], h, w, s)[..., 0] > 0
         if not touched.any():
             return
         need = ~on_robot & np.repeat(np.repeat(touched, s, axis=0), s, axis=1).ravel()
         col[need] = self._floor_colour(rays_to_plane(norm[need], self.pose, 0.0))
-        patch = col.reshape(h, s, w, s, 3).mean(axis=(1, 3))
+        patch = _box_mean(col, h, w, s)
         view = img[y0:y0 + h, x0:x0 + w]
         view[touched] = patch[touched]
 
@@ -536,7 +558,7 @@ class SyntheticCamera:
         local = (rays * depth[:, None] - t) @ rot  # rows: R^T (X - t)
         bx, by = local[:, 0] / sq, local[:, 1] / sq
         on_paper = (depth > 0) & (bx >= -2) & (bx < b.cols + 1) & (by >= -2) & (by < b.rows + 1)
-        touched = on_paper.reshape(h, s, w, s).any(axis=(1, 3))
+        touched = _box_mean(on_paper.astype(np.float32)[:, None], h, w, s)[..., 0] > 0
         if not touched.any():
             return
         black = ((bx >= -1) & (bx < b.cols) & (by >= -1) & (by < b.rows)
@@ -545,7 +567,7 @@ class SyntheticCamera:
         # Samples off the paper show what is behind it: the floor as already rendered.
         behind = np.repeat(np.repeat(img[y0:y1, x0:x1], s, axis=0), s, axis=1).reshape(-1, 3)
         col = np.where(on_paper[:, None], grey[:, None], behind)
-        patch = col.reshape(h, s, w, s, 3).mean(axis=(1, 3))
+        patch = _box_mean(col, h, w, s)
         view = img[y0:y1, x0:x1]
         view[touched] = patch[touched]
 
@@ -563,7 +585,18 @@ class SyntheticCamera:
         return rays
 
 
-_TILE = 16  # px; the unit in which rays for the robot's footprint are cached
+_TILE = 8
+"""px; the unit in which rays for the robot's footprint are cached, and to which its box is
+rounded out (a pixel's samples are the same in any tile: smaller tiles paint fewer of the
+floor's samples again)."""
+
+
+def _box_mean(samples: np.ndarray, h: int, w: int, s: int) -> np.ndarray:
+    """The (h, w, C) pixels that box-filter row-major supersamples `samples` (h*s*w*s, C)
+    of an (h*s, w*s) grid: OpenCV's area resampling, the mean of each s x s block for an
+    integer factor (a tenth of the time of numpy's mean over two strided axes)."""
+    grid = np.ascontiguousarray(samples.reshape(h * s, w * s, -1))
+    return cv2.resize(grid, (w, h), interpolation=cv2.INTER_AREA).reshape(h, w, -1)
 
 
 # The floor is static and costs a second or more to ray-cast, so scenes with the same

@@ -1,10 +1,13 @@
-"""The synthetic camera itself: its geometry against OpenCV's forward projection, and its
-determinism."""
+"""The synthetic camera itself: its geometry against OpenCV's forward projection, its
+determinism, and that its shortcuts (robots painted in small boxes, the box filter, the
+noise bank) render what the plain computation would."""
 
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
+from gpibot.vision import render
 from gpibot.vision.marker import MarkerConfig
 from gpibot.vision.render import RenderConfig, SyntheticCamera
 from gpibot.vision.tracker import FiducialSettings, Tracker, TrackerConfig
@@ -52,3 +55,46 @@ def test_lighting_changes_the_whole_image():
     dim = cam.render((0.0, 0.0, 0.0), t=-cam.config.light_period_s / 4).image.mean()
     bright = cam.render((0.0, 0.0, 0.0), t=cam.config.light_period_s / 4).image.mean()
     assert bright / dim > 1.5
+
+
+def _group_frames(cam: SyntheticCamera) -> list[np.ndarray]:
+    poses = [(0.1, 0.1, 0.3), (-0.2, 0.15, 2.0), (0.25, -0.2, -1.2), (-0.05, -0.25, 0.9)]
+    return [cam.render(poses[0], k / 30, frame_index=k, others=poses[1:],
+                       other_ids=(1, 2, 3)).image for k in range(3)]
+
+
+def test_robots_painted_in_small_boxes_are_the_whole_frame_cast(monkeypatch):
+    """Each robot is painted over the tiles round its footprint only: with a tile as large
+    as the image (every sample of the frame cast again) the frames are the same, bit for
+    bit, noise and blur included."""
+    config = RenderConfig(seed=3, marker=MarkerConfig(kind="apriltag", size_m=0.08),
+                          marker_supersample=3)
+    small = _group_frames(SyntheticCamera(config))
+    monkeypatch.setattr(render, "_TILE", 1024)
+    whole = _group_frames(SyntheticCamera(config))
+    assert all(np.array_equal(a, b) for a, b in zip(small, whole, strict=True))
+    assert not np.array_equal(small[0], small[1])
+
+
+@pytest.mark.parametrize("s", [1, 2, 3, 4])
+@pytest.mark.parametrize("channels", [1, 3])
+def test_box_mean_is_the_mean_of_each_block(s, channels):
+    h, w = 5, 7
+    samples = np.random.default_rng(s).uniform(0, 255, (h * s * w * s, channels))
+    want = samples.reshape(h, s, w, s, channels).mean(axis=(1, 3))
+    # Exact for a power of two; otherwise OpenCV's single-precision weights, 1e-6 DN off.
+    assert np.allclose(render._box_mean(samples, h, w, s), want, rtol=0, atol=1e-5)
+
+
+def test_noise_is_normal_and_independent_between_frames():
+    """The sensor noise is a window into a seeded bank at an offset drawn per frame: each
+    frame's is N(0, noise_sigma^2), frames' noise does not correlate, and it is the same
+    for the same frame index."""
+    cam = SyntheticCamera(RenderConfig(seed=4, noise_sigma=3.0))
+    n = cam.config.width * cam.config.height * 3
+    frames = [cam._noise(np.random.default_rng([4, k]), n).copy() for k in range(6)]
+    for f in frames:
+        assert abs(f.std() - 3.0) < 0.03 and abs(f.mean()) < 0.03
+    corr = np.corrcoef(frames)[np.triu_indices(len(frames), 1)]
+    assert np.abs(corr).max() < 0.01
+    assert np.array_equal(frames[2], cam._noise(np.random.default_rng([4, 2]), n))
