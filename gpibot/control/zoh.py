@@ -32,27 +32,29 @@ def check_dt(dt: float) -> float:
 
 
 class ExactHold:
-    """Exact discretisation of ``x' = F x + G w``, cached by step length.
+    """Exact discretisation of ``x' = F x + G w``, cached by system and step length.
 
     Camera frames arrive with jitter, so every step may differ; the cache only saves work
     when steps repeat exactly (simulations, replays of fixed-rate logs, controller times
-    rounded to a quantum). Shapes: F (N, N), G (N, M); `__call__` returns Phi (N, N), Gamma
-    (N, M) and Ramp (N, M), `step` applies them.
+    rounded to a quantum). It is shared by every `ExactHold` of the same F and G: a group's
+    robots, whose controllers are alike, compute each step length's exponential once among
+    them. Shapes: F (N, N), G (N, M); `__call__` returns Phi (N, N), Gamma (N, M) and Ramp
+    (N, M), `step` applies them (read-only: they are shared).
     """
 
-    def __init__(self, F: np.ndarray, G: np.ndarray, cache_size: int = 64) -> None:
+    def __init__(self, F: np.ndarray, G: np.ndarray) -> None:
         self.F = np.array(F, dtype=float)
         self.G = np.array(G, dtype=float).reshape(len(self.F), -1)
         n, m = self.G.shape
-        self._aug = np.zeros((n + 2 * m, n + 2 * m))
-        self._aug[:n, :n] = self.F
-        self._aug[:n, n:n + m] = self.G
-        self._aug[n:n + m, n + m:] = np.eye(m)
-        self._entry = functools.lru_cache(maxsize=cache_size)(self._discretise)
+        aug = np.zeros((n + 2 * m, n + 2 * m))
+        aug[:n, :n] = self.F
+        aug[:n, n:n + m] = self.G
+        aug[n:n + m, n + m:] = np.eye(m)
+        self._system = (aug.tobytes(), n, m)
 
     def __call__(self, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(Phi, Gamma, Ramp)`` for a step of `dt` seconds."""
-        Phi, Gamma, Ramp, _, _ = self._entry(float(dt))
+        Phi, Gamma, Ramp, _, _ = _discretised(self._system, float(dt))
         return Phi, Gamma, Ramp
 
     def step(self, dt: float, x: np.ndarray, w0: np.ndarray,
@@ -64,18 +66,25 @@ class ExactHold:
         (a controller step makes several of these, and each numpy call costs about a
         microsecond whatever its size).
         """
-        _, _, _, foh, zoh = self._entry(float(dt))
+        _, _, _, foh, zoh = _discretised(self._system, float(dt))
         if w1 is None:
             return np.concatenate((x, w0), axis=-1) @ zoh
         return np.concatenate((x, w0, w1), axis=-1) @ foh
 
-    def _discretise(self, dt: float) -> tuple[np.ndarray, ...]:
-        # Only called on a cache miss, which every invalid dt is (NaN equals nothing, and a
-        # step that raised was never cached). The cache holds a reference to self: a cycle
-        # the garbage collector takes care of, for a handful of objects per controller.
-        dt = check_dt(dt)
-        n, m = self.G.shape
-        e = expm(self._aug * dt)
-        Phi, Gamma, Ramp = e[:n, :n], e[:n, n:n + m], e[:n, n + m:] / dt
-        return (Phi, Gamma, Ramp, np.vstack((Phi.T, (Gamma - Ramp).T, Ramp.T)),
-                np.vstack((Phi.T, Gamma.T)))
+
+@functools.lru_cache(maxsize=4096)
+def _discretised(system: tuple[bytes, int, int], dt: float) -> tuple[np.ndarray, ...]:
+    """Phi, Gamma, Ramp and the stacked forms `ExactHold.step` multiplies by, for the
+    augmented matrix `system` (its bytes, N, M) over `dt` (s). Only called on a cache miss,
+    which every invalid dt is (NaN equals nothing, and a step that raised was never
+    cached)."""
+    dt = check_dt(dt)
+    raw, n, m = system
+    aug = np.frombuffer(raw).reshape(n + 2 * m, n + 2 * m)
+    e = expm(aug * dt)
+    Phi, Gamma, Ramp = e[:n, :n], e[:n, n:n + m], e[:n, n + m:] / dt
+    out = (Phi, Gamma, Ramp, np.vstack((Phi.T, (Gamma - Ramp).T, Ramp.T)),
+           np.vstack((Phi.T, Gamma.T)))
+    for a in out:
+        a.setflags(write=False)
+    return out
