@@ -9,11 +9,8 @@ summary is the command's own.
 
 from __future__ import annotations
 
-import contextlib
 import importlib
-import os
-import sys
-from collections.abc import Iterator, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -21,6 +18,7 @@ import click
 
 from gpibot import __version__
 from gpibot.errors import GpibotError
+from gpibot.process import one_blas_thread
 
 
 @dataclass(frozen=True)
@@ -124,41 +122,12 @@ COMMANDS = {
                  "exposure, and the frame interval."),
 }
 
-_BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS",
-                 "BLIS_NUM_THREADS")
-
-
-@contextlib.contextmanager
-def _one_blas_thread() -> Iterator[None]:
-    """BLAS and OpenMP on one thread while a command runs.
-
-    Every command steps matrices of 8x8 at most, thousands of times: worker threads only
-    compete for the cores and make each step several times slower (tools/blas_threads.py
-    measures it; docs/bench.md). A library loaded later reads the environment as it loads;
-    one already loaded (in a test, say) is limited through threadpoolctl."""
-    saved = {name: os.environ.get(name) for name in _BLAS_THREADS}
-    os.environ.update(dict.fromkeys(_BLAS_THREADS, "1"))
-    with contextlib.ExitStack() as stack:
-        if "numpy" in sys.modules or "scipy" in sys.modules:
-            from threadpoolctl import threadpool_limits
-
-            stack.enter_context(threadpool_limits(limits=1))
-        try:
-            yield
-        finally:
-            for name, value in saved.items():
-                if value is None:
-                    os.environ.pop(name, None)
-                else:
-                    os.environ[name] = value
-
-
 @click.group(cls=_Group, lazy=COMMANDS, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="gpibot")
 @click.pass_context
 def cli(ctx: click.Context) -> None:
     """Close a camera feedback loop around a Parallax Boe-Bot with GPI observers."""
-    ctx.with_resource(_one_blas_thread())
+    ctx.with_resource(one_blas_thread())
 
 
 @cli.group(cls=_Group, lazy=SIM)

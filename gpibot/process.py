@@ -1,5 +1,5 @@
-"""What a command holds while it runs: signals that ask it to stop instead of killing it,
-and prompt thread switches for the real-time loop.
+"""What a command holds while it runs: BLAS on one thread, signals that ask it to stop
+instead of killing it, and prompt thread switches for the real-time loop.
 
 Stop requests from outside the process become one event the loop watches: Ctrl-C (SIGINT)
 and SIGTERM on every system; on Windows also Ctrl-Break (SIGBREAK) and the console being
@@ -14,6 +14,7 @@ stopped only by the firmware's watchdog.
 from __future__ import annotations
 
 import contextlib
+import os
 import signal
 import sys
 import threading
@@ -21,6 +22,36 @@ from collections.abc import Callable, Iterator
 from typing import Any
 
 from gpibot.stop import StopFlag
+
+_BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS",
+                 "BLIS_NUM_THREADS")
+
+
+@contextlib.contextmanager
+def one_blas_thread() -> Iterator[None]:
+    """BLAS and OpenMP on one thread while a command (or a tool) runs, and in the child
+    processes it starts meanwhile (they inherit the environment).
+
+    Every command steps matrices of 8x8 at most, thousands of times: worker threads only
+    compete for the cores and make each step several times slower (tools/blas_threads.py
+    measures it; docs/bench.md). A library loaded later reads the environment as it loads;
+    one already loaded (in a test, say) is limited through threadpoolctl."""
+    saved = {name: os.environ.get(name) for name in _BLAS_THREADS}
+    os.environ.update(dict.fromkeys(_BLAS_THREADS, "1"))
+    with contextlib.ExitStack() as stack:
+        if "numpy" in sys.modules or "scipy" in sys.modules:
+            from threadpoolctl import threadpool_limits
+
+            stack.enter_context(threadpool_limits(limits=1))
+        try:
+            yield
+        finally:
+            for name, value in saved.items():
+                if value is None:
+                    os.environ.pop(name, None)
+                else:
+                    os.environ[name] = value
+
 
 CTRL_CLOSE_EVENT, CTRL_LOGOFF_EVENT, CTRL_SHUTDOWN_EVENT = 2, 5, 6
 CLOSE_EVENTS = frozenset({CTRL_CLOSE_EVENT, CTRL_LOGOFF_EVENT, CTRL_SHUTDOWN_EVENT})

@@ -51,6 +51,7 @@ from gpibot.loop.metrics import percentiles_ms
 from gpibot.loop.session import open_bench, references, run_session
 from gpibot.loop.simulated_bench import SimBench, scene_url, sim_tracker
 from gpibot.loop.step import FrameProcessor
+from gpibot.process import one_blas_thread
 from gpibot.vision.camera import Frame, SimSource
 from gpibot.vision.group import GroupMeasurer
 from gpibot.vision.pipeline import VisionMeasurer
@@ -246,4 +247,5 @@ def main(argv: Sequence[str] | None = None) -> None:
         print(json.dumps(out, default=float))
 
 if __name__ == "__main__":
-    main()
+    with one_blas_thread():  # as every gpibot command runs (and its child processes)
+        main()
