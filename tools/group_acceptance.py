@@ -25,7 +25,8 @@ is independent of the machine's load:
   interpreter in one child process, the renderer in another, the loop's threads): frames
   processed against the 30 fps the camera offers, skipped by the loop, dropped by the
   camera, the host's time per frame (wall time: it is the loop's, load included) and its
-  p50 per robot over N = 1's, the CPU time of the loop's process and of its children, and
+  p50 per robot over N = 1's, the CPU time the session took (the loop's threads: control,
+  links, capture, log, other; the robots' process; the renderer's) over its wall time, and
   the load average before and after each run (the figures scale with it). 1 and 4 robots
   drive the phase-shifted circles, 8 swap places (the circles do not fit 8 in the arena).
 """
@@ -36,11 +37,13 @@ import argparse
 import json
 import math
 import os
+import threading
 import time
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+import psutil
 
 from gpibot.config import replace_path
 from gpibot.control.barrier import SafetyLayer
@@ -69,13 +72,82 @@ def config(n: int, kind: str, *settings: str) -> RunConfig:
 
 
 def session(cfg: RunConfig, simulated_time: bool = True) -> dict[str, Any]:
-    """One session's --json summary, with the wall time it took (s)."""
+    """One session's --json summary, with the wall time it took (s); in real time also the
+    CPU time its drive took by thread and by child process (`CpuWatch`, "cpu_s")."""
     t0 = time.perf_counter()
-    result = run_session(cfg, bench=open_bench(cfg, references(cfg),
-                                               simulated_time=simulated_time))
+    bench = open_bench(cfg, references(cfg), simulated_time=simulated_time)
+    watch = None if simulated_time else CpuWatch(bench)
+    try:
+        result = run_session(cfg, bench=bench)
+    finally:
+        cpu = None if watch is None else watch.stop(cfg.duration_s)
     out: dict[str, Any] = result.summary.to_json()
     out["wall_s"] = time.perf_counter() - t0
+    if cpu is not None:
+        out["cpu_s"] = cpu
     return out
+
+
+class CpuWatch:
+    """The CPU time (s) a real-time session takes: of this process's threads, grouped by
+    name, and of the bench's child processes (`SimBench.child_pids`), sampled every
+    `period_s` from now until `stop` (a thread or child that ends keeps its last sample;
+    threads that are not Python's, BLAS's or OpenCV's workers, are "other")."""
+
+    GROUPS = (("gpibot-link", "links"), ("MainThread", "control"),
+              ("gpibot-capture", "capture"), ("gpibot-log", "log"))
+
+    def __init__(self, bench: Any, period_s: float = 0.2) -> None:
+        self._bench, self._period_s = bench, period_s
+        self._me = psutil.Process()
+        self._threads: dict[int, tuple[str, float]] = {}
+        self._children: dict[str, float] = {}
+        self._base: dict[int, float] = {}
+        self._history: list[tuple[float, dict[str, float]]] = []
+        self._sample()
+        self._base = {tid: cpu for tid, (_, cpu) in self._threads.items()}
+        self._done = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="cpu-watch", daemon=True)
+        self._thread.start()
+
+    def _group(self, name: str | None) -> str:
+        if name is None:
+            return "other"
+        return next((g for prefix, g in self.GROUPS if name.startswith(prefix)), "other")
+
+    def _sample(self) -> None:
+        names = {t.native_id: t.name for t in threading.enumerate()}
+        for t in self._me.threads():
+            if names.get(t.id) != "cpu-watch":
+                self._threads[t.id] = (self._group(names.get(t.id)), t.user_time + t.system_time)
+        for role, pid in self._bench.child_pids.items():
+            try:
+                times = psutil.Process(pid).cpu_times()
+            except psutil.Error:  # it has ended: its last sample stands
+                continue
+            self._children[role] = times.user + times.system
+        totals = dict.fromkeys((g for _, g in self.GROUPS), 0.0)
+        for tid, (group, cpu) in self._threads.items():
+            totals[group] = totals.get(group, 0.0) + cpu - self._base.get(tid, 0.0)
+        totals["loop"] = sum(totals.values())
+        self._history.append((time.perf_counter(), {**totals, **self._children}))
+
+    def _run(self) -> None:
+        while not self._done.wait(self._period_s):
+            self._sample()
+
+    def stop(self, window_s: float) -> dict[str, Any]:
+        """Stop sampling; the CPU time (s) of the last `window_s` (the drive, if the session
+        ended when it did), of the loop's process ("loop", and its thread groups "control",
+        "links", "capture", "log", "other") and of each child ("robots", "render"), with
+        "window_s", the time they were taken over (s)."""
+        self._done.set()
+        self._thread.join()
+        self._sample()
+        t_end, last = self._history[-1]
+        t0, first = next(((t, v) for t, v in reversed(self._history) if t <= t_end - window_s),
+                         self._history[0])
+        return {**{k: v - first.get(k, 0.0) for k, v in last.items()}, "window_s": t_end - t0}
 
 
 def phase_row() -> dict[str, Any]:
@@ -172,25 +244,24 @@ def realtime_row(n: int, duration_s: float = 20.0, settings: Sequence[str] = ()
     """One `n`-robot session of `duration_s` on the real-time simulated bench (`SimBench`),
     `settings` as --set items after the row's own: frames processed against those the
     camera offers, skipped by the loop, dropped by the camera, the host's time per frame
-    (p50/p95/p99, ms), the CPU time (s) of the loop's process and of its children (the
-    robots' and the renderer's processes), and the load average before and after."""
+    (p50/p95/p99, ms), the CPU time (s) the session took (`CpuWatch`: the loop's threads
+    by group, the robots' and the renderer's processes), and the load average before and
+    after."""
     kind, *own = REALTIME_KINDS.get(n, ("swap",))
     cfg = config(n, kind, *own, f"duration_s={duration_s:g}", "camera.latency_s=0.04",
                  *settings)
     load_before = _load()
-    before = os.times()
     s = session(cfg, simulated_time=False)
-    after = os.times()
     return {"robots": n, "group": kind, "duration_s": duration_s, "frames": s["frames"],
             "expected_frames": round(duration_s * cfg.camera.fps),
             "skipped_by_loop": s["skipped_by_loop"], "dropped_by_camera": s["dropped_by_camera"],
             "measured_fps": s["camera"]["measured_fps"], "host_ms": s["host_ms"],
             "robot_process": cfg.sim.robot_process, "render_process": cfg.sim.render_process,
-            "loop_cpu_s": (after.user - before.user) + (after.system - before.system),
-            "children_cpu_s": (after.children_user - before.children_user)
-            + (after.children_system - before.children_system),
-            "faults": [r["fault"] for r in s["robots"] if r["fault"]], "ended": s["ended"],
-            "wall_s": s["wall_s"], "load_before": load_before, "load_after": _load()}
+            "cpu_s": s["cpu_s"], "cores": {k: v / s["cpu_s"]["window_s"]
+                                           for k, v in s["cpu_s"].items() if k != "window_s"},
+            "faults": [r["fault"] for r in s["robots"] if r["fault"]],
+            "ended": s["ended"], "wall_s": s["wall_s"], "load_before": load_before,
+            "load_after": _load()}
 
 
 def _load() -> tuple[float, float, float] | None:

@@ -75,6 +75,11 @@ class RemoteCamera:
         """Whether the render process is running."""
         return self._process.is_alive()
 
+    @property
+    def pid(self) -> int | None:
+        """The render process's id."""
+        return self._process.pid
+
     def close(self) -> None:
         """Stop the child process (bounded wait)."""
         if self._process.is_alive():

@@ -127,6 +127,13 @@ class SimBench:
         """Every robot's port, robot 1 first (each its own fake robot's, unless crossed)."""
         return tuple(self._robots.urls[k] for k in self.wiring)
 
+    @property
+    def child_pids(self) -> dict[str, int]:
+        """The bench's child processes by role ("robots", "render"), those running now."""
+        pids = {"robots": getattr(self._robots, "pid", None),
+                "render": None if self._remote is None else self._remote.pid}
+        return {role: pid for role, pid in pids.items() if pid is not None}
+
     def now(self) -> float:
         """The bench's clock (s): the session clock it was made with."""
         return self._clock()
