@@ -1,7 +1,8 @@
 """The synthetic camera rendered in a child process.
 
-Rendering a 352x288 frame is tens of milliseconds of numpy work (docs/run.md gives the
-figure and tools/render_cost.py measures it), most of it holding the interpreter lock, so in
+Rendering a 352x288 frame is milliseconds of numpy work, about 4 ms with one robot and 15
+with eight (docs/vision.md gives the figures and tools/render_cost.py measures them), most
+of it holding the interpreter lock, so in
 the loop's process it delays the control thread (the live host time's tail) and
 makes the camera miss frame slots on a loaded machine. `RemoteCamera` has the interface the
 sim:// source uses (`config`, `intrinsics`, `pose`, `render`), and renders in a child process
