@@ -1,6 +1,6 @@
 """The synthetic camera rendered in a child process.
 
-Rendering a 352x288 frame is milliseconds of numpy work, about 4 ms with one robot and 15
+Rendering a 352x288 frame is milliseconds of numpy work, about 3 ms with one robot and 12
 with eight (docs/vision.md gives the figures and tools/render_cost.py measures them), most
 of it holding the interpreter lock, so in
 the loop's process it delays the control thread (the live host time's tail) and

@@ -250,7 +250,7 @@ class SyntheticCamera:
             layout = load_marker_layout(self.config.floor_markers)
             self._floor_markers, self._floor_dictionary = layout.markers, layout.dictionary
         self._floor = _cached_floor(self)
-        self._rays: dict[tuple[int, int], np.ndarray] = {}
+        self._tiles: dict[tuple[int, int], np.ndarray] = {}
         self._ring = self._reach_ring()
         self._noise_bank: np.ndarray | None = None
 
@@ -481,12 +481,12 @@ class SyntheticCamera:
         if tx1 <= tx0 or ty1 <= ty0:
             return
         s = cfg.marker_supersample
-        norm = np.concatenate([np.concatenate([self._tile_rays(i, j) for i in range(tx0, tx1)],
-                                              axis=1) for j in range(ty0, ty1)], axis=0)
+        tiles = np.concatenate([np.concatenate([self._tile(i, j) for i in range(tx0, tx1)],
+                                               axis=1) for j in range(ty0, ty1)], axis=0)
         x0, y0 = tx0 * t, ty0 * t
-        h, w = norm.shape[0] // s, norm.shape[1] // s
-        norm = norm.reshape(-1, 2)
-        top = rays_to_plane(norm, self.pose, m.height_m)
+        h, w = tiles.shape[0] // s, tiles.shape[1] // s
+        tiles = tiles.reshape(-1, 5)
+        top, floor = tiles[:, :2], tiles[:, 2:]
         c, sn = math.cos(pose[2]), math.sin(pose[2])
         dx, dy = top[:, 0] - pose[0], top[:, 1] - pose[1]
         local = np.column_stack([c * dx + sn * dy, -sn * dx + c * dy])
@@ -497,7 +497,7 @@ class SyntheticCamera:
         if not touched.any():
             return
         need = ~on_robot & np.repeat(np.repeat(touched, s, axis=0), s, axis=1).ravel()
-        col[need] = self._floor_colour(rays_to_plane(norm[need], self.pose, 0.0))
+        col[need] = floor[need]
         patch = _box_mean(col, h, w, s)
         view = img[y0:y0 + h, x0:x0 + w]
         view[touched] = patch[touched]
@@ -571,24 +571,28 @@ class SyntheticCamera:
         view = img[y0:y1, x0:x1]
         view[touched] = patch[touched]
 
-    def _tile_rays(self, i: int, j: int) -> np.ndarray:
-        """Normalised rays, (th*s, tw*s, 2), of the supersamples of tile column i, row j:
-        the camera never moves, so each tile is undistorted once."""
+    def _tile(self, i: int, j: int) -> np.ndarray:
+        """What a robot's painting needs of the supersamples of tile column i, row j, as
+        (th*s, tw*s, 5): where each sample's ray meets the robots' top plane (x, y, m) and
+        the floor's colour there (B, G, R), for the samples the robot does not cover. The
+        camera and the floor never move, so each tile is cast once."""
         key = (i, j)
-        rays = self._rays.get(key)
-        if rays is None:
+        tile = self._tiles.get(key)
+        if tile is None:
             cfg, t, s = self.config, _TILE, self.config.marker_supersample
             w, h = min(t, cfg.width - i * t), min(t, cfg.height - j * t)
-            pts = self._samples(i * t, j * t, w, h, s)
-            rays = undistort_normalized(pts, self.intrinsics).reshape(h * s, w * s, 2)
-            self._rays[key] = rays
-        return rays
+            rays = undistort_normalized(self._samples(i * t, j * t, w, h, s), self.intrinsics)
+            top = rays_to_plane(rays, self.pose, cfg.marker.height_m)
+            floor = self._floor_colour(rays_to_plane(rays, self.pose, 0.0))
+            tile = np.column_stack([top, floor]).reshape(h * s, w * s, 5)
+            self._tiles[key] = tile
+        return tile
 
 
 _TILE = 8
-"""px; the unit in which rays for the robot's footprint are cached, and to which its box is
-rounded out (a pixel's samples are the same in any tile: smaller tiles paint fewer of the
-floor's samples again)."""
+"""px; the unit in which the robot's footprint's samples are cast and cached (`_tile`), and
+to which its box is rounded out (a pixel's samples are the same in any tile: smaller tiles
+paint fewer of the floor's samples again)."""
 
 
 def _box_mean(samples: np.ndarray, h: int, w: int, s: int) -> np.ndarray:
