@@ -17,12 +17,10 @@ protocol, as over a serial cable. One client at a time; the eb500's status pin i
 while one is in. `sim.faults`' disconnect schedule is kept as on a ``fakebot://`` port: the
 child drops the connection when the link goes down and refuses one while it is down.
 
-The child serves everything from one thread: it waits on the sockets until bytes come or
-a robot is due (a byte it scheduled is complete, or 5 ms have passed since it last ran),
-hands each robot the bytes read, stamped with the time they arrived (the kernel's receive
-timestamp on Linux and macOS, else the time they were read), runs it to now and writes
-what it sent. Only the robots with bytes in or due are run: eight robots woke the child
-about 1400 times a second, each wake running all eight. The poses are asked over a control
+The child serves everything from one thread: it waits (at most 5 ms, less when a robot has
+a byte due) on the sockets, hands each robot the bytes read, stamped with the time they
+arrived (the kernel's receive timestamp on Linux and macOS, else the time they were read),
+runs it to now and writes what it sent. The poses are asked over a control
 socket (a socket pair) as a time (s) and answered as 3 doubles per robot. When this
 process ends, however it ends, the control socket closes and the child exits: the robots
 stop as a real robot's watchdog stops it when its host dies.
@@ -35,7 +33,6 @@ system-wide monotonic clock).
 from __future__ import annotations
 
 import contextlib
-import math
 import multiprocessing as mp
 import select
 import signal
@@ -56,10 +53,7 @@ from gpibot.loop.sim_robots import Pose, RobotSpec, SimRobot
 _TIME = struct.Struct("<d")
 _READY = b"R"
 POLL_S = 0.005
-"""The longest a robot goes unserved (s): bounds how late a reply it starts can leave."""
-_EARLY_S = 0.002
-"""A robot due this soon (s) is served now, with the one that woke the child: the robots'
-5 ms rounds fall in step, and the child wakes for them together, not for each in turn."""
+"""The child's longest wait for bytes (s): bounds how late a robot's reply can leave."""
 
 
 class _Port:
@@ -73,18 +67,9 @@ class _Port:
         self.schedule = LinkSchedule(bot, now)
         self.client: socket.socket | None = None
         self._epoch = 0
-        self.served_at = -math.inf
 
     def sockets(self) -> list[socket.socket]:
         return [self.listener] + ([self.client] if self.client is not None else [])
-
-    def due(self) -> float:
-        """When (s) the robot must next be served, bytes or none: when the next byte it
-        has scheduled is complete, and at most `POLL_S` after it was last served (to start
-        the replies it has not computed yet). Running it less often is exact: it runs on
-        its own clock, and the host's bytes carry their arrival times."""
-        after = self.bot.next_output_time()
-        return min(self.served_at + POLL_S, math.inf if after is None else after)
 
     def _drop(self, t: float) -> None:
         assert self.client is not None
@@ -113,7 +98,6 @@ class _Port:
 
     def serve(self, readable: Sequence[socket.socket], t: float) -> None:
         """Accept, read, run the robot to `t` (s) and write what it sent."""
-        self.served_at = t
         if self.listener in readable:
             self._accept(t)
         client = self.client
@@ -191,17 +175,13 @@ def _serve_robots(control: socket.socket, robots: list[SimRobot], ports: list[_P
     pending = b""
     while True:
         t = now()
-        timeout = max(0.0, min(port.due() for port in ports) - t)
+        due = [d for p in ports if (d := p.bot.next_output_time()) is not None]
+        timeout = min([POLL_S, *(max(0.0, d - t) for d in due)])
         waiting = [control, *(s for p in ports for s in p.sockets())]
         readable, _, _ = select.select(waiting, [], [], timeout)
         t = now()
-        # Before poses are asked, every robot runs to now: its plant then takes each
-        # pulse at the pulse's time, not at the pose's.
-        asked = control in readable
         for port in ports:
-            if asked or port.due() <= t + _EARLY_S or any(s in readable
-                                                          for s in port.sockets()):
-                port.serve(readable, t)
+            port.serve(readable, t)
         if control in readable:
             data = control.recv(4096)
             if not data:  # the host is gone, or closed the bench

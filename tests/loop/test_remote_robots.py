@@ -3,7 +3,6 @@ poses asked in one round trip, and a child that ends with the bench or its paren
 
 from __future__ import annotations
 
-import math
 import multiprocessing as mp
 import select
 import socket
@@ -11,7 +10,6 @@ import subprocess
 import sys
 import time
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import psutil
@@ -19,8 +17,6 @@ import pytest
 from testkit import SHORT_RUN, poll
 
 from gpibot.clock import now
-from gpibot.link.core import LinkConfig, LinkCore
-from gpibot.link.fakebot import FakeBot
 from gpibot.link.link import Link
 from gpibot.loop import remote_robots
 from gpibot.loop.config import RunConfig, load_run_config, with_robots
@@ -163,53 +159,3 @@ def test_the_hosts_bytes_are_stamped_when_they_arrived_not_when_read() -> None:
     if stepped > 0.01:
         pytest.skip(f"the wall clock was stepped by {stepped:.3f} s during the test")
     assert sent - 0.005 <= arrived <= readable + 0.005
-
-
-def _served(step_s: float) -> tuple[list[Any], ...]:
-    """A fake robot served as the robots' process serves it: run to now only when a byte
-    of the host's arrives, a byte it scheduled is complete, or `step_s` has passed since
-    it last ran; its host (a `LinkCore`, 1 ms away each way) on its own, at its deadlines
-    and the robot's bytes' arrivals. A handshake, then commands at 30 fps for 2 s. The
-    robot's pulses and the commands it applied, and the host's acknowledgements, each with
-    its time. The host is silent from 0.8 to 1 s: the robot replies on its own then."""
-    bot, core = FakeBot(), LinkCore(LinkConfig())
-    to_host: list[tuple[float, int]] = []
-    to_bot: list[tuple[float, bytes]] = []
-    t, ran, frame = 0.0, 0.0, 0
-    core.handshake(t)
-    acks = []
-    while t < 2.0:
-        due = bot.next_output_time()
-        robot_t = min(ran + step_s, math.inf if due is None else due,
-                      to_bot[0][0] if to_bot else math.inf)
-        t = max(t, min(robot_t, core.next_deadline(), to_host[0][0] if to_host else math.inf,
-                       (frame + 1) / 30 if core.version is not None else math.inf))
-        if t == robot_t:
-            while to_bot and to_bot[0][0] <= t:
-                bot.receive(*reversed(to_bot.pop(0)))
-            to_host += [(when + 0.001, b) for when, b in bot.run_until(t)]
-            ran = t
-        arrived = bytes(b for when, b in to_host if when <= t)
-        to_host = [(when, b) for when, b in to_host if when > t]
-        if arrived:
-            core.receive(arrived, t)
-        if t >= (frame + 1) / 30 and core.version is not None:
-            frame += 1
-            core.command(700 + frame % 100, 800 - frame % 100, frame, t)
-        out = core.poll(t)
-        if out and not 0.8 <= t < 1.0:  # then the host is silent: the robot times out
-            to_bot.append((t + 0.001, out))
-        acks += core.acks
-        core.acks.clear()
-    return list(bot.pulses), list(bot.applied), acks
-
-
-@pytest.mark.parametrize("step_s", [0.0031, remote_robots.POLL_S])
-def test_a_robot_served_less_often_does_the_same_to_the_byte(step_s: float) -> None:
-    """The robots' process runs a robot only when it has bytes in or due, or every 5 ms
-    (`remote_robots.POLL_S`), not whenever any robot wakes it: served so, a robot pulses
-    and applies the same commands at the same times, and is acknowledged the same, as
-    one run every 0.5 ms."""
-    fine, coarse = _served(0.0005), _served(step_s)
-    assert len(fine[0]) > 60 and len(fine[1]) > 30 and len(fine[2]) > 30  # it drove
-    assert fine == coarse
