@@ -1,7 +1,8 @@
 """The synthetic camera rendered in a child process.
 
-Rendering a 352x288 frame is tens of milliseconds of numpy work (docs/run.md gives the
-figure and tools/render_cost.py measures it), most of it holding the interpreter lock, so in
+Rendering a 352x288 frame is milliseconds of numpy work, about 3 ms with one robot and 12
+with eight (docs/vision.md gives the figures and tools/render_cost.py measures them), most
+of it holding the interpreter lock, so in
 the loop's process it delays the control thread (the live host time's tail) and
 makes the camera miss frame slots on a loaded machine. `RemoteCamera` has the interface the
 sim:// source uses (`config`, `intrinsics`, `pose`, `render`), and renders in a child process
@@ -74,6 +75,11 @@ class RemoteCamera:
     def alive(self) -> bool:
         """Whether the render process is running."""
         return self._process.is_alive()
+
+    @property
+    def pid(self) -> int | None:
+        """The render process's id."""
+        return self._process.pid
 
     def close(self) -> None:
         """Stop the child process (bounded wait)."""
