@@ -44,14 +44,22 @@ def test_each_robot_speaks_the_firmware_protocol_on_its_socket() -> None:
         assert len(set(robots.urls)) == 2
         robots.wait_ready()
         # Untouched by any host, the robots' firmware and plants are a function of time
-        # alone (the servos creep at the stop pulse): the same robots here agree.
+        # alone (the servos creep at the stop pulse): the same robots here agree. The child
+        # runs its robots on to its own now between requests and never back, so the pose it
+        # gives for t is the pose at some time from t to when the answer came: between the
+        # same robots' poses at those two times (the creep is steady over that while).
         t = now()
-        remote = robots.poses(t)
+        remote = np.array(robots.poses(t))
+        answered = now()
         local = LocalRobots(robot_specs(cfg, STARTS), now, t0)
-        for robot in local.robots:
-            robot.bot.run_until(t)
-        assert np.allclose(remote, local.poses(t), rtol=0, atol=1e-9)
-        assert remote != [spec.start for spec in robot_specs(cfg, STARTS)]  # it crept
+        ends = []
+        for when in (t, answered):
+            for robot in local.robots:
+                robot.bot.run_until(when)
+            ends.append(np.array(local.poses(when)))
+        low, high = np.minimum(*ends) - 1e-9, np.maximum(*ends) + 1e-9
+        assert ((low <= remote) & (remote <= high)).all(), (remote, ends)
+        assert (remote != np.array([spec.start for spec in robot_specs(cfg, STARTS)])).any()
         local.close()
         link = Link.open(robots.urls[1], cfg.link, clock=now)
         try:
