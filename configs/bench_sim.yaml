@@ -183,6 +183,8 @@ group:                                       # How N robots share the arena: the
     radius_m: null                           # radius of the circle about the arena's centre (m); null: the largest that keeps the group's edge margin from the arena's edge
     start_s: 2.0                             # time at which every robot leaves its place (s)
     move_s: 40.0                             # time each rest-to-rest move to the opposite point takes (s)
+    path: roundabout                         # roundabout: each robot goes half-way round the centre counter-clockwise, passing it at inner_radius_m, so that all give way to the same side; straight: each robot through the centre, all meeting there at once
+    inner_radius_m: null                     # roundabout: closest a robot's path comes to the centre, at mid-move (m); null: the smallest at which neighbours on schedule stay the safety layer's pair distance (safety distance plus two projection distances) apart (one robot: as if two), at most radius_m
   safety:                                    # The safety layer of a group (the config section ``group.safety``)
     method: gpibot                           # gpibot: wheel speeds in the QP, wheel limit inside it, edges on the centres; robotarium: Wang, Ames and Egerstedt's single-integrator QP on projected points, then the wheel limit; off: no safety layer
     safety_distance_m: 0.25                  # closest two robot centres may come (m)

@@ -11,10 +11,14 @@ Three kinds (the `group` section of a run configuration, `group.kind`):
   apart, and the base curve is scaled down about its centre (never up) until the whole
   formation stays in the arena.
 - ``swap``: the robots evenly on a circle about the arena's centre, each moving rest to rest
-  to the opposite point, all on the same schedule, so that they all reach the centre at the
-  same moment: the safety layer must resolve it.
+  to the opposite point, all on the same schedule. `swap.path` roundabout (the default):
+  each goes half-way round the centre counter-clockwise, dipping to `swap.inner_radius_m`
+  at mid-move, so that all bend to the same side and, on schedule, stay rotations of one
+  another; straight: each on the line through the centre, all reaching it at the same
+  moment, for the safety layer to resolve.
 
-Every reference is an ordinary `Trajectory` (a `HarmonicCurve` or a `Line`), so the
+Every reference is an ordinary `Trajectory` (a `HarmonicCurve`, a `Line` or a
+`Roundabout`), so the
 feasibility check, the controller and replay treat it as a single robot's. Positions in m,
 times in s, the arena ``(x_min, x_max, y_min, y_max)`` in m.
 """
@@ -35,6 +39,7 @@ from gpibot.control.trajectory import (
     HarmonicCurve,
     Limits,
     Line,
+    Roundabout,
     Trajectory,
     TrajectoryError,
     check_feasible,
@@ -44,6 +49,7 @@ from gpibot.errors import GpibotError
 
 GROUP_KINDS = ("none", "phase", "formation", "swap")
 ON_FAULT = ("hold", "stop-all")
+SWAP_PATHS = ("roundabout", "straight")
 
 Box = tuple[float, float, float, float]
 
@@ -68,7 +74,7 @@ class FormationConfig:
 
 @dataclass(frozen=True)
 class SwapConfig:
-    """Robots on a circle exchanging places through its centre (m, s)."""
+    """Robots on a circle exchanging places with the opposite one (m, s)."""
 
     radius_m: float | None = field(default=None, metadata=bounds(
         gt=0, doc="radius of the circle about the arena's centre (m); null: the largest "
@@ -77,6 +83,16 @@ class SwapConfig:
         ge=0, doc="time at which every robot leaves its place (s)"))
     move_s: float = field(default=40.0, metadata=bounds(
         gt=0, doc="time each rest-to-rest move to the opposite point takes (s)"))
+    path: str = field(default="roundabout", metadata=bounds(
+        choices=SWAP_PATHS,
+        doc="roundabout: each robot goes half-way round the centre counter-clockwise, "
+            "passing it at inner_radius_m, so that all give way to the same side; "
+            "straight: each robot through the centre, all meeting there at once"))
+    inner_radius_m: float | None = field(default=None, metadata=bounds(
+        gt=0, doc="roundabout: closest a robot's path comes to the centre, at mid-move (m); "
+                  "null: the smallest at which neighbours on schedule stay the safety "
+                  "layer's pair distance (safety distance plus two projection distances) "
+                  "apart (one robot: as if two), at most radius_m"))
 
 
 @dataclass(frozen=True)
@@ -308,9 +324,22 @@ def _swap(config: GroupConfig, n: int, arena: Box) -> list[Trajectory]:
         raise GpibotError(f"group.swap.radius_m: {radius:g} m does not fit in the arena "
                           f"with an edge margin of {config.edge_m:g} m (at most "
                           f"{max(largest, 0.0):.3g} m)")
-    out: list[Trajectory] = []
-    for k in range(n):
-        a = -np.pi / 2 + 2 * np.pi * k / n
-        dx, dy = radius * math.cos(a), radius * math.sin(a)
-        out.append(Line((cx + dx, cy + dy), (cx - dx, cy - dy), s.start_s, s.start_s + s.move_s))
-    return out
+    angles = [-np.pi / 2 + 2 * np.pi * k / n for k in range(n)]
+    t1, t2 = s.start_s, s.start_s + s.move_s
+    if s.path == "straight":
+        out: list[Trajectory] = []
+        for a in angles:
+            dx, dy = radius * math.cos(a), radius * math.sin(a)
+            out.append(Line((cx + dx, cy + dy), (cx - dx, cy - dy), t1, t2))
+        return out
+    inner = s.inner_radius_m
+    if inner is None:
+        # On schedule the robots are rotations of one another, neighbours a chord
+        # 2 r sin(pi / N) apart: keep that beyond the pair barrier's distance. One robot
+        # takes the path it would with a partner opposite.
+        pair = config.safety.safety_distance_m + 2 * config.safety.projection_distance_m
+        inner = min(radius, pair / (2 * math.sin(math.pi / max(n, 2))))
+    elif inner > radius:
+        raise GpibotError(f"group.swap.inner_radius_m: {inner:g} m is larger than the "
+                          f"swap circle's radius of {radius:g} m")
+    return [Roundabout((cx, cy), radius, inner, a, t1, t2) for a in angles]

@@ -74,6 +74,28 @@ class Trajectory(ABC):
         """The heading of the first motion (rad)."""
 
 
+def _compose(curve: list[list[Value]], p: list[Value], order: int) -> list[list[Value]]:
+    """Faa di Bruno up to the third derivative of x(p(t)): `curve` holds the rows (x1, x2)
+    of ``[x, dx/dp, ..., d^order x/dp^order]``, `p` is ``[p, p', ..., p^(order)]``."""
+    out = []
+    for c in curve:
+        row = [c[0]]
+        if order >= 1:
+            row.append(c[1] * p[1])
+        # Products, not powers: Python's ** on a float calls libm's pow, numpy's on an
+        # array its own loops, and they differ in the last bit now and then.
+        if order >= 2:
+            row.append(c[2] * (p[1] * p[1]) + c[1] * p[2])
+        if order >= 3:
+            row.append(c[3] * (p[1] * p[1] * p[1]) + 3 * c[2] * p[1] * p[2] + c[1] * p[3])
+        out.append(row)
+    return out
+
+
+def _move_hint(move_s: float, ratio: float) -> str:
+    return f"the shortest move that fits takes {move_s * ratio:.4g} s (now {move_s:.4g} s)"
+
+
 def _check_order(order: int) -> None:
     if int(order) != order or not 0 <= order <= MAX_ORDER:
         raise DesignError(f"trajectory derivatives: order must be 0..{MAX_ORDER}, got {order}")
@@ -144,21 +166,7 @@ class HarmonicCurve(Trajectory):
     def derivatives(self, t: float | np.ndarray, order: int = 2) -> np.ndarray:
         _check_order(order)
         p = self._phase(t, order)
-        out = []
-        for c in self._curve(p[0], order):
-            # Faa di Bruno up to the third derivative of x(phi(t)).
-            row = [c[0]]
-            if order >= 1:
-                row.append(c[1] * p[1])
-            # Products, not powers: Python's ** on a float calls libm's pow, numpy's on an
-            # array its own loops, and they differ in the last bit now and then.
-            if order >= 2:
-                row.append(c[2] * (p[1] * p[1]) + c[1] * p[2])
-            if order >= 3:
-                row.append(c[3] * (p[1] * p[1] * p[1]) + 3 * c[2] * p[1] * p[2]
-                           + c[1] * p[3])
-            out.append(row)
-        return to_array(out)
+        return to_array(_compose(self._curve(p[0], order), p, order))
 
     def _departure_heading(self) -> float:
         d = self.curve(0.0, 1)
@@ -234,8 +242,67 @@ class Line(Trajectory):
         return math.atan2(self.end[1] - self.start[1], self.end[0] - self.start[0])
 
     def fit_hint(self, ratio: float) -> str:
-        T = self.t2 - self.t1
-        return f"the shortest move that fits takes {T * ratio:.4g} s (now {T:.4g} s)"
+        return _move_hint(self.t2 - self.t1, ratio)
+
+
+class Roundabout(Trajectory):
+    """A rest-to-rest half turn about `centre` (m) from angle `angle` (rad) to the opposite
+    point, dipping from `radius` to `inner_radius` (m) half-way, between t1 and t2 (s).
+
+    In polar coordinates about the centre, ``r(s) = R - (R - d) sin(pi s)`` and
+    ``phi(s) = angle + pi s``, with s(t) the paper's Bezier profile from 0 at t1 to 1 at t2:
+    counter-clockwise, so that a robot bends to its right of the straight line through the
+    centre, the side the safety layer's keep-right also steers to. Robots started at angles
+    that differ by a constant, on one schedule, stay rotations of one another about the
+    centre at every instant.
+    """
+
+    def __init__(self, centre: tuple[float, float], radius: float, inner_radius: float,
+                 angle: float, t1: float, t2: float) -> None:
+        if not (math.isfinite(radius) and math.isfinite(inner_radius)
+                and 0 < inner_radius <= radius):
+            raise DesignError(f"roundabout: needs 0 < inner_radius <= radius, got "
+                              f"inner_radius={inner_radius}, radius={radius}")
+        self.name = "roundabout"
+        self.centre = (float(centre[0]), float(centre[1]))
+        self.radius, self.inner_radius = float(radius), float(inner_radius)
+        self.angle, self.t1, self.t2 = float(angle), float(t1), float(t2)
+        self._s = RestToRest(self.t1, self.t2, 0.0, 1.0)
+        self.rest_after = self.t2
+        self.horizon = self.t2
+
+    def _path(self, s: Value, order: int) -> list[list[Value]]:
+        """Rows (x1, x2) of ``[x, dx/ds, ..., d^order x/ds^order]``: x = c + r(s) e(phi(s)),
+        phi' = pi, so d^n x/ds^n = sum_k C(n, k) r^(k) pi^(n-k) e(phi + (n - k) pi / 2)."""
+        dip = self.radius - self.inner_radius
+        a = np.pi * s
+        # numpy's trig for one value too, as in HarmonicCurve: replay reproduces the loop.
+        ca, sa = np.cos(a), np.sin(a)
+        sin_turns = (sa, ca, -sa, -ca)  # sin(a + j pi / 2), j = 0..3
+        r = [self.radius - dip * sa] + [-dip * np.pi**k * sin_turns[k] for k in range(1, 4)]
+        phi = self.angle + a
+        c, si = np.cos(phi), np.sin(phi)
+        e = ((c, -si, -c, si), (si, c, -si, -c))  # cos, sin of phi + j pi / 2
+        rows: list[list[Value]] = []
+        for axis in (0, 1):
+            row: list[Value] = [self.centre[axis] + r[0] * e[axis][0]]
+            for n in range(1, order + 1):
+                row.append(sum(math.comb(n, k) * r[k] * np.pi**(n - k) * e[axis][n - k]
+                               for k in range(n + 1)))
+            rows.append(row)
+        return rows
+
+    def derivatives(self, t: float | np.ndarray, order: int = 2) -> np.ndarray:
+        _check_order(order)
+        s = self._s.series(t, order)
+        return to_array(_compose(self._path(s[0], order), s, order))
+
+    def _departure_heading(self) -> float:
+        d = self._path(0.0, 1)
+        return math.atan2(float(d[1][1]), float(d[0][1]))
+
+    def fit_hint(self, ratio: float) -> str:
+        return _move_hint(self.t2 - self.t1, ratio)
 
 
 def _positive(name: str, **values: float) -> None:

@@ -3,6 +3,8 @@ be, and the start-separation check naming both robots."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from scipy.spatial.distance import pdist
@@ -15,7 +17,13 @@ from gpibot.control.group import (
     check_separation,
     group_trajectories,
 )
-from gpibot.control.trajectory import HarmonicCurve, Line, Trajectory, TrajectoryError
+from gpibot.control.trajectory import (
+    HarmonicCurve,
+    Line,
+    Roundabout,
+    Trajectory,
+    TrajectoryError,
+)
 from gpibot.control.trajectory_config import TrajectoryConfig
 from gpibot.control.unicycle import UnicycleConfig
 from gpibot.errors import GpibotError
@@ -100,8 +108,8 @@ def test_four_robots_at_the_default_clearance_never_wake_the_safety_layer(
         assert not result.intervened.any() and not result.solved
 
 
-def test_swap_robots_on_their_references_make_the_safety_layer_act() -> None:
-    cfg = GroupConfig(kind="swap")
+def test_straight_swap_robots_on_their_references_make_the_safety_layer_act() -> None:
+    cfg = build(GroupConfig, {"kind": "swap", "swap": {"path": "straight"}}, "test.yaml")
     refs = group_trajectories(cfg, TrajectoryConfig(), 4, ARENA)
     c = UnicycleConfig()
     layer = SafetyLayer(cfg.safety, ARENA, c.wheel_radius_m, c.wheelbase_m, c.wheel_limit())
@@ -171,8 +179,8 @@ def test_formation_of_one_keeps_the_base_curve() -> None:
 
 
 @pytest.mark.parametrize("n", [2, 4, 8])
-def test_swap_ends_at_the_antipodes_through_the_centre_together(n: int) -> None:
-    cfg = GroupConfig(kind="swap")
+def test_straight_swap_ends_at_the_antipodes_through_the_centre_together(n: int) -> None:
+    cfg = build(GroupConfig, {"kind": "swap", "swap": {"path": "straight"}}, "test.yaml")
     refs = group_trajectories(cfg, TrajectoryConfig(), n, ARENA)
     check_references(cfg, refs, [LIMITS] * n, names(n))
     assert all(isinstance(r, Line) for r in refs)
@@ -189,6 +197,70 @@ def test_swap_ends_at_the_antipodes_through_the_centre_together(n: int) -> None:
     assert radius[:, 0].min() < 0.005
     if n % 2 == 0:  # opposite robots exchange places exactly
         assert np.allclose(ends, np.roll(starts, n // 2, axis=0), atol=1e-12)
+
+
+@pytest.mark.parametrize("n", [1, 2, 4, 8])
+def test_roundabout_swap_goes_round_to_the_antipodes_keeping_the_chord(n: int) -> None:
+    cfg = GroupConfig(kind="swap")
+    refs = group_trajectories(cfg, TrajectoryConfig(), n, ARENA)
+    check_references(cfg, refs, [LIMITS] * n, names(n))
+    assert all(isinstance(r, Roundabout) for r in refs)
+    straight = group_trajectories(replace(cfg, swap=replace(cfg.swap, path="straight")),
+                                  TrajectoryConfig(), n, ARENA)
+    for r, line in zip(refs, straight, strict=True):  # the same places and schedule
+        assert np.allclose(r.start_pose()[:2], line.start_pose()[:2], atol=1e-12)
+        assert np.allclose(r.derivatives(r.horizon, 3), line.derivatives(line.horizon, 3),
+                           atol=1e-12)
+        assert r.rest_after == line.rest_after and r.horizon == line.horizon
+    _, pos = positions(refs)
+    centre = np.array([0.75, 0.75])
+    radius = np.linalg.norm(pos - centre, axis=2)
+    inner = refs[0].inner_radius
+    assert radius.min() == pytest.approx(inner, abs=1e-4)
+    # (the Bezier profile's alternating sum overshoots 1 by rounding, some 1e-10)
+    assert radius.max() == pytest.approx(0.75 - cfg.edge_m, abs=1e-9)
+    if n > 1:
+        # Rotations of one another at every instant: neighbours a chord apart, the pair
+        # barrier's distance by default (inside the 0.575 m circle up to 8 robots).
+        chord = 2 * inner * np.sin(np.pi / n)
+        assert chord == pytest.approx(0.35) or inner == pytest.approx(0.575)
+        assert closest(pos) >= chord - 1e-9
+        assert np.allclose(radius, radius[:, :1], atol=1e-12)
+    # Counter-clockwise, the side the safety layer's keep-right steers to.
+    rel = pos - centre
+    turned = np.unwrap(np.arctan2(rel[..., 1], rel[..., 0]), axis=0)
+    assert np.all(np.diff(turned, axis=0) >= -1e-9)
+    assert np.allclose(turned[-1] - turned[0], np.pi, atol=1e-9)
+
+
+def test_roundabout_derivatives_match_finite_differences() -> None:
+    cfg = build(GroupConfig, {"kind": "swap", "swap": {"inner_radius_m": 0.3}}, "test.yaml")
+    ref = group_trajectories(cfg, TrajectoryConfig(), 3, ARENA)[1]
+    h = 1e-3
+    t = np.arange(0.0, ref.horizon + 2, h)
+    d = ref.derivatives(t, 3)
+    for k in range(3):
+        fd = np.gradient(d[..., k], h, axis=0)
+        scale = np.abs(d[..., k + 1]).max()
+        assert scale > 0
+        assert np.abs(fd[2:-2] - d[2:-2, :, k + 1]).max() < 1e-5 * scale
+    # One time as a float gives what the same time in an array does (the live loop and a
+    # replay), and the departure heading is the first motion's.
+    for one in (0.0, 7.3, ref.horizon):
+        assert np.array_equal(ref.derivatives(one, 3), ref.derivatives(np.array([one]), 3)[0])
+    v = ref.derivatives(ref.t1 + 0.5, 1)[:, 1]
+    assert ref.start_pose()[2] == pytest.approx(np.arctan2(v[1], v[0]), abs=1e-3)
+
+
+@pytest.mark.parametrize(("inner", "message"), [
+    (0.6, r"^group\.swap\.inner_radius_m: 0\.6 m is larger than the swap circle's radius "
+          r"of 0\.575 m$"),
+    (0.0, r"^test\.yaml: swap\.inner_radius_m: "),
+    (-0.1, r"^test\.yaml: swap\.inner_radius_m: "),
+])
+def test_bad_inner_radius_names_the_key(inner: float, message: str) -> None:
+    with pytest.raises(GpibotError, match=message):
+        build_group("swap", 4, swap={"inner_radius_m": inner})
 
 
 def test_none_gives_every_robot_the_base_reference() -> None:
