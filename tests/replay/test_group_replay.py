@@ -172,11 +172,13 @@ def test_cli_wants_a_robot_for_a_plot_of_a_group(group_log, tmp_path: Path) -> N
 
 
 def test_a_simulated_group_session_replays_bit_for_bit(tmp_path: Path) -> None:
-    """The real session (two robots swapping on the simulated bench in simulated time,
-    the safety layer steering both) and its log's replay, through the same overrides."""
+    """The real session (two robots swapping straight through the centre on the simulated
+    bench in simulated time, the safety layer steering both) and its log's replay, through
+    the same overrides."""
     log = tmp_path / "swap.mcap"
     cfg = with_robots(load_run_config(None, (
-        *SHORT_RUN, "group.kind=swap", "group.swap.start_s=0", "group.swap.move_s=20",
+        *SHORT_RUN, "group.kind=swap", "group.swap.path=straight",
+        "group.swap.start_s=0", "group.swap.move_s=20",
         "group.swap.radius_m=0.2", "duration_s=4", f"log.path='{log}'")), 2)
     result = run_session(cfg, bench=open_bench(cfg, references(cfg), simulated_time=True))
     assert result.reason.startswith("finished")
