@@ -190,7 +190,8 @@ _ROOM_HINTS = {
     "formation": "; the formation's curve is the base curve scaled to keep the formation in "
                  "the arena: a smaller group.formation.spacing_m or a larger arena give it "
                  "room",
-    "swap": "; a longer group.swap.move_s or a smaller group.swap.radius_m is slower",
+    "swap": "; a longer group.swap.move_s, a smaller group.swap.radius_m or (roundabout) a "
+            "smaller group.swap.inner_radius_m is slower",
 }
 """How to make a group reference that the feasibility check refused fit, by kind."""
 
