@@ -8,7 +8,8 @@ is independent of the machine's load:
 - phase: 4 robots on phase-shifted curves (`group.kind: phase`, the `circle` base curve):
   each robot's mean tracking error (truth, after settle_s) and the safety layer's
   interventions;
-- swap: 4 and 8 robots swapping places through the centre (`group.kind: swap`), 8 also on
+- swap: 4 and 8 robots swapping places (`group.kind: swap` on its default path, round the
+  centre), 8 also on
   seeds 1 and 2 and on trimmed servos (`SWAP_RUNS`): the smallest distance between two
   robot centres at any frame (simulator truth) against the safety distance, the robots that
   reached their goal and when the last did (s after go);
