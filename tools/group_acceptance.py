@@ -16,8 +16,8 @@ is independent of the machine's load:
 - host: the host's cost per frame of the group's per-frame path (`GroupProcessor.process`:
   one tracker pass, N controllers, the safety layer, N sends; for N = 1 `FrameProcessor`,
   what a one-robot session runs) at N = 1, 2, 4, 8 on pre-rendered 30 fps frames of robots
-  on their swap references as they close in on the centre, from 30 % of the move on (the
-  safety layer at work; rendering excluded). Times are the control thread's CPU time
+  on straight swap references (`group.swap.path: straight`) as they close in on the centre,
+  from 30 % of the move on (the safety layer at work; rendering excluded). Times are the control thread's CPU time
   (`time.thread_time`): on a loaded machine wall time would measure the other processes.
   Median and p99 (ms), and the cost per robot over N = 1's;
 - methods: the 4-robot swap side by side with `group.safety.method` gpibot and robotarium
@@ -205,7 +205,8 @@ def _frames(cfg: RunConfig, n_frames: int, t0: float) -> tuple[list[Frame], SimS
 
 
 def host_row(n: int, n_frames: int) -> dict[str, Any]:
-    cfg = config(n, "swap" if n > 1 else "none", "camera.fps=30")
+    # Straight through the centre: on the roundabout's references the layer would be idle.
+    cfg = config(n, "swap" if n > 1 else "none", "camera.fps=30", "group.swap.path=straight")
     refs = references(cfg)
     closing = cfg.group.swap.start_s + 0.3 * cfg.group.swap.move_s if n > 1 else 5.0
     frames, source = _frames(cfg, n_frames, closing)
