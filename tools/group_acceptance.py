@@ -17,8 +17,9 @@ is independent of the machine's load:
   one tracker pass, N controllers, the safety layer, N sends; for N = 1 `FrameProcessor`,
   what a one-robot session runs) at N = 1, 2, 4, 8 on pre-rendered 30 fps frames of robots
   on straight swap references (`group.swap.path: straight`) as they close in on the centre,
-  from 30 % of the move on (the safety layer at work; rendering excluded). Times are the control thread's CPU time
-  (`time.thread_time`): on a loaded machine wall time would measure the other processes.
+  from 30 % of the move on (the safety layer at work; rendering excluded). Times are the
+  control thread's CPU time (`time.thread_time`): on a loaded machine wall time would
+  measure the other processes.
   Median and p99 (ms), and the cost per robot over N = 1's;
 - methods: the 4-robot swap side by side with `group.safety.method` gpibot and robotarium
   (minimum distance, time to finish, the QP solver's time per solve);
