@@ -18,9 +18,8 @@ Three kinds (the `group` section of a run configuration, `group.kind`):
   moment, for the safety layer to resolve.
 
 Every reference is an ordinary `Trajectory` (a `HarmonicCurve`, a `Line` or a
-`Roundabout`), so the
-feasibility check, the controller and replay treat it as a single robot's. Positions in m,
-times in s, the arena ``(x_min, x_max, y_min, y_max)`` in m.
+`Roundabout`), so the feasibility check, the controller and replay treat it as a single
+robot's. Positions in m, times in s, the arena ``(x_min, x_max, y_min, y_max)`` in m.
 """
 
 from __future__ import annotations

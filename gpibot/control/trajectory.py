@@ -4,7 +4,9 @@ Every trajectory starts at rest, so that the controller starts where the gain ma
 is singular without a jump in the reference. The closed curves (the rose of section 4.3, a
 lemniscate, a circle) are sums of sinusoids in a phase ``phi``; the phase accelerates from 0
 to the constant rate `omega` (rad/s) through the paper's rest-to-rest Bezier profile over
-`ramp_s` seconds. The straight line is a rest-to-rest move of the position itself. All
+`ramp_s` seconds. The straight line is a rest-to-rest move of the position itself, the
+roundabout (a group swap's half turn about a centre) a polar curve along a rest-to-rest path
+parameter. All
 derivatives are analytic (chain rule through the phase), never finite differences.
 
 Flatness makes the feasibility check exact: the wheel speeds a reference needs are functions
