@@ -6,8 +6,8 @@ lemniscate, a circle) are sums of sinusoids in a phase ``phi``; the phase accele
 to the constant rate `omega` (rad/s) through the paper's rest-to-rest Bezier profile over
 `ramp_s` seconds. The straight line is a rest-to-rest move of the position itself, the
 roundabout (a group swap's half turn about a centre) a polar curve along a rest-to-rest path
-parameter. All
-derivatives are analytic (chain rule through the phase), never finite differences.
+parameter. All derivatives are analytic (chain rule through the phase or the path
+parameter), never finite differences.
 
 Flatness makes the feasibility check exact: the wheel speeds a reference needs are functions
 of its first two derivatives (section 4.1),
