@@ -38,7 +38,8 @@ if TYPE_CHECKING:
                    "their own tags and fake robots; a config's robots: list must list N.")
 @click.option("--group", "group_kind", type=click.Choice(GROUP_CHOICES),
               help="The group's references (group.kind): each robot on its own curve "
-                   "phase-shifted, a formation, or robots swapping places through the centre.")
+                   "phase-shifted, a formation, or robots swapping places round the centre "
+                   "(group.swap.path).")
 @click.option("--on-fault", "on_fault", type=click.Choice(ON_FAULT_CHOICES),
               help="When one robot of a group faults: hold (it stops, the others keep clear "
                    "of it) or stop-all (group.on_fault).")
