@@ -7,9 +7,8 @@ controller time, ages and late-frame rule as a single robot's loop), with one `G
 pass in place of each robot's own tracking (each controller is given its tag's heading with
 its position: `FrameProcessor.control`'s `heading`). Between the controllers and the links
 the safety layer (`gpibot.control.barrier.SafetyLayer`) may change some robots' unicycle
-inputs; the
-controller of each such robot is told (`UnicycleController.override`), so that its state is
-as if it had given them, and `gpibot replay` re-runs it from the logged values.
+inputs; the controller of each such robot is told (`UnicycleController.override`), so that
+its state is as if it had given them, and `gpibot replay` re-runs it from the logged values.
 
 A robot that is stopped (a fault; or its controller not driving: waiting, resting) is not
 stepped or steered: it is an obstacle the others keep clear of, held at zero input where it
