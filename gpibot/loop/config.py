@@ -366,14 +366,13 @@ def robot_controller(cfg: RunConfig, index: int, where: str = "config") -> Unicy
     """Robot `index`'s (0-based) controller settings: `controller`, with the controller keys
     of its servo calibration fragment (`robots[index].servo`) in place of the shared ones;
     a fragment that does not load is one line naming the robot and the file."""
-    if not cfg.robots or not cfg.robots[index].servo:
+    fragment = _fragment(cfg, index, where)
+    if fragment is None:
         return cfg.controller
     path = cfg.robots[index].servo
     try:
-        data = load_yaml(path)
-        build(RunConfig, data, path)
         controller = build(UnicycleConfig, _merged(to_dict(cfg.controller),
-                                                   data.get("controller") or {}), path)
+                                                   fragment.get("controller") or {}), path)
         check_servo_tables(controller.servo, path)
     except GpibotError as exc:
         raise _fragment_error(where, index, exc) from None
@@ -384,13 +383,25 @@ def robot_trims(cfg: RunConfig, index: int, where: str = "config") -> tuple[int,
     """The trims robot `index`'s (0-based) servo tables assume, which its start stores in
     its EEPROM: its servo calibration fragment's `link.trims` (`robots[index].servo`, as
     `gpibot calibrate servos --out` wrote them), else the config's `link.trims`."""
-    if not cfg.robots or not cfg.robots[index].servo:
+    fragment = _fragment(cfg, index, where)
+    if fragment is None:
         return cfg.link.trims
     path = cfg.robots[index].servo
+    return build(RunConfig, fragment, path).link.trims
+
+
+def _fragment(cfg: RunConfig, index: int, where: str) -> dict[str, Any] | None:
+    """Robot `index`'s servo calibration fragment as loaded (checked as a run
+    configuration), or None where it has none."""
+    if not cfg.robots or not cfg.robots[index].servo:
+        return None
+    path = cfg.robots[index].servo
     try:
-        return build(RunConfig, load_yaml(path), path).link.trims
+        data = load_yaml(path)
+        build(RunConfig, data, path)
     except GpibotError as exc:
         raise _fragment_error(where, index, exc) from None
+    return data
 
 
 def _fragment_error(where: str, index: int, exc: GpibotError) -> ConfigError:

@@ -40,7 +40,7 @@ TURN_SPEED = 0.4
 """Each wheel's speed in the turn, as a fraction of the servo map's top speed: about
 70 deg/s on a Boe-Bot, slow enough to touch nothing."""
 TURN_S = 0.3
-"""How long the robot turns each way (s): about 12 degrees out, and back."""
+"""How long the robot turns each way (s): about 18 degrees out, and back."""
 TAIL_MIN_S = 0.25
 """After the stop, frames are watched at least this long (s): the camera's latency and the
 servos' lag."""

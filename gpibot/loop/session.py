@@ -420,7 +420,6 @@ class _Loop:
         """Open robot `index`'s (0-based) port, handshake, and have a few stop commands
         acknowledged."""
         cfg, url = self.cfg, bench.urls[index]
-        who = f"{robot.name}: " if self.group else ""
         with self._naming(robot):
             robot.link = link = bench.open_link(index)
             version = link.handshake()
@@ -428,15 +427,15 @@ class _Loop:
             if note:
                 self.robot_event(robot, "link", note, url=url)
             ensure_trims(link, url, version, robot_trims(cfg, index))
-        link.stop()
-        n = cfg.safety.link_check_round_trips
-        sent_before = link.stats.frames_acked
-        if not link.wait_acks(sent_before + n, timeout_s=cfg.link.handshake_timeout_s):
-            stats = link.stats
-            raise GpibotError(f"{who}{url}: link check failed: "
-                              f"{stats.frames_acked - sent_before} of {n} stop commands "
-                              f"acknowledged within {cfg.link.handshake_timeout_s:g} s; try "
-                              f"`gpibot link check {url}`")
+            link.stop()
+            n = cfg.safety.link_check_round_trips
+            sent_before = link.stats.frames_acked
+            if not link.wait_acks(sent_before + n, timeout_s=cfg.link.handshake_timeout_s):
+                stats = link.stats
+                raise GpibotError(f"{url}: link check failed: "
+                                  f"{stats.frames_acked - sent_before} of {n} stop commands "
+                                  f"acknowledged within {cfg.link.handshake_timeout_s:g} s; "
+                                  f"try `gpibot link check {url}`")
         for ack in link.acks():
             self._ack(robot, ack)
         robot.watch.heard(self.clock())
